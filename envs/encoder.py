@@ -1,0 +1,135 @@
+"""``MessageEncoder``: natural-language message -> low-dimensional latent (Stage 1 -> Stage 2 bridge)."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from envs.messages import INTENTS, REPO_ROOT, load_sbert, resolve_sbert, sbert_dimension
+from envs.vae import load_checkpoint
+
+VAE_DIR = REPO_ROOT / "data" / "vae"
+
+
+def checkpoint_path(domain_or_path: str | Path) -> Path:
+    """``"lander"`` -> ``data/vae/lander.pt``; anything else is taken as a path."""
+    if str(domain_or_path) in INTENTS:
+        return VAE_DIR / f"{domain_or_path}.pt"
+    return Path(domain_or_path)
+
+
+class MessageEncoder:
+    """Maps messages to the latent means of a trained message VAE: SBERT embedding, then the VAE encoder.
+
+    ``MessageEncoder("lander")`` loads ``data/vae/lander.pt`` (or give a checkpoint path) and the SBERT
+    model recorded in it. ``encode(["keep right", ...])`` returns a float32 array ``(n, latent_dim)``.
+    Messages are embedded in batches and cached by their exact text, so a repeated message costs a
+    dictionary lookup (up to ``cache_size`` distinct messages; the oldest are dropped first).
+
+    Input rules (a clear error, never a silent wrong vector):
+    - ``encode`` takes a list (or tuple) of strings; a bare ``str`` is refused rather than iterated
+      character by character (use ``encode_one`` for a single message);
+    - a non-string, or an empty or whitespace-only message, raises ``TypeError`` / ``ValueError``;
+    - ``sbert_model=`` or ``latent_dim=`` that differ from the checkpoint, or an SBERT model whose
+      embedding size differs from the one the VAE was trained on, raise ``ValueError``.
+
+    Any Unicode text works. Sentence-BERT reads at most ``max_tokens`` word pieces (256 for
+    all-MiniLM-L6-v2): the rest of a longer message is ignored, so the latent reflects only its
+    beginning. A ``UserWarning`` says so the first time such a message is encoded.
+    """
+
+    def __init__(
+        self,
+        checkpoint: str | Path = "lander",
+        *,
+        sbert_model: str | None = None,
+        latent_dim: int | None = None,
+        batch_size: int = 64,
+        cache_size: int = 100_000,
+    ):
+        self.path = checkpoint_path(checkpoint)
+        self.vae, ckpt = load_checkpoint(self.path)
+        self.config = ckpt["config"]
+        self.sbert_model = self.config["sbert_model"]
+        self.latent_dim = int(self.config["latent_dim"])
+        self.intents = tuple(self.config.get("intents", ()))
+        if sbert_model is not None and resolve_sbert(sbert_model) != resolve_sbert(self.sbert_model):
+            raise ValueError(
+                f"{self.path} was trained on embeddings of SBERT model {self.sbert_model!r}, not {sbert_model!r}; "
+                "retrain the VAE for that model (gen_messages.py --sbert-model ..., then vae_train.py)"
+            )
+        if latent_dim is not None and latent_dim != self.latent_dim:
+            raise ValueError(f"{self.path} has a {self.latent_dim}-d latent, but {latent_dim} was asked for")
+        self.sbert = load_sbert(self.sbert_model)
+        embedding_dim = sbert_dimension(self.sbert)
+        if embedding_dim != self.config["embedding_dim"]:
+            raise ValueError(
+                f"SBERT model {self.sbert_model!r} gives {embedding_dim}-d embeddings, but {self.path} "
+                f"was trained on {self.config['embedding_dim']}-d ones"
+            )
+        self.max_tokens = int(self.sbert.max_seq_length)
+        self.mean = ckpt["embedding_mean"]
+        self.std = ckpt["embedding_std"]
+        self.batch_size = batch_size
+        self.cache_size = cache_size
+        self._cache: dict[str, np.ndarray] = {}
+
+    def __repr__(self) -> str:
+        return f"MessageEncoder({str(self.path)!r}, sbert={self.sbert_model!r}, latent_dim={self.latent_dim})"
+
+    @staticmethod
+    def _check(messages) -> list[str]:
+        if isinstance(messages, str):
+            raise TypeError("encode() takes a list of messages, not a single str; use encode_one(message)")
+        if not isinstance(messages, (list, tuple)):
+            raise TypeError(f"encode() takes a list of strings, got {type(messages).__name__}")
+        for i, message in enumerate(messages):
+            if not isinstance(message, str):
+                raise TypeError(f"message {i} is a {type(message).__name__}, not a str: {message!r}")
+            if not message.strip():
+                raise ValueError(f"message {i} is empty or whitespace-only: {message!r}")
+        return list(messages)
+
+    @torch.no_grad()
+    def encode_embeddings(self, embeddings: np.ndarray) -> np.ndarray:
+        """Latent means of already computed (unit-norm) SBERT embeddings, float32 ``(n, latent_dim)``."""
+        x = (torch.as_tensor(np.asarray(embeddings, dtype=np.float32)) - self.mean) / self.std
+        mu, _ = self.vae.encode(x)
+        return mu.numpy().astype(np.float32)
+
+    def encode(self, messages: list[str]) -> np.ndarray:
+        messages = self._check(messages)
+        latents = {m: self._cache[m] for m in messages if m in self._cache}
+        new = [m for m in dict.fromkeys(messages) if m not in latents]
+        if new:
+            self._warn_if_truncated(new)
+            embeddings = self.sbert.encode(
+                new, batch_size=self.batch_size, normalize_embeddings=True, convert_to_numpy=True,
+                show_progress_bar=False,
+            )
+            for message, latent in zip(new, self.encode_embeddings(embeddings)):
+                latents[message] = latent
+                if len(self._cache) >= self.cache_size:
+                    self._cache.pop(next(iter(self._cache)))  # dicts keep insertion order: drop the oldest
+                self._cache[message] = latent
+        if not messages:
+            return np.zeros((0, self.latent_dim), dtype=np.float32)
+        return np.stack([latents[m] for m in messages])
+
+    def encode_one(self, message: str) -> np.ndarray:
+        """The latent mean of one message, float32 ``(latent_dim,)``."""
+        return self.encode([message])[0]
+
+    def _warn_if_truncated(self, messages: list[str]) -> None:
+        for message in messages:
+            n_tokens = len(self.sbert.tokenizer(message, add_special_tokens=True)["input_ids"])
+            if n_tokens > self.max_tokens:
+                warnings.warn(
+                    f"message of {n_tokens} word pieces is longer than SBERT's limit of {self.max_tokens}; "
+                    f"only its beginning is encoded: {message[:60]!r}...",
+                    UserWarning,
+                    stacklevel=3,
+                )

@@ -1,0 +1,358 @@
+"""Stage 1a: the message corpus and its Sentence-BERT embeddings.
+
+    python gen_messages.py --domain lander      # validate data/messages/lander.json -> data/embeddings/lander.npz
+    python gen_messages.py --domain merge --backend openai --base-url http://localhost:8000/v1 \
+        --model my-model --n-per-intent 20     # ask an LLM for 20 new phrasings per intent first
+
+The default backend uses the shipped corpus as it is and works offline. The ``openai`` backend talks to
+any OpenAI-compatible chat-completions endpoint (a local vLLM / llama.cpp / Ollama server, or a hosted
+API, key from ``$OPENAI_API_KEY`` or ``--api-key-env``), adds the new phrasings to one split, and
+writes the corpus atomically after every reply, so a crash or Ctrl-C loses nothing already written.
+Embeddings are recomputed only when the corpus or the SBERT model changed (content hash).
+"""
+
+from __future__ import annotations
+
+import datetime
+import json
+import math
+import os
+import random
+import re
+import sys
+import time
+import urllib.error
+import urllib.request
+from dataclasses import dataclass
+from typing import Literal
+
+import tyro
+
+from envs.messages import (
+    DEFAULT_SBERT,
+    INTENTS,
+    MAX_MESSAGE_CHARS,
+    CorpusError,
+    corpus_path,
+    embed,
+    embedding_hash,
+    embeddings_path,
+    flatten,
+    load_corpus,
+    load_embeddings,
+    normalise,
+    validate_message,
+    write_embeddings,
+    write_json_atomic,
+)
+
+
+@dataclass
+class Args:
+    domain: Literal["lander", "merge"] = "lander"
+    """which corpus: data/messages/<domain>.json"""
+    backend: Literal["corpus", "openai", "file"] = "corpus"
+    """corpus: use the corpus as it is (offline); openai: first ask an OpenAI-compatible endpoint for new
+    phrasings; file: first merge phrasings from --input (e.g. LLM output saved from a chat session)"""
+    messages_dir: str = "data/messages"
+    """folder of the corpus files"""
+    embeddings_dir: str = "data/embeddings"
+    """folder of the embedding files"""
+    sbert_model: str = DEFAULT_SBERT
+    """Sentence-BERT model: the packaged default, any sentence-transformers name in your local cache, or a path"""
+    force: bool = False
+    """recompute the embeddings even if the content hash says they are up to date"""
+    check_sizes: bool = True
+    """enforce the shipped-corpus minimums (150 phrasings per intent, a third held out); off for small corpora"""
+
+    # file backend
+    input: str = ""
+    """JSON file {"<intent>": ["text" or {"text": ..., "style": ...}, ...]} to merge into the corpus"""
+
+    # openai backend
+    base_url: str = ""
+    """OpenAI-compatible API root, e.g. http://localhost:8000/v1 (/chat/completions is appended)"""
+    model: str = ""
+    """model name sent to the endpoint"""
+    api_key_env: str = "OPENAI_API_KEY"
+    """environment variable holding the API key (unset: no Authorization header, fine for local servers)"""
+    n_per_intent: int = 20
+    """new phrasings wanted per intent"""
+    split: Literal["train", "test", "auto"] = "train"
+    """the split new phrasings join (the other split is not touched); auto: hold out --test-fraction of each style"""
+    test_fraction: float = 1 / 3
+    """with --split auto: the share of new phrasings (of each style tag) held out as unseen wording"""
+    note: str = ""
+    """a note on how these phrasings were made, kept in the corpus provenance"""
+    intents: tuple[str, ...] = ()
+    """only these intents (default: all intents of the domain)"""
+    temperature: float = 1.0
+    """sampling temperature: high, because diversity of wording is the point"""
+    max_rounds: int = 3
+    """requests per intent at most, to top up after duplicates and invalid lines"""
+    max_retries: int = 5
+    """retries of one request after an error or a time-out"""
+    retry_backoff: float = 2.0
+    """seconds before the first retry; doubled after each"""
+    timeout: float = 60.0
+    """seconds to wait for one reply"""
+    seed: int = 0
+    """seed for the choice of example phrasings shown to the LLM"""
+
+
+# What the LLM is told about each domain and intent. The intent is always where the hazard is / where the
+# merging vehicle comes from, so "keep right" is a `left` message in the lander domain.
+DOMAIN_BRIEFS = {
+    "lander": (
+        "A lunar lander descends toward a landing pad at the bottom centre of the screen. A partner who can see an "
+        "invisible danger zone radios the pilot where the zone is, relative to the descent path to the pad. "
+        "Entering the zone is penalised."
+    ),
+    "merge": (
+        "A car drives on a multi-lane highway. Another vehicle is about to merge into its path from the left or "
+        "from the right, and the driver cannot tell which in advance. A spotter tells the driver from which side "
+        "the merging vehicle approaches, so the driver can make room."
+    ),
+}
+INTENT_BRIEFS = {
+    "lander": {
+        "left": "the danger zone is on the LEFT of the descent path (so e.g. 'keep right' is correct advice)",
+        "right": "the danger zone is on the RIGHT of the descent path (so e.g. 'keep left' is correct advice)",
+        "center": "the danger zone sits DIRECTLY ABOVE THE PAD: do not come straight down the middle, go around it",
+        "none": "there is NO danger zone this time: the sky is clear, any path is fine",
+    },
+    "merge": {
+        "left": "the merging vehicle comes from the LEFT",
+        "right": "the merging vehicle comes from the RIGHT",
+    },
+}
+STYLE_BRIEF = (
+    "Vary the wording as real people would: terse and long, imperative and descriptive, warnings, indirect "
+    "statements, negations, synonyms for the direction and the hazard, casual slang, realistic typos, ALL CAPS, "
+    "and messages of two or three sentences."
+)
+RETRY_HTTP_CODES = {408, 409, 425, 429, 500, 502, 503, 504}
+
+
+def build_prompt(domain: str, intent: str, n: int, examples: list[str]) -> list[dict]:
+    shown = "".join(f"- {e}\n" for e in examples)
+    user = (
+        f"{DOMAIN_BRIEFS[domain]}\n\nWrite {n} new, distinct messages the partner could send when "
+        f"{INTENT_BRIEFS[domain][intent]}. {STYLE_BRIEF} Each message is one line of at most "
+        f"{MAX_MESSAGE_CHARS} characters and must be unambiguous about its meaning.\n\n"
+        + (f"Examples of the kind of message wanted (do not repeat them):\n{shown}\n" if examples else "")
+        + "Reply with a JSON list of strings and nothing else."
+    )
+    return [
+        {"role": "system", "content": "You write diverse, realistic radio messages for a simulation data set."},
+        {"role": "user", "content": user},
+    ]
+
+
+def chat_completion(args: Args, messages: list[dict]) -> str:
+    """The text of one chat-completions reply, retrying with exponential backoff on errors and time-outs."""
+    url = args.base_url.rstrip("/") + "/chat/completions"
+    payload = json.dumps({"model": args.model, "messages": messages, "temperature": args.temperature}).encode()
+    headers = {"Content-Type": "application/json"}
+    if os.environ.get(args.api_key_env):
+        headers["Authorization"] = f"Bearer {os.environ[args.api_key_env]}"
+    for attempt in range(args.max_retries + 1):
+        delay = args.retry_backoff * 2**attempt
+        try:
+            request = urllib.request.Request(url, data=payload, headers=headers, method="POST")
+            with urllib.request.urlopen(request, timeout=args.timeout) as response:
+                body = json.loads(response.read().decode("utf-8"))
+            content = body["choices"][0]["message"]["content"]
+            if not isinstance(content, str):
+                raise TypeError("message content is not a string")
+            return content
+        except urllib.error.HTTPError as exc:
+            detail = exc.read().decode("utf-8", "replace")[:300]
+            if exc.code not in RETRY_HTTP_CODES:  # a bad key, model name or URL does not get better by retrying
+                raise RuntimeError(f"{url} answered HTTP {exc.code}: {detail}") from exc
+            error = f"HTTP {exc.code}"
+            retry_after = exc.headers.get("Retry-After", "") if exc.headers else ""
+            if retry_after.replace(".", "", 1).isdigit():
+                delay = max(delay, float(retry_after))
+        except (urllib.error.URLError, TimeoutError, ConnectionError, OSError) as exc:
+            error = f"{type(exc).__name__}: {getattr(exc, 'reason', exc)}"
+        except (json.JSONDecodeError, UnicodeDecodeError, KeyError, IndexError, TypeError) as exc:
+            error = f"malformed reply ({type(exc).__name__}: {exc})"
+        if attempt == args.max_retries:
+            raise RuntimeError(f"{url}: gave up after {attempt + 1} attempts, last error: {error}")
+        print(f"    {error}; retry {attempt + 1}/{args.max_retries} in {delay:.1f}s", flush=True)
+        time.sleep(delay)
+    raise AssertionError("unreachable")
+
+
+def parse_reply(content: str) -> list:
+    """Candidate phrasings from an LLM reply: a JSON list (also inside a code fence or prose), else one per line.
+
+    Items come back as they are (possibly not strings); validation happens afterwards.
+    """
+    text = content.strip()
+    fenced = re.search(r"```(?:json)?\s*(.*?)```", text, re.DOTALL)
+    if fenced:
+        text = fenced.group(1).strip()
+    candidates = [text]
+    if "[" in text and "]" in text:
+        candidates.append(text[text.find("[") : text.rfind("]") + 1])
+    for candidate in candidates:
+        try:
+            data = json.loads(candidate)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(data, dict):  # {"messages": [...]} and the like
+            data = next((v for v in data.values() if isinstance(v, list)), None)
+        if isinstance(data, list):
+            items = [x.get("text", x) if isinstance(x, dict) else x for x in data]
+            return [x.strip() if isinstance(x, str) else x for x in items]
+    lines = []
+    for line in text.splitlines():
+        line = re.sub(r"^\s*(?:[-*\u2022]|\d+[.):]|\(\d+\))\s+", "", line).strip()
+        if len(line) >= 2 and line[0] == line[-1] and line[0] in "\"'":
+            line = line[1:-1].strip()
+        if line and not line.endswith(":"):  # skip "Here are 20 messages:" preambles
+            lines.append(line)
+    return lines
+
+
+def merge_phrasings(
+    corpus: dict, intent: str, items: list, args: Args, rng: random.Random, seen: set, limit: int | None = None
+) -> dict:
+    """Add the valid, new ``(text, style)`` items (at most ``limit``) to one split, or both for ``--split auto``.
+
+    Returns counts of what was added and dropped. ``seen`` holds the normalised form of every phrasing in
+    the corpus and is updated, so duplicates are caught across intents, splits and replies.
+    """
+    fresh, dropped_duplicate, dropped_invalid = [], 0, 0
+    for text, style in items:
+        if validate_message(text) is not None:
+            dropped_invalid += 1
+        elif normalise(text) in seen:
+            dropped_duplicate += 1
+        elif limit is None or len(fresh) < limit:
+            seen.add(normalise(text))
+            fresh.append((text, style))
+    by_split = {"train": [], "test": []}
+    if args.split == "auto":  # hold out a share of every style, so both splits cover every kind of wording
+        by_style: dict[str, list[str]] = {}
+        for text, style in fresh:
+            by_style.setdefault(style, []).append(text)
+        for texts in by_style.values():
+            rng.shuffle(texts)
+            n_test = math.ceil(len(texts) * args.test_fraction)
+            by_split["test"] += texts[:n_test]
+            by_split["train"] += texts[n_test:]
+    else:
+        by_split[args.split] = [text for text, _ in fresh]
+    for split, texts in by_split.items():
+        corpus["intents"][intent][split].extend(texts)
+    return {"train": len(by_split["train"]), "test": len(by_split["test"]),
+            "duplicates": dropped_duplicate, "invalid": dropped_invalid}
+
+
+def read_input_file(path: str, domain: str) -> dict[str, list[tuple[str, str]]]:
+    """``{"<intent>": ["text" | {"text": ..., "style": ...}, ...]}`` -> ``{intent: [(text, style), ...]}``."""
+    with open(path, encoding="utf-8") as f:
+        data = json.load(f)
+    if not isinstance(data, dict) or set(data) - set(INTENTS[domain]):
+        raise CorpusError(f"{path}: expected an object keyed by intents of {domain}: {list(INTENTS[domain])}")
+    out = {}
+    for intent, items in data.items():
+        if not isinstance(items, list):
+            raise CorpusError(f"{path}: {intent} must be a list")
+        pairs = [(x.get("text"), str(x.get("style", ""))) if isinstance(x, dict) else (x, "") for x in items]
+        out[intent] = [(text.strip() if isinstance(text, str) else text, style) for text, style in pairs]
+    return out
+
+
+def generate(args: Args) -> None:
+    """Merge new phrasings (from an LLM endpoint or a file) into the corpus, writing after every step."""
+    path = corpus_path(args.domain, args.messages_dir)
+    if path.exists():
+        corpus = load_corpus(args.domain, args.messages_dir, check_sizes=False)
+    else:
+        print(f"starting a new corpus at {path}")
+        corpus = {"domain": args.domain, "intents": {i: {"train": [], "test": []} for i in INTENTS[args.domain]},
+                  "provenance": {}}
+    if args.backend == "openai" and not (args.base_url and args.model):
+        raise SystemExit("the openai backend needs --base-url and --model")
+    if args.backend == "file" and not args.input:
+        raise SystemExit("the file backend needs --input FILE.json")
+    from_file = read_input_file(args.input, args.domain) if args.backend == "file" else {}
+    intents = args.intents or (tuple(from_file) if from_file else INTENTS[args.domain])
+    unknown = set(intents) - set(INTENTS[args.domain])
+    if unknown:
+        raise SystemExit(f"unknown intents {sorted(unknown)} for {args.domain}; known: {list(INTENTS[args.domain])}")
+    seen = {normalise(text) for text in flatten(corpus)[0]}
+    rng = random.Random(args.seed)
+    record = {
+        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "backend": args.backend,
+        "split": args.split,
+        "seed": args.seed,
+        "added": {},
+    }
+    if args.backend == "openai":
+        record.update(base_url=args.base_url, model=args.model, temperature=args.temperature)
+    else:
+        record.update(input=args.input)
+        if args.split == "auto":
+            record.update(test_fraction=args.test_fraction, split_rule="stratified by style tag")
+    if args.note:
+        record["note"] = args.note
+    corpus["provenance"].setdefault("history", []).append(record)
+    for intent in intents:
+        totals = {"train": 0, "test": 0, "duplicates": 0, "invalid": 0}
+        rounds = range(args.max_rounds) if args.backend == "openai" else range(1)
+        for round_ in rounds:
+            if args.backend == "file":
+                items, wanted = from_file[intent], None
+            else:
+                wanted = args.n_per_intent - totals["train"] - totals["test"]
+                if wanted <= 0:
+                    break
+                print(f"  {intent}: asking for {wanted} phrasings (round {round_ + 1}/{args.max_rounds})", flush=True)
+                examples = rng.sample(corpus["intents"][intent]["train"], min(8, len(corpus["intents"][intent]["train"])))
+                reply = parse_reply(chat_completion(args, build_prompt(args.domain, intent, wanted, examples)))
+                items = [(text, "") for text in reply]
+            counts = merge_phrasings(corpus, intent, items, args, rng, seen, limit=wanted)
+            totals = {k: totals[k] + counts[k] for k in totals}
+            record["added"][intent] = {"train": totals["train"], "test": totals["test"]}
+            write_json_atomic(path, corpus)
+        print(
+            f"  {intent}: +{totals['train']} train, +{totals['test']} test "
+            f"(dropped {totals['duplicates']} duplicates, {totals['invalid']} invalid)",
+            flush=True,
+        )
+
+
+def write_embeddings_if_stale(args: Args) -> None:
+    corpus = load_corpus(args.domain, args.messages_dir, check_sizes=args.check_sizes)
+    texts = flatten(corpus)[0]
+    counts = ", ".join(
+        f"{intent} {len(splits['train'])}/{len(splits['test'])}" for intent, splits in corpus["intents"].items()
+    )
+    print(f"{args.domain} corpus is valid: {len(texts)} phrasings (train/test per intent: {counts})")
+    out = embeddings_path(args.domain, args.embeddings_dir)
+    content_hash = embedding_hash(corpus, args.sbert_model)
+    if out.exists() and not args.force and load_embeddings(out)["content_hash"] == content_hash:
+        print(f"{out} is up to date (content hash {content_hash[:12]}); --force recomputes it")
+        return
+    start = time.time()
+    print(f"embedding {len(texts)} phrasings with {args.sbert_model} ...", flush=True)
+    vectors = embed(texts, args.sbert_model)
+    write_embeddings(out, corpus, args.sbert_model, vectors)
+    print(f"wrote {out}: {vectors.shape[0]} x {vectors.shape[1]} in {time.time() - start:.1f}s")
+
+
+if __name__ == "__main__":
+    args = tyro.cli(Args)
+    try:
+        if args.backend != "corpus":
+            generate(args)
+        write_embeddings_if_stale(args)
+    except (CorpusError, FileNotFoundError, RuntimeError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(1)
