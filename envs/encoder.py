@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from envs.messages import INTENTS, REPO_ROOT, load_sbert, resolve_sbert, sbert_dimension
+from envs.adapter import merge_lora
+from envs.messages import INTENTS, REPO_ROOT, encode_texts, load_sbert, resolve_sbert, sbert_dimension
 from envs.vae import load_checkpoint
 
 VAE_DIR = REPO_ROOT / "data" / "vae"
@@ -23,6 +24,9 @@ def checkpoint_path(domain_or_path: str | Path) -> Path:
 
 class MessageEncoder:
     """Maps messages to the latent means of a trained message VAE: SBERT embedding, then the VAE encoder.
+
+    If the checkpoint carries a LoRA adapter for SBERT (``vae_train.py --finetune-epochs``, our
+    intent-aware extension), it is merged into a private copy of the SBERT model at load time.
 
     ``MessageEncoder("lander")`` loads ``data/vae/lander.pt`` (or give a checkpoint path) and the SBERT
     model recorded in it. ``encode(["keep right", ...])`` returns a float32 array ``(n, latent_dim)``.
@@ -63,7 +67,12 @@ class MessageEncoder:
             )
         if latent_dim is not None and latent_dim != self.latent_dim:
             raise ValueError(f"{self.path} has a {self.latent_dim}-d latent, but {latent_dim} was asked for")
-        self.sbert = load_sbert(self.sbert_model)
+        adapter = ckpt.get("sbert_adapter")
+        if adapter:  # intent-aware extension: a private copy of SBERT with the checkpoint's LoRA update merged in
+            self.sbert = load_sbert(self.sbert_model, fresh=True)
+            merge_lora(self.sbert, adapter["state"], adapter["scale"])
+        else:
+            self.sbert = load_sbert(self.sbert_model)
         embedding_dim = sbert_dimension(self.sbert)
         if embedding_dim != self.config["embedding_dim"]:
             raise ValueError(
@@ -106,10 +115,7 @@ class MessageEncoder:
         new = [m for m in dict.fromkeys(messages) if m not in latents]
         if new:
             self._warn_if_truncated(new)
-            embeddings = self.sbert.encode(
-                new, batch_size=self.batch_size, normalize_embeddings=True, convert_to_numpy=True,
-                show_progress_bar=False,
-            )
+            embeddings = encode_texts(self.sbert, new, self.batch_size)
             for message, latent in zip(new, self.encode_embeddings(embeddings)):
                 latents[message] = latent
                 if len(self._cache) >= self.cache_size:

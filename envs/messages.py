@@ -207,9 +207,9 @@ def resolve_sbert(name_or_path: str) -> str:
 _SBERT_CACHE: dict[str, object] = {}
 
 
-def load_sbert(name_or_path: str = DEFAULT_SBERT):
-    """A ``SentenceTransformer`` on the CPU, loaded once per process."""
-    if name_or_path not in _SBERT_CACHE:
+def load_sbert(name_or_path: str = DEFAULT_SBERT, *, fresh: bool = False):
+    """A ``SentenceTransformer`` on the CPU, loaded once per process (``fresh=True``: a private copy to modify)."""
+    if fresh or name_or_path not in _SBERT_CACHE:
         os.environ.setdefault("HF_HUB_OFFLINE", "1")
         os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")
         from sentence_transformers import SentenceTransformer
@@ -221,6 +221,9 @@ def load_sbert(name_or_path: str = DEFAULT_SBERT):
                 f"could not load the Sentence-BERT model {name_or_path!r} offline: give a local path, a model "
                 f"in your Hugging Face cache, or the packaged default {DEFAULT_SBERT!r} ({exc})"
             ) from exc
+        model.eval()
+        if fresh:
+            return model
         _SBERT_CACHE[name_or_path] = model
     return _SBERT_CACHE[name_or_path]
 
@@ -230,15 +233,19 @@ def sbert_dimension(model) -> int:
     return int(get_dim())
 
 
-def embed(texts: list[str], sbert_model: str = DEFAULT_SBERT, batch_size: int = 64) -> np.ndarray:
-    """Unit-norm SBERT embeddings, float32 ``(len(texts), dim)``."""
-    model = load_sbert(sbert_model)
+def encode_texts(model, texts: list[str], batch_size: int = 64) -> np.ndarray:
+    """Unit-norm embeddings of ``texts`` by a loaded SBERT model, float32 ``(len(texts), dim)``."""
     if not texts:
         return np.zeros((0, sbert_dimension(model)), dtype=np.float32)
     vectors = model.encode(
         list(texts), batch_size=batch_size, normalize_embeddings=True, convert_to_numpy=True, show_progress_bar=False
     )
     return np.asarray(vectors, dtype=np.float32)
+
+
+def embed(texts: list[str], sbert_model: str = DEFAULT_SBERT, batch_size: int = 64) -> np.ndarray:
+    """Unit-norm embeddings of ``texts`` by the named SBERT model, float32 ``(len(texts), dim)``."""
+    return encode_texts(load_sbert(sbert_model), texts, batch_size)
 
 
 def embedding_hash(corpus: dict, sbert_model: str) -> str:

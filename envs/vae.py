@@ -7,8 +7,9 @@ plain dict of tensors, numbers and strings so it loads with ``torch.load(weights
      "state_dict": {...},            # MessageVAE weights
      "embedding_mean": Tensor(d),    # per-dimension standardisation of the SBERT embeddings
      "embedding_std": Tensor(d),
-     "config": {...}}                # vars(Args) of vae_train.py plus sbert_model, embedding_dim,
+     "config": {...},                # vars(Args) of vae_train.py plus sbert_model, embedding_dim,
                                      # latent_dim, hidden_sizes, intents, corpus/embedding hash
+     "sbert_adapter": None | {"scale": float, "state": {name: Tensor}}}   # LoRA factors (envs.adapter)
 """
 
 from __future__ import annotations
@@ -53,13 +54,16 @@ class MessageVAE(nn.Module):
         return self.decoder(z), mu, logvar
 
 
-def save_checkpoint(path: Path | str, model: MessageVAE, mean: torch.Tensor, std: torch.Tensor, config: dict) -> None:
+def save_checkpoint(
+    path: Path | str, model: MessageVAE, mean: torch.Tensor, std: torch.Tensor, config: dict, adapter: dict | None = None
+) -> None:
     checkpoint = {
         "format": CHECKPOINT_FORMAT,
         "state_dict": {k: v.detach().clone() for k, v in model.state_dict().items()},
         "embedding_mean": mean.detach().clone().float(),
         "embedding_std": std.detach().clone().float(),
         "config": dict(config),
+        "sbert_adapter": adapter,
     }
     with atomic_path(path) as tmp:
         torch.save(checkpoint, tmp)

@@ -1,0 +1,140 @@
+"""MessageEncoder: shapes, cache, clear errors for bad input, and the shipped checkpoints' held-out accuracy."""
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+import torch
+from conftest import REPO, train_tiny_vae
+
+from envs.encoder import MessageEncoder, checkpoint_path
+from envs.messages import INTENTS, load_corpus
+from envs.vae import save_checkpoint
+
+
+@pytest.fixture(scope="module")
+def tiny_checkpoint(tiny_workspace):
+    out = tiny_workspace["root"] / "vae" / "enc.pt"
+    train_tiny_vae(tiny_workspace, out)
+    return out
+
+
+@pytest.fixture(scope="module")
+def encoder(tiny_checkpoint):
+    return MessageEncoder(tiny_checkpoint)
+
+
+def test_encode_shape_dtype_and_determinism(encoder):
+    messages = ["keep right", "ALL CLEAR", "keep right"]
+    latents = encoder.encode(messages)
+    assert latents.shape == (3, 2) and latents.dtype == np.float32 and np.isfinite(latents).all()
+    np.testing.assert_array_equal(latents[0], latents[2])
+    np.testing.assert_array_equal(encoder.encode_one("ALL CLEAR"), latents[1])
+    assert encoder.encode([]).shape == (0, 2)
+
+
+def test_encoder_matches_vae_on_precomputed_embeddings(encoder, tiny_workspace):
+    from envs.messages import load_embeddings
+
+    data = load_embeddings(tiny_workspace["embeddings"] / "lander.npz")
+    texts = [str(t) for t in data["texts"][:6]]
+    np.testing.assert_allclose(encoder.encode(texts), encoder.encode_embeddings(data["embeddings"][:6]), atol=1e-5)
+
+
+def test_repeated_messages_hit_the_cache(encoder, monkeypatch):
+    encoder.encode(["stay off the left"])
+
+    def no_sbert(*args, **kwargs):
+        raise AssertionError("SBERT called for a cached message")
+
+    monkeypatch.setattr(encoder.sbert, "encode", no_sbert)
+    assert encoder.encode(["stay off the left", "stay off the left"]).shape == (2, 2)
+
+
+def test_cache_is_bounded(tiny_checkpoint):
+    small = MessageEncoder(tiny_checkpoint, cache_size=2)
+    out = small.encode(["one left", "two right", "three centre"])
+    assert len(small._cache) == 2 and out.shape == (3, 2)
+
+
+@pytest.mark.parametrize(
+    "bad, error, match",
+    [
+        ("keep right", TypeError, "not a single str"),
+        (None, TypeError, "list of strings"),
+        (["fine", 3], TypeError, "message 1 is a int"),
+        (["fine", b"bytes"], TypeError, "bytes"),
+        ([""], ValueError, "empty"),
+        (["ok", " \n\t "], ValueError, "message 1 is empty or whitespace-only"),
+    ],
+)
+def test_bad_input_is_a_clear_error(encoder, bad, error, match):
+    with pytest.raises(error, match=match):
+        encoder.encode(bad)
+
+
+def test_non_ascii_and_very_long_messages(encoder):
+    latents = encoder.encode(["\u00a1Cuidado! peligro a la izquierda \u26a0\ufe0f", "\u5de6\u8fb9\u5371\u9669"])
+    assert np.isfinite(latents).all()
+    long_message = "the hazard is on the left " * 200
+    with pytest.warns(UserWarning, match="longer than SBERT's limit of 256"):
+        long_latent = encoder.encode_one(long_message)
+    # past the token limit only the beginning counts
+    np.testing.assert_allclose(long_latent, encoder.encode_one("the hazard is on the left " * 120), atol=1e-4)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        encoder.encode_one(long_message)  # cached: no second warning
+
+
+def test_mismatched_checkpoints_are_refused(tiny_checkpoint, tmp_path):
+    with pytest.raises(ValueError, match="trained on embeddings of SBERT model"):
+        MessageEncoder(tiny_checkpoint, sbert_model="some-other-model")
+    with pytest.raises(ValueError, match="has a 2-d latent, but 32"):
+        MessageEncoder(tiny_checkpoint, latent_dim=32)
+    MessageEncoder(tiny_checkpoint, sbert_model="sentence-transformers/all-MiniLM-L6-v2", latent_dim=2)
+    from envs.vae import MessageVAE
+
+    config = dict(torch.load(tiny_checkpoint, weights_only=True)["config"], embedding_dim=768)
+    model = MessageVAE(768, 2, tuple(config["hidden_sizes"]))
+    wrong = tmp_path / "wrong_dim.pt"
+    save_checkpoint(wrong, model, torch.zeros(768), torch.ones(768), config)
+    with pytest.raises(ValueError, match="gives 384-d embeddings"):
+        MessageEncoder(wrong)
+    with pytest.raises(FileNotFoundError, match="vae_train.py"):
+        MessageEncoder(tmp_path / "missing.pt")
+    torch.save({"something": "else"}, tmp_path / "foreign.pt")
+    with pytest.raises(ValueError, match="not a message-VAE checkpoint"):
+        MessageEncoder(tmp_path / "foreign.pt")
+
+
+def nearest_centroid_accuracy(encoder, corpus):
+    """Held-out accuracy recomputed through the public API: centroids of train latents, test phrasings."""
+    intents = list(corpus["intents"])
+    centroids = np.stack([encoder.encode(corpus["intents"][i]["train"]).mean(0) for i in intents])
+    correct = total = 0
+    for k, intent in enumerate(intents):
+        latents = encoder.encode(corpus["intents"][intent]["test"])
+        predicted = np.argmin(((latents[:, None, :] - centroids[None]) ** 2).sum(-1), axis=1)
+        correct += int((predicted == k).sum())
+        total += len(latents)
+    return correct / total
+
+
+@pytest.mark.parametrize("domain", sorted(INTENTS))
+def test_shipped_encoder_understands_unseen_wording(domain):
+    encoder = MessageEncoder(domain)
+    assert encoder.latent_dim == {"lander": 2, "merge": 32}[domain]
+    accuracy = nearest_centroid_accuracy(encoder, load_corpus(domain))
+    assert accuracy >= 0.95
+    metrics = json.loads(checkpoint_path(domain).with_name(f"{domain}_metrics.json").read_text())
+    assert abs(metrics["held_out_intent_accuracy_centroid"] - accuracy) < 0.01, "metrics file is stale"
+
+
+@pytest.mark.parametrize("domain", sorted(INTENTS))
+def test_shipped_plain_vae_metrics_are_what_it_measures(domain):
+    path = REPO / "data" / "vae" / f"{domain}_plain.pt"
+    encoder = MessageEncoder(path)
+    assert encoder.config["variant"] == "plain" and encoder.config["intent_weight"] == 0
+    metrics = json.loads(path.with_name(f"{domain}_plain_metrics.json").read_text())
+    assert abs(metrics["held_out_intent_accuracy_centroid"] - nearest_centroid_accuracy(encoder, load_corpus(domain))) < 0.01

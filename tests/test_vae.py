@@ -1,0 +1,115 @@
+"""vae_train.py: a tiny run lowers its loss, is deterministic, writes a self-describing checkpoint."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from conftest import REPO, run_script, tiny_corpus, train_tiny_vae
+
+from envs.messages import load_embeddings
+from envs.vae import MessageVAE, load_checkpoint
+
+
+@pytest.fixture(scope="module")
+def tiny_vae(tiny_workspace):
+    out = tiny_workspace["root"] / "vae" / "a.pt"
+    proc = train_tiny_vae(tiny_workspace, out, "--seed", "3")
+    return out, proc
+
+
+def test_tiny_run_lowers_loss_and_writes_artifacts(tiny_vae):
+    out, proc = tiny_vae
+    assert "held-out intent accuracy" in proc.stdout and "ETA" in proc.stdout
+    metrics = json.loads(out.with_name("a_metrics.json").read_text())
+    history = metrics["loss_history"]
+    assert history[-1]["epoch"] == 30
+    assert history[-1]["loss"] < 0.8 * history[0]["loss"]
+    for key in ("held_out_intent_accuracy_centroid", "held_out_intent_accuracy_logreg", "recon_cosine_train",
+                "recon_cosine_test", "sbert_intent_accuracy_centroid"):
+        assert 0.0 <= metrics[key] <= 1.0, key
+    assert np.array(metrics["latent_confusion_centroid"]).sum() == sum(
+        len(s["test"]) for s in tiny_corpus()["intents"].values())
+    assert out.with_name("a_latent.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert list((out.parent.parent / "runs").glob("lander__vae_plain__3__*/events.out.tfevents.*"))
+
+
+def test_checkpoint_is_plain_data_with_full_config(tiny_vae, tiny_workspace):
+    out, _ = tiny_vae
+    checkpoint = torch.load(out, weights_only=True)  # no pickled objects
+    config = checkpoint["config"]
+    assert config["sbert_model"] == "all-MiniLM-L6-v2" and config["embedding_dim"] == 384
+    assert config["latent_dim"] == 2 and config["intents"] == ["left", "right", "center", "none"]
+    assert config["seed"] == 3 and config["variant"] == "plain" and "normalisation" in config
+    model, _ = load_checkpoint(out)
+    data = load_embeddings(tiny_workspace["embeddings"] / "lander.npz")
+    train = data["split"] == "train"
+    assert torch.allclose(checkpoint["embedding_mean"], torch.as_tensor(data["embeddings"][train].mean(0)), atol=1e-6)
+    assert isinstance(model, MessageVAE) and not model.training
+
+
+def test_same_seed_same_weights_other_seed_other_weights(tiny_vae, tiny_workspace):
+    out, _ = tiny_vae
+    again, other = out.with_name("b.pt"), out.with_name("c.pt")
+    train_tiny_vae(tiny_workspace, again, "--seed", "3")
+    train_tiny_vae(tiny_workspace, other, "--seed", "4")
+    a, b, c = (torch.load(p, weights_only=True)["state_dict"] for p in (out, again, other))
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert not all(torch.equal(a[k], c[k]) for k in a)
+
+
+def test_stale_embeddings_are_refused(tiny_workspace, tmp_path):
+    corpus = tiny_corpus()
+    corpus["intents"]["left"]["train"].append("a brand new phrasing about the left")
+    (tmp_path / "lander.json").write_text(json.dumps(corpus))
+    proc = run_script(REPO / "vae_train.py", "--messages-dir", tmp_path, "--embeddings-dir",
+                      tiny_workspace["embeddings"], "--out", tmp_path / "x.pt", check=False, cwd=tmp_path)
+    assert proc.returncode != 0 and "stale" in proc.stderr and "gen_messages.py" in proc.stderr
+    assert not (tmp_path / "x.pt").exists()
+
+
+def test_help_and_unknown_flags():
+    proc = run_script(REPO / "vae_train.py", "--help")
+    for flag in ("--domain", "--latent-dim", "--intent-weight", "--beta", "--epochs", "--seed", "--out"):
+        assert flag in proc.stdout
+    assert run_script(REPO / "vae_train.py", "--epoch", "3", check=False).returncode != 0
+
+
+def test_lora_merge_equals_the_trained_adapter():
+    from envs.adapter import add_lora, lora_state, merge_lora, unwrap_lora
+    from envs.messages import encode_texts, load_sbert
+
+    texts = ["keep right", "the pad is covered", "all clear"]
+    adapted = load_sbert(fresh=True)
+    wrapped = add_lora(adapted, rank=4, alpha=8.0)
+    torch.manual_seed(0)
+    for lora in wrapped.values():
+        torch.nn.init.normal_(lora.B, std=0.02)  # as if trained
+    with_lora = encode_texts(adapted, texts)
+    state, scale = lora_state(wrapped), next(iter(wrapped.values())).scale
+    unwrap_lora(adapted, wrapped)
+    np.testing.assert_allclose(encode_texts(adapted, texts), with_lora, atol=1e-5)
+    fresh = load_sbert(fresh=True)
+    merge_lora(fresh, state, scale)
+    np.testing.assert_allclose(encode_texts(fresh, texts), with_lora, atol=1e-5)
+    base = encode_texts(load_sbert(), texts)
+    assert np.abs(base - with_lora).max() > 1e-3, "the shared base model must stay untouched"
+
+
+def test_finetuned_checkpoint_round_trips_through_the_encoder(tiny_workspace):
+    from envs.encoder import MessageEncoder
+
+    out = tiny_workspace["root"] / "vae" / "ft.pt"
+    proc = train_tiny_vae(tiny_workspace, out, "--finetune-epochs", "2", "--intent-weight", "1", "--lora-rank", "2")
+    assert "finetune epoch 2/2" in proc.stdout
+    checkpoint = torch.load(out, weights_only=True)
+    assert checkpoint["config"]["variant"] == "intent-aware" and checkpoint["sbert_adapter"]["state"]
+    metrics = json.loads(out.with_name("ft_metrics.json").read_text())
+    encoder = MessageEncoder(out)
+    corpus = tiny_corpus()
+    intents = list(corpus["intents"])
+    centroids = np.stack([encoder.encode(corpus["intents"][i]["train"]).mean(0) for i in intents])
+    test = [(k, t) for k, i in enumerate(intents) for t in corpus["intents"][i]["test"]]
+    latents = encoder.encode([t for _, t in test])
+    predicted = np.argmin(((latents[:, None] - centroids[None]) ** 2).sum(-1), axis=1)
+    assert np.isclose((predicted == np.array([k for k, _ in test])).mean(), metrics["held_out_intent_accuracy_centroid"])

@@ -1,0 +1,333 @@
+"""Stage 1b: train the message VAE on the Sentence-BERT embeddings of the corpus `train` split.
+
+    python gen_messages.py --domain lander        # embeddings first (instant if up to date)
+    python vae_train.py --domain lander --intent-weight 0     # the paper's plain VAE -> data/vae/lander_plain.pt
+    python vae_train.py --domain lander --intent-weight 1     # intent-aware VAE      -> data/vae/lander.pt
+
+Writes the checkpoint (weights + full config, loadable with torch.load(weights_only=True)), a metrics
+JSON beside it (reconstruction cosine and held-out intent accuracy on the `test` split, i.e. wording
+never used in training), for a 2-d latent a scatter plot PNG, and TensorBoard curves under runs/.
+
+`--intent-weight` is our extension beyond the paper: an auxiliary linear intent classifier on the
+latent mean, which keeps the intents apart when SBERT's geometry is dominated by wording style.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import subprocess
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+import tyro
+from torch.utils.tensorboard import SummaryWriter
+
+from envs.adapter import add_lora, lora_state, unwrap_lora
+from envs.messages import (
+    INTENTS,
+    embedding_hash,
+    embeddings_path,
+    encode_texts,
+    load_corpus,
+    load_embeddings,
+    load_sbert,
+    sbert_dimension,
+    write_json_atomic,
+)
+from envs.vae import MessageVAE, save_checkpoint
+
+PAPER_LATENT_DIM = {"lander": 2, "merge": 32}
+
+
+@dataclass
+class Args:
+    # I/O
+    domain: Literal["lander", "merge"] = "lander"
+    """which corpus to encode"""
+    embeddings_dir: str = "data/embeddings"
+    """where gen_messages.py wrote <domain>.npz"""
+    messages_dir: str = "data/messages"
+    """the corpus, to check that the embeddings are up to date with it"""
+    out: str = ""
+    """checkpoint path; default data/vae/<domain>.pt, or data/vae/<domain>_plain.pt when --intent-weight is 0"""
+    exp_name: str = "vae"
+    """name of this experiment in the TensorBoard run name"""
+    seed: int = 1
+    """seed of initialisation, shuffling and the reparameterisation noise"""
+    log_every: int = 50
+    """epochs between progress lines and held-out evaluations"""
+
+    # model
+    latent_dim: int = 0
+    """latent size; 0 = the paper's (2 for lander, 32 for merge)"""
+    hidden_sizes: tuple[int, ...] = (256, 128)
+    """encoder MLP widths (the decoder mirrors them)"""
+
+    # optimisation
+    epochs: int = 400
+    """passes over the train split"""
+    batch_size: int = 64
+    """phrasings per gradient step"""
+    learning_rate: float = 1e-3
+    """Adam step size"""
+    beta: float = 1.0
+    """weight of the KL term (1 = the standard VAE of Kingma & Welling)"""
+    intent_weight: float = 0.0
+    """weight of the auxiliary intent classifier on the latent mean; 0 = the paper's plain VAE (our extension)"""
+
+    # SBERT fine-tuning (our extension; 0 epochs = frozen SBERT as in the paper)
+    finetune_epochs: int = 0
+    """epochs of LoRA fine-tuning of SBERT on the train split's intents before the VAE is trained"""
+    lora_rank: int = 8
+    """rank of the low-rank update of each SBERT linear layer"""
+    lora_alpha: float = 16.0
+    """LoRA scale numerator: the update is (alpha / rank) * B A"""
+    finetune_lr: float = 2e-3
+    """AdamW step size of the LoRA factors and the intent head"""
+    finetune_batch_size: int = 32
+    """phrasings per fine-tuning step"""
+    finetune_temperature: float = 0.1
+    """softmax temperature of the intent head on the unit-norm embedding"""
+
+
+def git_commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True,
+                              cwd=Path(__file__).parent).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+@torch.no_grad()
+def evaluate(model, x, intent_ids, train_mask, mean, std, raw, baselines):
+    """Reconstruction cosine (train/test) and held-out intent accuracy of the latent means and of ``baselines``."""
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.neighbors import NearestCentroid
+
+    model.eval()
+    mu, logvar = model.encode(x)
+    recon = model.decoder(mu) * std + mean
+    cosine = F.cosine_similarity(recon, raw, dim=1).numpy()
+    mu_np = mu.numpy()
+    test_mask = ~train_mask
+    out = {
+        "train": {"recon_cosine": float(cosine[train_mask].mean())},
+        "test": {"recon_cosine": float(cosine[test_mask].mean())},
+        "kl_per_latent_dim": (0.5 * (mu**2 + logvar.exp() - 1 - logvar)).mean(0).tolist(),
+    }
+    for name, features in (("latent", mu_np), *baselines.items()):
+        centroid = NearestCentroid().fit(features[train_mask], intent_ids[train_mask])
+        probe = LogisticRegression(max_iter=2000).fit(features[train_mask], intent_ids[train_mask])
+        predicted = centroid.predict(features[test_mask])
+        out[f"{name}_intent_accuracy_centroid"] = float((predicted == intent_ids[test_mask]).mean())
+        out[f"{name}_intent_accuracy_logreg"] = float(probe.score(features[test_mask], intent_ids[test_mask]))
+        if name == "latent":
+            n = int(intent_ids.max()) + 1
+            confusion = np.zeros((n, n), dtype=int)
+            np.add.at(confusion, (intent_ids[test_mask], predicted), 1)
+            out["latent_confusion_centroid"] = confusion.tolist()
+    model.train()
+    return out, mu_np
+
+
+def finetune_sbert(args, sbert_model, texts, intent_ids, train_mask, writer):
+    """Our extension: LoRA-adapt SBERT so that the train phrasings of each intent embed apart from the others.
+
+    Returns the adapted embeddings of all ``texts`` and the adapter to store in the checkpoint.
+    """
+    sbert = load_sbert(sbert_model, fresh=True)
+    wrapped = add_lora(sbert, args.lora_rank, args.lora_alpha)
+    head = nn.Linear(sbert_dimension(sbert), int(intent_ids.max()) + 1)
+    parameters = [p for lora in wrapped.values() for p in (lora.A, lora.B)] + list(head.parameters())
+    optimizer = torch.optim.AdamW(parameters, lr=args.finetune_lr)
+    generator = torch.Generator().manual_seed(args.seed)
+    train_inds, labels = np.flatnonzero(train_mask), torch.as_tensor(intent_ids)
+    print(f"fine-tuning SBERT: LoRA rank {args.lora_rank} on {len(wrapped)} layers "
+          f"({sum(p.numel() for p in parameters[:-2]):,} parameters), {args.finetune_epochs} epochs", flush=True)
+    sbert.train()
+    start_time = time.time()
+    for epoch in range(1, args.finetune_epochs + 1):
+        permutation = train_inds[torch.randperm(len(train_inds), generator=generator).numpy()]
+        total, correct = 0.0, 0
+        for start in range(0, len(permutation), args.finetune_batch_size):
+            mb_inds = permutation[start : start + args.finetune_batch_size]
+            z = sbert(sbert.preprocess([texts[i] for i in mb_inds]))["sentence_embedding"]
+            logits = head(z) / args.finetune_temperature
+            loss = F.cross_entropy(logits, labels[mb_inds])
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            total += loss.item() * len(mb_inds)
+            correct += int((logits.argmax(1) == labels[mb_inds]).sum())
+        writer.add_scalar("losses/finetune_intent", total / len(train_inds), epoch)
+        writer.add_scalar("charts/finetune_train_accuracy", correct / len(train_inds), epoch)
+        elapsed = time.time() - start_time
+        print(f"  finetune epoch {epoch}/{args.finetune_epochs}  intent loss {total / len(train_inds):.4f}  "
+              f"train acc {correct / len(train_inds):.3f}  ETA {elapsed / epoch * (args.finetune_epochs - epoch):.0f}s",
+              flush=True)
+    sbert.eval()
+    adapter = {"scale": args.lora_alpha / args.lora_rank, "state": lora_state(wrapped)}
+    unwrap_lora(sbert, wrapped)
+    return torch.as_tensor(encode_texts(sbert, texts)), adapter
+
+
+def scatter_plot(path, mu, intents, intent_ids, train_mask, title):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 5), dpi=120)
+    for k, intent in enumerate(intents):
+        color = f"C{k}"
+        sel = intent_ids == k
+        ax.scatter(*mu[sel & train_mask].T, s=10, c=color, alpha=0.35, label=f"{intent} (train)")
+        ax.scatter(*mu[sel & ~train_mask].T, s=22, c=color, marker="x", label=f"{intent} (test)")
+    ax.set_xlabel("latent mean z1")
+    ax.set_ylabel("latent mean z2")
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=7, ncol=2, loc="best")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".tmp-{path.name}")
+    fig.savefig(tmp, format="png")
+    os.replace(tmp, path)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    args = tyro.cli(Args)
+    args.latent_dim = args.latent_dim or PAPER_LATENT_DIM[args.domain]
+    variant = "intent-aware" if args.intent_weight > 0 or args.finetune_epochs > 0 else "plain"
+    out = Path(args.out or f"data/vae/{args.domain}{'_plain' if variant == 'plain' else ''}.pt")
+    run_name = f"{args.domain}__{args.exp_name}_{variant}__{args.seed}__{int(time.time())}"
+
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
+    torch.use_deterministic_algorithms(True)
+
+    # data: the embeddings must match the corpus they claim to embed
+    data = load_embeddings(embeddings_path(args.domain, args.embeddings_dir))
+    corpus = load_corpus(args.domain, args.messages_dir, check_sizes=False)
+    if data["content_hash"] != embedding_hash(corpus, data["sbert_model"]):
+        raise SystemExit(
+            f"the embeddings in {args.embeddings_dir} are stale for the corpus in {args.messages_dir}: "
+            f"run `python gen_messages.py --domain {args.domain}` first"
+        )
+    intents = list(INTENTS[args.domain])
+    intent_ids = np.array([intents.index(i) for i in data["intents"]])
+    train_mask = data["split"] == "train"
+    writer = SummaryWriter(f"runs/{run_name}")
+    writer.add_text(
+        "hyperparameters",
+        "|param|value|\n|-|-|\n%s" % ("\n".join([f"|{key}|{value}|" for key, value in vars(args).items()])),
+    )
+    raw, adapter = torch.as_tensor(data["embeddings"]), None
+    baselines = {"sbert": data["embeddings"]}  # how well the frozen embeddings alone separate the intents
+    if args.finetune_epochs > 0:
+        texts = [str(t) for t in data["texts"]]
+        raw, adapter = finetune_sbert(args, data["sbert_model"], texts, intent_ids, train_mask, writer)
+        baselines["adapted_sbert"] = raw.numpy()
+    mean = raw[train_mask].mean(0)
+    std = raw[train_mask].std(0) + 1e-6  # statistics of the train split only: test wording stays unseen
+    x = (raw - mean) / std
+    x_train, y_train = x[train_mask], torch.as_tensor(intent_ids[train_mask])
+    print(f"{args.domain}: {len(x_train)} train / {int((~train_mask).sum())} test phrasings, "
+          f"{data['dim']}-d {data['sbert_model']} embeddings -> {args.latent_dim}-d latent ({variant} VAE)")
+
+    model = MessageVAE(data["dim"], args.latent_dim, args.hidden_sizes)
+    intent_head = nn.Linear(args.latent_dim, len(intents))  # used only when --intent-weight > 0
+    optimizer = torch.optim.Adam(list(model.parameters()) + list(intent_head.parameters()), lr=args.learning_rate)
+    generator = torch.Generator().manual_seed(args.seed)
+
+    history = []
+    start_time = time.time()
+    for epoch in range(1, args.epochs + 1):
+        permutation = torch.randperm(len(x_train), generator=generator)
+        sums = {"loss": 0.0, "recon": 0.0, "kl": 0.0, "intent": 0.0}
+        for start in range(0, len(x_train), args.batch_size):
+            mb_inds = permutation[start : start + args.batch_size]
+            mb_x = x_train[mb_inds]
+            recon, mu, logvar = model(mb_x, generator=generator)
+            recon_loss = ((recon - mb_x) ** 2).sum(1).mean()  # Gaussian log-likelihood, unit variance
+            kl_loss = (-0.5 * (1 + logvar - mu**2 - logvar.exp())).sum(1).mean()
+            intent_loss = F.cross_entropy(intent_head(mu), y_train[mb_inds])
+            loss = recon_loss + args.beta * kl_loss + args.intent_weight * intent_loss
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            for key, value in (("loss", loss), ("recon", recon_loss), ("kl", kl_loss), ("intent", intent_loss)):
+                sums[key] += value.item() * len(mb_inds)
+        epoch_losses = {key: value / len(x_train) for key, value in sums.items()}
+        history.append({"epoch": epoch, **epoch_losses})
+        for key, value in epoch_losses.items():
+            writer.add_scalar(f"losses/{key}", value, epoch)
+        if epoch % args.log_every == 0 or epoch == args.epochs:
+            metrics, _ = evaluate(model, x, intent_ids, train_mask, mean, std, raw, baselines)
+            writer.add_scalar("charts/test_recon_cosine", metrics["test"]["recon_cosine"], epoch)
+            writer.add_scalar("charts/test_intent_accuracy_centroid", metrics["latent_intent_accuracy_centroid"], epoch)
+            writer.add_scalar("charts/test_intent_accuracy_logreg", metrics["latent_intent_accuracy_logreg"], epoch)
+            elapsed = time.time() - start_time
+            print(f"epoch {epoch:4d}/{args.epochs}  loss {epoch_losses['loss']:8.2f}  recon {epoch_losses['recon']:8.2f}  "
+                  f"kl {epoch_losses['kl']:6.2f}  intent {epoch_losses['intent']:.3f}  "
+                  f"test cos {metrics['test']['recon_cosine']:.3f}  "
+                  f"test acc {metrics['latent_intent_accuracy_centroid']:.3f}/{metrics['latent_intent_accuracy_logreg']:.3f}  "
+                  f"ETA {elapsed / epoch * (args.epochs - epoch):.0f}s", flush=True)
+    writer.close()
+
+    metrics, mu = evaluate(model, x, intent_ids, train_mask, mean, std, raw, baselines)
+    config = {
+        **{key: list(value) if isinstance(value, tuple) else value for key, value in vars(args).items()},
+        "variant": variant,
+        "sbert_model": data["sbert_model"],
+        "embedding_dim": int(data["dim"]),
+        "normalisation": "per-dimension standardisation with train-split mean and std",
+        "sbert_adapter": f"LoRA rank {args.lora_rank}" if adapter else None,
+        "intents": intents,
+        "embedding_hash": data["content_hash"],
+        "n_train": int(train_mask.sum()),
+        "git_commit": git_commit(),
+        "run_name": run_name,
+    }
+    save_checkpoint(out, model, mean, std, config, adapter)
+    stride = max(1, len(history) // 100)
+    report = {
+        "domain": args.domain,
+        "checkpoint": str(out),
+        "variant": variant,
+        "held_out_intent_accuracy_centroid": metrics["latent_intent_accuracy_centroid"],
+        "held_out_intent_accuracy_logreg": metrics["latent_intent_accuracy_logreg"],
+        "recon_cosine_train": metrics["train"]["recon_cosine"],
+        "recon_cosine_test": metrics["test"]["recon_cosine"],
+        **{key: value for key, value in metrics.items() if key not in ("train", "test")},
+        "intent_order": intents,
+        "train_seconds": round(time.time() - start_time, 1),
+        "config": config,
+        "loss_history": history[::stride] + ([history[-1]] if (len(history) - 1) % stride else []),
+    }
+    metrics_path = out.with_name(f"{out.stem}_metrics.json")
+    write_json_atomic(metrics_path, report)
+    written = [out, metrics_path]
+    if args.latent_dim == 2:
+        plot_path = out.with_name(f"{out.stem}_latent.png")
+        scatter_plot(plot_path, mu, intents, intent_ids, train_mask,
+                     f"{args.domain} {variant} VAE latent means (o train, x test = unseen wording)\n"
+                     f"held-out intent accuracy: centroid {report['held_out_intent_accuracy_centroid']:.3f}, "
+                     f"logreg {report['held_out_intent_accuracy_logreg']:.3f}")
+        written.append(plot_path)
+    print(f"held-out intent accuracy (test split): nearest centroid {report['held_out_intent_accuracy_centroid']:.3f}, "
+          f"logistic regression {report['held_out_intent_accuracy_logreg']:.3f}  "
+          f"(frozen SBERT: {report['sbert_intent_accuracy_centroid']:.3f} / {report['sbert_intent_accuracy_logreg']:.3f}"
+          + (f", fine-tuned SBERT: {report['adapted_sbert_intent_accuracy_centroid']:.3f} / "
+             f"{report['adapted_sbert_intent_accuracy_logreg']:.3f}" if adapter else "") + ")")
+    print(f"reconstruction cosine: train {report['recon_cosine_train']:.3f}, test {report['recon_cosine_test']:.3f}")
+    print("wrote " + ", ".join(str(p) for p in written))
