@@ -212,8 +212,10 @@ def load_sbert(name_or_path: str = DEFAULT_SBERT, *, fresh: bool = False):
     if fresh or name_or_path not in _SBERT_CACHE:
         os.environ.setdefault("HF_HUB_OFFLINE", "1")
         os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")
+        import transformers
         from sentence_transformers import SentenceTransformer
 
+        transformers.utils.logging.disable_progress_bar()  # no "Loading weights" bar on every load
         try:
             model = SentenceTransformer(resolve_sbert(name_or_path), device="cpu")
         except Exception as exc:  # the library's own errors for a missing model are long and vague

@@ -216,3 +216,13 @@ def test_help_lists_options():
     for flag in ("--backend", "--base-url", "--sbert-model", "--n-per-intent", "--split", "--force"):
         assert flag in proc.stdout
     assert run_script(REPO / "gen_messages.py", "--no-such-flag", check=False).returncode != 0
+
+
+def test_other_sbert_models_load_by_path_and_missing_ones_fail_clearly():
+    from envs.messages import resolve_sbert
+
+    texts = ["keep right", "all clear"]
+    by_path = embed(texts, sbert_model=resolve_sbert("all-MiniLM-L6-v2"))  # a local folder, as a user's model would be
+    np.testing.assert_allclose(by_path, embed(texts), atol=1e-6)
+    with pytest.raises(OSError, match="could not load the Sentence-BERT model"):
+        embed(texts, sbert_model="/no/such/sbert-model")
