@@ -15,6 +15,7 @@ latent mean, which keeps the intents apart when SBERT's geometry is dominated by
 from __future__ import annotations
 
 import json
+import math
 import os
 import random
 import subprocess
@@ -33,12 +34,15 @@ from torch.utils.tensorboard import SummaryWriter
 from envs.adapter import add_lora, lora_state, unwrap_lora
 from envs.messages import (
     INTENTS,
+    MIRRORED_INTENTS,
     embedding_hash,
     embeddings_path,
     encode_texts,
     load_corpus,
     load_embeddings,
     load_sbert,
+    mirror_phrasing,
+    normalise,
     sbert_dimension,
     write_json_atomic,
 )
@@ -96,6 +100,8 @@ class Args:
     """phrasings per fine-tuning step"""
     finetune_temperature: float = 0.1
     """softmax temperature of the intent head on the unit-norm embedding"""
+    finetune_mirror: bool = True
+    """also fine-tune on left<->right mirror images of the train phrasings (never on one equal to any corpus phrasing)"""
 
 
 def git_commit() -> str:
@@ -138,28 +144,46 @@ def evaluate(model, x, intent_ids, train_mask, mean, std, raw, baselines):
     return out, mu_np
 
 
-def finetune_sbert(args, sbert_model, texts, intent_ids, train_mask, writer):
-    """Our extension: LoRA-adapt SBERT so that the train phrasings of each intent embed apart from the others.
+def finetune_phrasings(args, texts, intent_ids, train_mask, intents):
+    """The (text, intent id) pairs SBERT is fine-tuned on: the train split, plus its left/right mirror images."""
+    pairs = [(texts[i], int(intent_ids[i])) for i in np.flatnonzero(train_mask)]
+    if args.finetune_mirror:
+        taken = {normalise(t) for t in texts}  # a mirror equal to a test phrasing would leak unseen wording
+        for text, k in list(pairs):
+            if intents[k] in MIRRORED_INTENTS and (mirrored := mirror_phrasing(text)) and normalise(mirrored) not in taken:
+                taken.add(normalise(mirrored))
+                pairs.append((mirrored, intents.index(MIRRORED_INTENTS[intents[k]])))
+    return pairs
 
-    Returns the adapted embeddings of all ``texts`` and the adapter to store in the checkpoint.
+
+def finetune_sbert(args, sbert_model, pairs, texts, writer):
+    """Our extension: LoRA-adapt SBERT so that the phrasings of each intent embed apart from the others.
+
+    Trains on ``pairs`` of (text, intent id); returns the adapted embeddings of all ``texts`` and the
+    adapter to store in the checkpoint.
     """
     sbert = load_sbert(sbert_model, fresh=True)
     wrapped = add_lora(sbert, args.lora_rank, args.lora_alpha)
-    head = nn.Linear(sbert_dimension(sbert), int(intent_ids.max()) + 1)
+    head = nn.Linear(sbert_dimension(sbert), len(INTENTS[args.domain]))
     parameters = [p for lora in wrapped.values() for p in (lora.A, lora.B)] + list(head.parameters())
     optimizer = torch.optim.AdamW(parameters, lr=args.finetune_lr)
     generator = torch.Generator().manual_seed(args.seed)
-    train_inds, labels = np.flatnonzero(train_mask), torch.as_tensor(intent_ids)
+    labels = torch.tensor([k for _, k in pairs])
     print(f"fine-tuning SBERT: LoRA rank {args.lora_rank} on {len(wrapped)} layers "
-          f"({sum(p.numel() for p in parameters[:-2]):,} parameters), {args.finetune_epochs} epochs", flush=True)
+          f"({sum(p.numel() for p in parameters[:-2]):,} parameters), {len(pairs)} phrasings, "
+          f"{args.finetune_epochs} epochs", flush=True)
     sbert.train()
-    start_time = time.time()
+    start_time, step = time.time(), 0
+    total_steps = args.finetune_epochs * math.ceil(len(pairs) / args.finetune_batch_size)
     for epoch in range(1, args.finetune_epochs + 1):
-        permutation = train_inds[torch.randperm(len(train_inds), generator=generator).numpy()]
+        permutation = torch.randperm(len(pairs), generator=generator)
         total, correct = 0.0, 0
-        for start in range(0, len(permutation), args.finetune_batch_size):
+        for start in range(0, len(pairs), args.finetune_batch_size):
+            # linear decay of the step size to 0 over the whole fine-tuning, as CleanRL anneals its LR
+            step += 1
+            optimizer.param_groups[0]["lr"] = args.finetune_lr * (1.0 - (step - 1) / total_steps)
             mb_inds = permutation[start : start + args.finetune_batch_size]
-            z = sbert(sbert.preprocess([texts[i] for i in mb_inds]))["sentence_embedding"]
+            z = sbert(sbert.preprocess([pairs[i][0] for i in mb_inds]))["sentence_embedding"]
             logits = head(z) / args.finetune_temperature
             loss = F.cross_entropy(logits, labels[mb_inds])
             optimizer.zero_grad()
@@ -167,11 +191,11 @@ def finetune_sbert(args, sbert_model, texts, intent_ids, train_mask, writer):
             optimizer.step()
             total += loss.item() * len(mb_inds)
             correct += int((logits.argmax(1) == labels[mb_inds]).sum())
-        writer.add_scalar("losses/finetune_intent", total / len(train_inds), epoch)
-        writer.add_scalar("charts/finetune_train_accuracy", correct / len(train_inds), epoch)
+        writer.add_scalar("losses/finetune_intent", total / len(pairs), epoch)
+        writer.add_scalar("charts/finetune_train_accuracy", correct / len(pairs), epoch)
         elapsed = time.time() - start_time
-        print(f"  finetune epoch {epoch}/{args.finetune_epochs}  intent loss {total / len(train_inds):.4f}  "
-              f"train acc {correct / len(train_inds):.3f}  ETA {elapsed / epoch * (args.finetune_epochs - epoch):.0f}s",
+        print(f"  finetune epoch {epoch}/{args.finetune_epochs}  intent loss {total / len(pairs):.4f}  "
+              f"train acc {correct / len(pairs):.3f}  ETA {elapsed / epoch * (args.finetune_epochs - epoch):.0f}s",
               flush=True)
     sbert.eval()
     adapter = {"scale": args.lora_alpha / args.lora_rank, "state": lora_state(wrapped)}
@@ -231,12 +255,14 @@ if __name__ == "__main__":
         "hyperparameters",
         "|param|value|\n|-|-|\n%s" % ("\n".join([f"|{key}|{value}|" for key, value in vars(args).items()])),
     )
-    raw, adapter = torch.as_tensor(data["embeddings"]), None
+    raw, adapter, n_finetune = torch.as_tensor(data["embeddings"]), None, 0
     baselines = {"sbert": data["embeddings"]}  # how well the frozen embeddings alone separate the intents
     if args.finetune_epochs > 0:
         texts = [str(t) for t in data["texts"]]
-        raw, adapter = finetune_sbert(args, data["sbert_model"], texts, intent_ids, train_mask, writer)
+        pairs = finetune_phrasings(args, texts, intent_ids, train_mask, intents)
+        raw, adapter = finetune_sbert(args, data["sbert_model"], pairs, texts, writer)
         baselines["adapted_sbert"] = raw.numpy()
+        n_finetune = len(pairs)
     mean = raw[train_mask].mean(0)
     std = raw[train_mask].std(0) + 1e-6  # statistics of the train split only: test wording stays unseen
     x = (raw - mean) / std
@@ -292,6 +318,7 @@ if __name__ == "__main__":
         "embedding_dim": int(data["dim"]),
         "normalisation": "per-dimension standardisation with train-split mean and std",
         "sbert_adapter": f"LoRA rank {args.lora_rank}" if adapter else None,
+        "n_finetune_phrasings": n_finetune,
         "intents": intents,
         "embedding_hash": data["content_hash"],
         "n_train": int(train_mask.sum()),

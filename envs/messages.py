@@ -51,6 +51,38 @@ EMBEDDINGS_DIR = REPO_ROOT / "data" / "embeddings"
 _PUNCTUATION = re.compile(rf"[{re.escape(string.punctuation)}\u2018\u2019\u201c\u201d\u2026\u2013\u2014]")
 
 
+# Left/right mirror images, for counterfactual augmentation of the left and right intents of both domains
+# (vae_train.py --finetune-mirror): "keep right, the left is hot" (left) <-> "keep left, the right is hot" (right).
+MIRRORED_INTENTS = {"left": "right", "right": "left"}
+_MIRROR_WORDS = {
+    "left": "right", "leftward": "rightward", "leftwards": "rightwards", "port": "starboard",
+    "west": "east", "western": "eastern", "westward": "eastward", "westerly": "easterly", "nine": "three",
+}
+_MIRROR_WORDS.update({v: k for k, v in list(_MIRROR_WORDS.items())})
+_MIRROR_PATTERN = re.compile(r"\b(" + "|".join(sorted(_MIRROR_WORDS, key=len, reverse=True)) + r")\b", re.IGNORECASE)
+# "right" that is not a direction; a phrasing with one of these is not mirrored rather than mirrored wrongly
+_NOT_A_DIRECTION = re.compile(r"\b(all right|right (now|away|there|here|above|over|on top|through|at the|in the))\b",
+                              re.IGNORECASE)
+
+
+def mirror_phrasing(text: str) -> str | None:
+    """``text`` with left and right (port/starboard, west/east, nine/three o'clock) swapped, case kept.
+
+    None if the phrasing names no side in words we can swap, or uses "right" in another sense.
+    """
+    if _NOT_A_DIRECTION.search(text) or not _MIRROR_PATTERN.search(text):
+        return None
+
+    def swap(match: re.Match) -> str:
+        word = match.group(0)
+        mirrored = _MIRROR_WORDS[word.lower()]
+        if word.isupper():
+            return mirrored.upper()
+        return mirrored.capitalize() if word[0].isupper() else mirrored
+
+    return _MIRROR_PATTERN.sub(swap, text)
+
+
 class CorpusError(ValueError):
     """A corpus file that breaks the schema or the split rules."""
 
