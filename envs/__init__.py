@@ -1,8 +1,15 @@
-"""Shared, tested code of the project: message corpora, the message VAE and the ``MessageEncoder``.
+"""Shared, tested code of the project: message corpora, the message VAE, the ``MessageEncoder``, the
+environments and the communication wrapper.
 
-Import what you need from the submodules (``envs.messages``, ``envs.vae``, ``envs.encoder``);
-``MessageEncoder`` is re-exported here lazily so that importing ``envs`` stays cheap.
+Import what you need from the submodules (``envs.messages``, ``envs.vae``, ``envs.encoder``,
+``envs.lander``, ``envs.comm``); ``MessageEncoder`` is re-exported here lazily so that importing
+``envs`` stays cheap. Importing ``envs`` registers the environments with Gymnasium.
 """
+
+from gymnasium.envs.registration import register, registry
+
+if "DangerZoneLander-v0" not in registry:
+    register(id="DangerZoneLander-v0", entry_point="envs.lander:DangerZoneLander", max_episode_steps=600)
 
 
 def __getattr__(name):

@@ -101,3 +101,21 @@ def test_validator_enforces_sizes_and_provenance():
     del corpus["provenance"]
     with pytest.raises(CorpusError, match="provenance"):
         validate_corpus(corpus, "lander", check_sizes=False)
+
+
+@pytest.mark.parametrize(
+    "text, mirrored",
+    [
+        ("Keep RIGHT, the left is hot", "Keep LEFT, the right is hot"),
+        ("Port side is bad, go starboard", "Starboard side is bad, go port"),
+        ("Bogey at your nine, drift east", "Bogey at your three, drift west"),
+        ("Left-hand approach only", "Right-hand approach only"),
+        ("airport shuttle merging from the left", "airport shuttle merging from the right"),
+        ("all right, the left is bad", None),  # "right" that is not a side: left alone
+        ("coming up the on-ramp", None),  # no side named
+    ],
+)
+def test_mirror_phrasing(text, mirrored):
+    from envs.messages import mirror_phrasing
+
+    assert mirror_phrasing(text) == mirrored

@@ -113,3 +113,20 @@ def test_finetuned_checkpoint_round_trips_through_the_encoder(tiny_workspace):
     latents = encoder.encode([t for _, t in test])
     predicted = np.argmin(((latents[:, None] - centroids[None]) ** 2).sum(-1), axis=1)
     assert np.isclose((predicted == np.array([k for k, _ in test])).mean(), metrics["held_out_intent_accuracy_centroid"])
+
+
+def test_mirror_augmentation_never_adds_unseen_wording():
+    from types import SimpleNamespace
+
+    from vae_train import finetune_phrasings
+
+    texts = ["keep right", "danger left", "keep left", "all clear"]  # "keep left" (right) is a held-out phrasing
+    intents = ["left", "right", "center", "none"]
+    intent_ids = np.array([0, 0, 1, 3])
+    train_mask = np.array([True, True, False, True])
+    pairs = finetune_phrasings(SimpleNamespace(finetune_mirror=True), texts, intent_ids, train_mask, intents)
+    assert ("danger right", 1) in pairs
+    assert all(text != "keep left" for text, _ in pairs), "the mirror of 'keep right' is a test phrasing"
+    assert len(pairs) == 4
+    assert finetune_phrasings(SimpleNamespace(finetune_mirror=False), texts, intent_ids, train_mask, intents) == [
+        ("keep right", 0), ("danger left", 0), ("all clear", 3)]

@@ -1,0 +1,138 @@
+"""The heuristic partner and the communication wrapper (Stage 2, Algorithm 1 lines 6-8).
+
+``MessageSource`` holds the phrasings a partner may say for each intent (the corpus ``train`` split for
+training, ``test`` for evaluation on unseen wording, or a user file). ``CommWrapper`` makes the partner
+speak at reset and every ``message_every`` steps and appends what the agent hears to the observation:
+
+- ``comm``: the latent mean of the message (``MessageEncoder``); latents of the whole source are
+  computed once up front, so communication costs no SBERT call per step;
+- ``none``: zeros in the same slot (identical network and hyperparameters, only the information differs);
+- ``oracle``: a one-hot of the true intent (the upper bound).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+from envs.messages import INTENTS, load_corpus, validate_message
+
+COMM_MODES = ("comm", "none", "oracle")
+LATENT_BOUND = 10.0  # observation-space bound of the message slot
+
+
+class MessageSource:
+    """Phrasings per intent: ``MessageSource.from_corpus("lander", "test")`` or ``.from_file(path, "lander")``."""
+
+    def __init__(self, domain: str, phrasings: dict[str, list[str]], name: str):
+        missing = [i for i in INTENTS[domain] if not phrasings.get(i)]
+        if missing:
+            raise ValueError(f"message source {name!r} has no phrasings for intents {missing} of {domain}")
+        unknown = set(phrasings) - set(INTENTS[domain])
+        if unknown:
+            raise ValueError(f"message source {name!r} has unknown intents {sorted(unknown)}; {domain} has "
+                             f"{list(INTENTS[domain])}")
+        for intent, texts in phrasings.items():
+            for text in texts:
+                reason = validate_message(text)
+                if reason:
+                    raise ValueError(f"message source {name!r}, intent {intent}: {reason}: {text!r}")
+        self.domain, self.name = domain, name
+        self.phrasings = {i: list(phrasings[i]) for i in INTENTS[domain]}
+
+    @classmethod
+    def from_corpus(cls, domain: str, split: str = "test") -> "MessageSource":
+        corpus = load_corpus(domain)
+        return cls(domain, {i: s[split] for i, s in corpus["intents"].items()}, f"corpus:{split}")
+
+    @classmethod
+    def from_file(cls, path: str | Path, domain: str) -> "MessageSource":
+        """A user file ``{"<intent>": ["...", ...]}`` (every intent of the domain needs at least one)."""
+        with open(path, encoding="utf-8") as f:
+            data = json.load(f)
+        if not isinstance(data, dict) or not all(isinstance(v, list) for v in data.values()):
+            raise ValueError(f'{path}: expected {{"<intent>": ["message", ...], ...}}')
+        return cls(domain, data, str(path))
+
+    @classmethod
+    def resolve(cls, spec: str, domain: str) -> "MessageSource":
+        """``"train"`` / ``"test"`` (corpus splits) or a path to a JSON file."""
+        return cls.from_corpus(domain, spec) if spec in ("train", "test") else cls.from_file(spec, domain)
+
+
+class CommWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Appends the partner's latest message (as the agent perceives it) to a Box observation.
+
+    The wrapped env must report its true intent in ``info[intent_key]`` at reset (``zone`` for the
+    lander, ``side`` for merge). ``info["message"]`` and ``info["intent"]`` say what was said.
+    """
+
+    def __init__(self, env: gym.Env, mode: str, source: MessageSource, encoder=None, message_every: int = 0,
+                 intent_key: str = "zone", message_dim: int | None = None):
+        gym.utils.RecordConstructorArgs.__init__(self, mode=mode, source=source, encoder=encoder,
+                                                 message_every=message_every, intent_key=intent_key,
+                                                 message_dim=message_dim)
+        gym.Wrapper.__init__(self, env)
+        if mode not in COMM_MODES:
+            raise ValueError(f"mode must be one of {COMM_MODES}, got {mode!r}")
+        if mode == "comm" and encoder is None:
+            raise ValueError("mode 'comm' needs a MessageEncoder")
+        if message_every < 0:
+            raise ValueError("message_every must be >= 0 (0: speak only at reset)")
+        self.mode, self.source, self.message_every, self.intent_key = mode, source, message_every, intent_key
+        self.intents = list(INTENTS[source.domain])
+        if mode == "oracle":
+            self.message_dim = len(self.intents)
+        else:
+            self.message_dim = int(encoder.latent_dim if encoder is not None else message_dim)
+            if encoder is not None and message_dim is not None and message_dim != encoder.latent_dim:
+                raise ValueError(f"message_dim {message_dim} != the encoder's latent size {encoder.latent_dim}")
+        # every phrasing of the source encoded once, up front
+        self.latents = {i: encoder.encode(source.phrasings[i]) for i in self.intents} if mode == "comm" else None
+        base = env.observation_space
+        if not isinstance(base, gym.spaces.Box) or len(base.shape) != 1:
+            raise TypeError("CommWrapper needs a 1-d Box observation space")
+        if self.latents is not None:  # VAE latent means are ~N(0, 1): a source far outside is a broken encoder
+            largest = max(float(np.abs(v).max()) for v in self.latents.values())
+            if largest > LATENT_BOUND:
+                raise ValueError(f"a message latent of {source.name} reaches {largest:.1f}, beyond +-{LATENT_BOUND}")
+        bound = np.full(self.message_dim, LATENT_BOUND, dtype=np.float32)
+        self.observation_space = gym.spaces.Box(np.concatenate([base.low, -bound]).astype(np.float32),
+                                                np.concatenate([base.high, bound]).astype(np.float32), dtype=np.float32)
+        self.message_vector = np.zeros(self.message_dim, dtype=np.float32)
+        self.message, self.intent, self.t = "", "", 0
+        self.partner_rng = np.random.default_rng()
+
+    def _speak(self) -> None:
+        """The partner says one phrasing of the true intent, drawn uniformly from the source."""
+        index = int(self.partner_rng.integers(len(self.source.phrasings[self.intent])))
+        self.message = self.source.phrasings[self.intent][index]
+        if self.mode == "comm":
+            self.message_vector = self.latents[self.intent][index]
+        elif self.mode == "oracle":
+            self.message_vector = np.eye(self.message_dim, dtype=np.float32)[self.intents.index(self.intent)]
+        else:
+            self.message_vector = np.zeros(self.message_dim, dtype=np.float32)
+
+    def _observe(self, obs, info):
+        info = {**info, "message": self.message, "intent": self.intent}
+        return np.concatenate([obs, self.message_vector]).astype(np.float32), info
+
+    def reset(self, *, seed=None, options=None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        if seed is not None:
+            self.partner_rng = np.random.default_rng([seed, 7919])  # the partner's own stream, seeded with the env
+        self.intent, self.t = info[self.intent_key], 0
+        self._speak()
+        return self._observe(obs, info)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.t += 1
+        if self.message_every and self.t % self.message_every == 0:
+            self._speak()
+        obs, info = self._observe(obs, info)
+        return obs, reward, terminated, truncated, info

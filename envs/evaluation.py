@@ -1,0 +1,80 @@
+"""Evaluation helpers shared by the PPO scripts (off the training path: they are handed ``make_env`` and
+the agent, and import nothing from the scripts)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+
+from envs.messages import atomic_path, write_json_atomic
+
+
+@torch.no_grad()
+def evaluate_policy(env, agent, intents, n_episodes: int, seed: int, intent_option: str, info_keys=(),
+                    device="cpu", record_first: bool = False):
+    """Run ``n_episodes`` greedy episodes, balanced over ``intents`` (episode k has intent k mod n and
+    seed ``seed + k``), on one (Comm-wrapped) env. Returns one dict per episode and, if asked, the first
+    episode's frames with the message the agent heard at each."""
+    episodes, frames = [], []
+    for k in range(n_episodes):
+        intent = intents[k % len(intents)]
+        obs, info = env.reset(seed=seed + k, options={intent_option: intent})
+        total, length, done = 0.0, 0, False
+        while not done:
+            if record_first and k == 0:
+                frames.append((env.render(), info.get("message", "")))
+            logits = agent.actor(torch.as_tensor(obs, dtype=torch.float32, device=device)[None])
+            obs, reward, terminated, truncated, info = env.step(int(logits.argmax(1).item()))
+            total += float(reward)
+            length += 1
+            done = terminated or truncated
+        episode = {"episode": k, "seed": seed + k, "intent": intent, "return": total, "length": length,
+                   "message": info.get("message", "")}
+        episode.update({key: _plain(info[key]) for key in info_keys if key in info})
+        episodes.append(episode)
+    return episodes, frames
+
+
+def _plain(value):
+    return value.item() if isinstance(value, np.generic) else value
+
+
+def summarise(episodes, flags=()) -> dict:
+    """Mean and standard error of the return (overall and per intent) and the mean of each flag."""
+    def stats(rows):
+        returns = np.array([r["return"] for r in rows], dtype=np.float64)
+        se = float(returns.std(ddof=1) / math.sqrt(len(returns))) if len(returns) > 1 else float("nan")
+        out = {"n": len(rows), "mean_return": float(returns.mean()), "se_return": se}
+        for flag in flags:
+            out[f"mean_{flag}"] = float(np.mean([float(r[flag]) for r in rows]))
+        return out
+
+    summary = stats(episodes)
+    summary["per_intent"] = {i: stats([r for r in episodes if r["intent"] == i])
+                             for i in dict.fromkeys(r["intent"] for r in episodes)}
+    return summary
+
+
+def write_eval(path, episodes, summary, meta: dict) -> None:
+    write_json_atomic(path, {**meta, "summary": summary, "episodes": episodes})
+
+
+def save_gif(frames, path, fps: int = 25, caption_prefix: str = "partner: ") -> None:
+    """Frames ``[(rgb array, message)]`` -> an animated GIF with the message written under each frame."""
+    from PIL import Image, ImageDraw
+
+    images = []
+    for frame, message in frames[::2]:  # every second frame keeps files small at 25 fps
+        image = Image.fromarray(frame)
+        canvas = Image.new("RGB", (image.width, image.height + 28), (0, 0, 0))
+        canvas.paste(image, (0, 0))
+        text = (caption_prefix + message)[:95]
+        ImageDraw.Draw(canvas).text((6, image.height + 8), text, fill=(255, 255, 255))
+        images.append(canvas)
+    if not images:
+        raise ValueError("no frames to write")
+    with atomic_path(path) as tmp:
+        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=int(2000 / fps), loop=0)
+

@@ -1,0 +1,262 @@
+"""The danger-zone Lunar Lander, the partner and CommWrapper, GAE, and ppo_comm_lander.py end to end."""
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from conftest import REPO, run_script
+
+import envs  # noqa: F401
+from envs.comm import CommWrapper, MessageSource
+from envs.lander import ZONE_CONFIGS, ZONES, DangerZoneLander, in_zone
+
+PLAIN_VAE = REPO / "data" / "vae" / "lander_plain.pt"
+
+
+def test_registered_with_600_step_cap():
+    env = gym.make("DangerZoneLander-v0")
+    assert env.spec.max_episode_steps == 600
+    assert env.observation_space.shape == (8,) and env.action_space.n == 4
+
+
+def test_zone_geometry():
+    assert in_zone("left", -0.5, 0.6) and not in_zone("left", 0.3, 0.6) and not in_zone("left", -0.5, 0.2)
+    assert in_zone("right", 0.5, 0.6) and not in_zone("right", -0.3, 0.6)
+    assert in_zone("center", 0.0, 0.6) and not in_zone("center", 0.5, 0.6) and not in_zone("center", -0.5, 0.6)
+    assert not any(in_zone("none", x, y) for x in np.linspace(-1, 1, 9) for y in np.linspace(0, 1.4, 9))
+    # a straight descent (x = 0) crosses every zone; each zone can be passed on some side; no x avoids all
+    assert all(in_zone(z, 0.0, 0.6) for z in ZONES)
+    for x in np.linspace(-0.95, 0.95, 39):
+        assert any(in_zone(z, x, 0.6) for z in ZONES), f"x={x} avoids every zone"
+
+
+def test_options_sampling_and_info():
+    env = DangerZoneLander()
+    seen = {env.reset(seed=s)[1]["zone"] for s in range(40)}
+    assert seen == set(ZONE_CONFIGS)
+    assert env.reset(seed=0)[1]["zone"] == env.reset(seed=0)[1]["zone"], "zone is seeded"
+    obs, info = env.reset(seed=1, options={"zone": "center"})
+    assert info["zone"] == "center" and info["steps_in_zone"] == 0 and not info["landed"]
+    with pytest.raises(ValueError, match="unknown zone"):
+        env.reset(options={"zone": "up"})
+    with pytest.raises(ValueError, match="subset"):
+        DangerZoneLander(zones=("left", "sideways"))
+
+
+def test_penalty_per_step_inside_the_zone():
+    penalties = {}
+    for zone in ("center", "none"):
+        env = gym.make("DangerZoneLander-v0", zone_penalty=3.0)
+        obs, info = env.reset(seed=3, options={"zone": zone})
+        total_zone, inside_steps, done = 0.0, 0, False
+        while not done:  # do nothing: fall straight down through the middle
+            obs, reward, terminated, truncated, info = env.step(0)
+            assert reward == pytest.approx(info["rewards"]["lander"] + info["rewards"]["zone"])
+            assert info["rewards"]["zone"] == (-3.0 if info["in_zone"] else 0.0)
+            total_zone += info["rewards"]["zone"]
+            inside_steps += info["in_zone"]
+            done = terminated or truncated
+        assert info["steps_in_zone"] == inside_steps
+        penalties[zone] = total_zone
+    assert penalties["center"] < -3.0 * 5 and penalties["none"] == 0.0
+
+
+def test_heuristic_lands_and_straight_descent_crosses_zones():
+    from gymnasium.envs.box2d.lunar_lander import heuristic
+
+    env = gym.make("DangerZoneLander-v0")
+    results = {}
+    for zone in ZONE_CONFIGS:
+        obs, info = env.reset(seed=5, options={"zone": zone})
+        done = False
+        while not done:
+            obs, _, terminated, truncated, info = env.step(heuristic(env.unwrapped, obs))
+            done = terminated or truncated
+        results[zone] = info
+    assert all(r["landed"] for r in results.values())
+    assert results["none"]["steps_in_zone"] == 0
+    assert all(results[z]["steps_in_zone"] > 0 for z in ("left", "right", "center"))
+
+
+def test_render_draws_the_zone():
+    env = DangerZoneLander(render_mode="rgb_array")
+    env.reset(seed=0, options={"zone": "left"})
+    left = env.render()
+    env.reset(seed=0, options={"zone": "none"})
+    none = env.render()
+    assert left.shape == none.shape == (400, 600, 3)
+    reddish = lambda f: ((f[..., 0].astype(int) - f[..., 1]) > 60).mean()  # noqa: E731
+    assert reddish(left) > 0.05 > reddish(none)
+    row = 150  # y ~ 0.6 above the pad
+    assert reddish(left[row, :200]) > 0.9 and reddish(left[row, 450:]) < 0.1, "left zone on the left"
+
+
+def make_wrapped(mode, source, encoder=None, message_every=0):
+    return CommWrapper(gym.make("DangerZoneLander-v0"), mode, source, encoder, message_every, "zone",
+                       message_dim=2)
+
+
+@pytest.fixture(scope="module")
+def test_source():
+    return MessageSource.from_corpus("lander", "test")
+
+
+@pytest.fixture(scope="module")
+def plain_encoder():
+    from envs.encoder import MessageEncoder
+
+    return MessageEncoder(PLAIN_VAE)
+
+
+def test_message_sources(tmp_path, test_source):
+    from envs.messages import load_corpus
+
+    assert test_source.phrasings["left"] == load_corpus("lander")["intents"]["left"]["test"]
+    path = tmp_path / "mine.json"
+    path.write_text(json.dumps({"left": ["go right"], "right": ["go left"], "center": ["not the middle"],
+                                "none": ["free"]}))
+    assert MessageSource.resolve(str(path), "lander").phrasings["none"] == ["free"]
+    path.write_text(json.dumps({"left": ["go right"]}))
+    with pytest.raises(ValueError, match="no phrasings for intents"):
+        MessageSource.from_file(path, "lander")
+    path.write_text(json.dumps({"left": ["go right"], "right": ["x"], "center": ["y"], "none": [""]}))
+    with pytest.raises(ValueError, match="empty"):
+        MessageSource.from_file(path, "lander")
+
+
+def test_comm_wrapper_conditions(test_source, plain_encoder):
+    comm = make_wrapped("comm", test_source, plain_encoder, message_every=5)
+    obs, info = comm.reset(seed=2, options={"zone": "right"})
+    assert obs.shape == (10,) and info["intent"] == "right" and info["message"] in test_source.phrasings["right"]
+    np.testing.assert_allclose(obs[8:], plain_encoder.encode_one(info["message"]), atol=1e-6)
+    messages = [info["message"]]
+    for _ in range(20):
+        obs, _, _, _, info = comm.step(0)
+        np.testing.assert_allclose(obs[8:], plain_encoder.encode_one(info["message"]), atol=1e-6)
+        messages.append(info["message"])
+    assert len(set(messages)) > 1 and all(m in test_source.phrasings["right"] for m in messages)
+    assert all(messages[k] == messages[k - 1] for k in range(1, 21) if k % 5), "speaks only every 5 steps"
+
+    none = make_wrapped("none", test_source)
+    obs, info = none.reset(seed=2, options={"zone": "right"})
+    assert obs.shape == (10,) and not obs[8:].any()
+    oracle = make_wrapped("oracle", test_source)
+    obs, info = oracle.reset(seed=2, options={"zone": "right"})
+    np.testing.assert_array_equal(obs[8:], [0, 1, 0, 0])
+    assert obs[:8] == pytest.approx(none.reset(seed=2, options={"zone": "right"})[0][:8]), "same env underneath"
+
+
+def test_comm_latents_are_computed_once(test_source, plain_encoder, monkeypatch):
+    env = make_wrapped("comm", test_source, plain_encoder, message_every=1)
+    monkeypatch.setattr(plain_encoder, "encode", lambda *a, **k: pytest.fail("SBERT/VAE called per step"))
+    env.reset(seed=0)
+    for _ in range(30):
+        env.step(env.action_space.sample())
+
+
+def test_wrapper_refuses_bad_configurations(test_source, plain_encoder):
+    with pytest.raises(ValueError, match="mode must be"):
+        make_wrapped("telepathy", test_source)
+    with pytest.raises(ValueError, match="needs a MessageEncoder"):
+        make_wrapped("comm", test_source)
+    with pytest.raises(ValueError, match="message_dim 32"):
+        CommWrapper(gym.make("DangerZoneLander-v0"), "comm", test_source, plain_encoder, 0, "zone", message_dim=32)
+
+
+@pytest.mark.parametrize("mode", ["comm", "none", "oracle"])
+def test_env_checkers(mode, test_source, plain_encoder):
+    from gymnasium.utils.env_checker import check_env as gym_check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    env = make_wrapped(mode, test_source, plain_encoder if mode == "comm" else None, message_every=3)
+    gym_check_env(env, skip_render_check=True)
+    sb3_check_env(env, warn=True)
+
+
+def test_gae_matches_a_hand_computation():
+    from ppo_comm_lander import compute_gae
+
+    gamma, lam = 0.9, 0.8
+    rewards = torch.tensor([[1.0], [2.0], [3.0]])
+    values = torch.tensor([[0.5], [1.0], [1.5]])
+    dones = torch.tensor([[0.0], [0.0], [1.0]])  # obs[2] starts a new episode: no bootstrap from step 1 into 2
+    next_value, next_done = torch.tensor([[2.0]]), torch.tensor([0.0])
+    advantages, returns = compute_gae(rewards, values, dones, next_value, next_done, gamma, lam)
+    d2 = 3.0 + gamma * 2.0 - 1.5
+    d1 = 2.0 - 1.0
+    d0 = 1.0 + gamma * 1.0 - 0.5
+    expected = torch.tensor([[d0 + gamma * lam * d1], [d1], [d2]])
+    torch.testing.assert_close(advantages, expected)
+    torch.testing.assert_close(returns, expected + values)
+
+
+def latest_run(root, mode):
+    runs = sorted((root / "runs").glob(f"DangerZoneLander-v0__ppo_comm_lander__{mode}__*"))
+    assert runs, f"no run directory for {mode}"
+    return runs[-1]
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+    root = tmp_path_factory.mktemp("ppo_lander")
+    proc = run_script(REPO / "ppo_comm_lander.py", "--total-timesteps", "1024", "--num-envs", "2",
+                      "--num-steps", "128", "--eval-episodes", "4", "--save-every", "2",
+                      "--vae-checkpoint", PLAIN_VAE, cwd=root)
+    return root, proc
+
+
+def test_smoke_run_trains_logs_saves_and_evaluates(smoke_run):
+    root, proc = smoke_run
+    run = latest_run(root, "comm")
+    assert "SPS" in proc.stdout and "eval on corpus:test" in proc.stdout
+    saved = torch.load(run / "agent.pt", weights_only=True)
+    assert saved["iteration"] == 4 and saved["global_step"] == 1024 and saved["obs_dim"] == 10
+    assert saved["args"]["comm_mode"] == "comm" and saved["args"]["message_dim"] == 2
+    result = json.loads((run / "eval.json").read_text())
+    assert result["eval_messages"] == "corpus:test" and len(result["episodes"]) == 4
+    assert [e["intent"] for e in result["episodes"]] == ["left", "right", "center", "none"]
+    assert {"return", "steps_in_zone", "landed", "entered_zone", "message"} <= set(result["episodes"][0])
+    assert result["summary"]["n"] == 4 and "se_return" in result["summary"]
+
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(run)).Reload()
+    tags = set(events.Tags()["scalars"])
+    assert {"charts/SPS", "losses/value_loss", "charts/episodic_return", "charts/zone_entered"} <= tags
+
+
+def test_eval_only_with_my_messages_and_video(smoke_run, tmp_path):
+    root, _ = smoke_run
+    run = latest_run(root, "comm")
+    mine = tmp_path / "mine.json"
+    mine.write_text(json.dumps({"left": ["the left is lava"], "right": ["the right is lava"],
+                                "center": ["lava over the pad"], "none": ["no lava anywhere"]}))
+    proc = run_script(REPO / "ppo_comm_lander.py", "--eval-only", "--checkpoint", run / "agent.pt",
+                      "--eval-messages", mine, "--eval-episodes", "4", "--capture-video", cwd=root)
+    result = json.loads((run / "eval.json").read_text())
+    assert result["eval_messages"] == str(mine)
+    assert {e["message"] for e in result["episodes"]} <= {"the left is lava", "the right is lava", "lava over the pad",
+                                                          "no lava anywhere"}
+    assert (run / "episode.gif").read_bytes()[:6] == b"GIF89a" and "episode.gif" in proc.stdout
+
+
+def test_resume_continues_the_run(smoke_run):
+    root, _ = smoke_run
+    run = latest_run(root, "comm")
+    saved = torch.load(run / "agent.pt", weights_only=True)
+    args = dict(saved["args"], total_timesteps=1536)  # pretend the run was meant to go on further
+    torch.save(dict(saved, args=args, iteration=2, global_step=512), run / "half.pt")
+    proc = run_script(REPO / "ppo_comm_lander.py", "--resume", run / "half.pt", "--eval-episodes", "0", cwd=root)
+    assert "resuming" in proc.stdout and "iteration 3" in proc.stdout
+    resumed = torch.load(run / "agent.pt", weights_only=True)
+    assert resumed["iteration"] == 6 and resumed["global_step"] == 1536
+
+
+def test_none_and_oracle_runs(tmp_path):
+    for mode in ("none", "oracle"):
+        run_script(REPO / "ppo_comm_lander.py", "--comm-mode", mode, "--total-timesteps", "512", "--num-envs", "2",
+                   "--eval-episodes", "2", cwd=tmp_path)
+        saved = torch.load(latest_run(tmp_path, mode) / "agent.pt", weights_only=True)
+        assert saved["obs_dim"] == (10 if mode == "none" else 12)
