@@ -40,7 +40,7 @@ class Args:
     cuda: bool = False
     """if toggled, cuda will be enabled (the MLP is small: the CPU is usually as fast)"""
     capture_video: bool = False
-    """write a GIF of the first evaluation episode, with the message the agent heard, to runs/<run>/"""
+    """write a GIF of the first evaluation episode, with the message the agent heard, beside the eval JSON"""
 
     # Algorithm specific arguments
     env_id: str = "DangerZoneLander-v0"
@@ -194,8 +194,8 @@ def load_message_encoder(args):
     return MessageEncoder(args.vae_checkpoint, latent_dim=args.message_dim)
 
 
-def run_evaluation(args, agent, encoder, run_dir, device):
-    """Greedy episodes on the evaluation phrasings (default: unseen wording) -> run_dir/eval.json."""
+def run_evaluation(args, agent, encoder, out_path, device):
+    """Greedy episodes on the evaluation phrasings (default: unseen wording) -> ``out_path`` (JSON)."""
     source = MessageSource.resolve(args.eval_messages, DOMAIN)
     env = make_env(args.env_id, args.comm_mode, source, encoder, args.message_every, args.message_dim,
                    render_mode="rgb_array" if args.capture_video else None)()
@@ -206,15 +206,16 @@ def run_evaluation(args, agent, encoder, run_dir, device):
     for episode in episodes:
         episode["entered_zone"] = episode["steps_in_zone"] > 0
     summary = summarise(episodes, ("entered_zone", "steps_in_zone", "landed", "landed_on_pad"))
-    write_eval(Path(run_dir) / "eval.json", episodes, summary,
-               {"comm_mode": args.comm_mode, "eval_messages": source.name, "vae_checkpoint": args.vae_checkpoint,
-                "checkpoint": args.checkpoint or str(Path(run_dir) / "agent.pt"), "args": vars(args)})
+    write_eval(out_path, episodes, summary, {"comm_mode": args.comm_mode, "eval_messages": source.name,
+                                             "vae_checkpoint": args.vae_checkpoint, "checkpoint": args.checkpoint,
+                                             "args": vars(args)})
     print(f"eval on {source.name} ({args.eval_episodes} episodes, {time.time() - start:.0f}s): "
           f"return {summary['mean_return']:.2f} +- {summary['se_return']:.2f} (SE), "
-          f"zone entered {summary['mean_entered_zone']:.2f}, landed {summary['mean_landed']:.2f}")
+          f"zone entered {summary['mean_entered_zone']:.2f}, landed {summary['mean_landed']:.2f} -> {out_path}")
     if frames:
-        save_gif(frames, Path(run_dir) / "episode.gif")
-        print(f"wrote {Path(run_dir) / 'episode.gif'}")
+        gif = Path(out_path).with_suffix(".gif")
+        save_gif(frames, gif)
+        print(f"wrote {gif}")
     env.close()
     return summary
 
@@ -231,7 +232,10 @@ if __name__ == "__main__":
             setattr(args, key, saved["args"][key])  # the observation must be built as in training
         agent = Agent(saved["obs_dim"], saved["n_actions"]).to(device)
         agent.load_state_dict(saved["model"])
-        run_evaluation(args, agent, load_message_encoder(args), Path(args.checkpoint).parent, device)
+        # next to the checkpoint, named after the messages, so the end-of-training eval.json is kept
+        tag = args.eval_messages if args.eval_messages in ("train", "test") else Path(args.eval_messages).stem
+        run_evaluation(args, agent, load_message_encoder(args), Path(args.checkpoint).parent / f"eval_{tag}.json",
+                       device)
         raise SystemExit(0)
 
     start_iteration, global_step, saved = 1, 0, None
@@ -246,7 +250,6 @@ if __name__ == "__main__":
     if saved is None:
         run_name = f"{args.env_id}__{args.exp_name}__{args.comm_mode}__{args.seed}__{int(time.time())}"
         run_dir = Path("runs") / run_name
-    args.run_dir = str(run_dir)
     writer = SummaryWriter(str(run_dir))
     writer.add_text(
         "hyperparameters",
@@ -423,4 +426,4 @@ if __name__ == "__main__":
         print(f"nothing to train: the checkpoint is at iteration {start_iteration - 1} of {args.num_iterations}")
     args.checkpoint = str(run_dir / "agent.pt")
     if args.eval_episodes > 0:
-        run_evaluation(args, agent, encoder, run_dir, device)
+        run_evaluation(args, agent, encoder, run_dir / "eval.json", device)

@@ -235,11 +235,12 @@ def test_eval_only_with_my_messages_and_video(smoke_run, tmp_path):
                                 "center": ["lava over the pad"], "none": ["no lava anywhere"]}))
     proc = run_script(REPO / "ppo_comm_lander.py", "--eval-only", "--checkpoint", run / "agent.pt",
                       "--eval-messages", mine, "--eval-episodes", "4", "--capture-video", cwd=root)
-    result = json.loads((run / "eval.json").read_text())
+    result = json.loads((run / "eval_mine.json").read_text())
     assert result["eval_messages"] == str(mine)
+    assert json.loads((run / "eval.json").read_text())["eval_messages"] == "corpus:test", "training eval kept"
     assert {e["message"] for e in result["episodes"]} <= {"the left is lava", "the right is lava", "lava over the pad",
                                                           "no lava anywhere"}
-    assert (run / "episode.gif").read_bytes()[:6] == b"GIF89a" and "episode.gif" in proc.stdout
+    assert (run / "eval_mine.gif").read_bytes()[:6] == b"GIF89a" and "eval_mine.gif" in proc.stdout
 
 
 def test_resume_continues_the_run(smoke_run):
