@@ -83,8 +83,9 @@ class Args:
     """comm: message latent from the VAE; none: zeros in its place; oracle: one-hot of the true zone"""
     message_dim: int = 2
     """size of the message latent (paper A.1: 2); must match the VAE checkpoint"""
-    vae_checkpoint: str = "data/vae/lander.pt"
-    """the message encoder (data/vae/lander_plain.pt is the paper's plain VAE)"""
+    vae_checkpoint: str = "lander"
+    """the message encoder: a shipped one by name (lander: intent-aware, lander_plain: the paper's plain VAE)
+    or a checkpoint path"""
     train_messages: str = "train"
     """phrasings the partner uses in training: a corpus split (train/test) or a JSON file {intent: [...]}"""
     message_every: int = 1

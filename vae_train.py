@@ -31,7 +31,7 @@ import torch.nn.functional as F
 import tyro
 from torch.utils.tensorboard import SummaryWriter
 
-from envs.adapter import add_lora, lora_state, unwrap_lora
+from envs.adapter import add_lora, lora_state, merge_lora, unwrap_lora
 from envs.messages import (
     INTENTS,
     MIRRORED_INTENTS,
@@ -102,6 +102,8 @@ class Args:
     """softmax temperature of the intent head on the unit-norm embedding"""
     finetune_mirror: bool = True
     """also fine-tune on left<->right mirror images of the train phrasings (never on one equal to any corpus phrasing)"""
+    adapter_from: str = ""
+    """reuse the SBERT adapter of this VAE checkpoint instead of fine-tuning again (e.g. to try other VAE settings)"""
 
 
 def git_commit() -> str:
@@ -230,7 +232,7 @@ def scatter_plot(path, mu, intents, intent_ids, train_mask, title):
 if __name__ == "__main__":
     args = tyro.cli(Args)
     args.latent_dim = args.latent_dim or PAPER_LATENT_DIM[args.domain]
-    variant = "intent-aware" if args.intent_weight > 0 or args.finetune_epochs > 0 else "plain"
+    variant = "intent-aware" if args.intent_weight > 0 or args.finetune_epochs > 0 or args.adapter_from else "plain"
     out = Path(args.out or f"data/vae/{args.domain}{'_plain' if variant == 'plain' else ''}.pt")
     run_name = f"{args.domain}__{args.exp_name}_{variant}__{args.seed}__{int(time.time())}"
 
@@ -255,9 +257,25 @@ if __name__ == "__main__":
         "hyperparameters",
         "|param|value|\n|-|-|\n%s" % ("\n".join([f"|{key}|{value}|" for key, value in vars(args).items()])),
     )
-    raw, adapter, n_finetune = torch.as_tensor(data["embeddings"]), None, 0
+    raw, adapter, n_finetune, adapter_source = torch.as_tensor(data["embeddings"]), None, 0, None
     baselines = {"sbert": data["embeddings"]}  # how well the frozen embeddings alone separate the intents
-    if args.finetune_epochs > 0:
+    if args.adapter_from:
+        source = torch.load(args.adapter_from, map_location="cpu", weights_only=True)
+        if not source.get("sbert_adapter") or source["config"]["sbert_model"] != data["sbert_model"]:
+            raise SystemExit(f"{args.adapter_from} has no adapter for SBERT model {data['sbert_model']!r}")
+        if source["config"].get("embedding_hash") != data["content_hash"]:
+            raise SystemExit(f"{args.adapter_from} was fine-tuned on another corpus; fine-tune again")
+        adapter = source["sbert_adapter"]
+        sbert = load_sbert(data["sbert_model"], fresh=True)
+        merge_lora(sbert, adapter["state"], adapter["scale"])
+        raw = torch.as_tensor(encode_texts(sbert, [str(t) for t in data["texts"]]))
+        baselines["adapted_sbert"] = raw.numpy()
+        keys = ("finetune_epochs", "lora_rank", "lora_alpha", "finetune_lr", "finetune_batch_size",
+                "finetune_temperature", "finetune_mirror", "n_finetune_phrasings", "seed", "git_commit", "run_name")
+        adapter_source = {"checkpoint": args.adapter_from, **{k: source["config"].get(k) for k in keys}}
+        n_finetune = source["config"].get("n_finetune_phrasings", 0)
+        print(f"reusing the SBERT adapter of {args.adapter_from}")
+    elif args.finetune_epochs > 0:
         texts = [str(t) for t in data["texts"]]
         pairs = finetune_phrasings(args, texts, intent_ids, train_mask, intents)
         raw, adapter = finetune_sbert(args, data["sbert_model"], pairs, texts, writer)
@@ -270,6 +288,7 @@ if __name__ == "__main__":
     print(f"{args.domain}: {len(x_train)} train / {int((~train_mask).sum())} test phrasings, "
           f"{data['dim']}-d {data['sbert_model']} embeddings -> {args.latent_dim}-d latent ({variant} VAE)")
 
+    torch.manual_seed(args.seed)  # the VAE starts alike whether SBERT was fine-tuned in this run or not
     model = MessageVAE(data["dim"], args.latent_dim, args.hidden_sizes)
     intent_head = nn.Linear(args.latent_dim, len(intents))  # used only when --intent-weight > 0
     optimizer = torch.optim.Adam(list(model.parameters()) + list(intent_head.parameters()), lr=args.learning_rate)
@@ -319,6 +338,7 @@ if __name__ == "__main__":
         "normalisation": "per-dimension standardisation with train-split mean and std",
         "sbert_adapter": f"LoRA rank {args.lora_rank}" if adapter else None,
         "n_finetune_phrasings": n_finetune,
+        "adapter_source": adapter_source,
         "intents": intents,
         "embedding_hash": data["content_hash"],
         "n_train": int(train_mask.sum()),

@@ -9,17 +9,18 @@ import numpy as np
 import torch
 
 from envs.adapter import merge_lora
-from envs.messages import INTENTS, REPO_ROOT, encode_texts, load_sbert, resolve_sbert, sbert_dimension
+from envs.messages import REPO_ROOT, encode_texts, load_sbert, resolve_sbert, sbert_dimension
 from envs.vae import load_checkpoint
 
 VAE_DIR = REPO_ROOT / "data" / "vae"
 
 
-def checkpoint_path(domain_or_path: str | Path) -> Path:
-    """``"lander"`` -> ``data/vae/lander.pt``; anything else is taken as a path."""
-    if str(domain_or_path) in INTENTS:
-        return VAE_DIR / f"{domain_or_path}.pt"
-    return Path(domain_or_path)
+def checkpoint_path(name_or_path: str | Path) -> Path:
+    """A shipped checkpoint by name (``"lander"`` -> ``data/vae/lander.pt``, ``"lander_plain"``, ...) or a path."""
+    name = str(name_or_path)
+    if "/" not in name and "\\" not in name and not name.endswith(".pt"):
+        return VAE_DIR / f"{name}.pt"
+    return Path(name_or_path)
 
 
 class MessageEncoder:
@@ -28,7 +29,8 @@ class MessageEncoder:
     If the checkpoint carries a LoRA adapter for SBERT (``vae_train.py --finetune-epochs``, our
     intent-aware extension), it is merged into a private copy of the SBERT model at load time.
 
-    ``MessageEncoder("lander")`` loads ``data/vae/lander.pt`` (or give a checkpoint path) and the SBERT
+    ``MessageEncoder("lander")`` loads ``data/vae/lander.pt`` (``"lander_plain"``: the paper's plain VAE;
+    or give a checkpoint path) and the SBERT
     model recorded in it. ``encode(["keep right", ...])`` returns a float32 array ``(n, latent_dim)``.
     Messages are embedded in batches and cached by their exact text, so a repeated message costs a
     dictionary lookup (up to ``cache_size`` distinct messages; the oldest are dropped first).
