@@ -230,6 +230,7 @@ def scatter_plot(path, mu, intents, intent_ids, train_mask, title):
 
 
 if __name__ == "__main__":
+    script_start = time.time()
     args = tyro.cli(Args)
     args.latent_dim = args.latent_dim or PAPER_LATENT_DIM[args.domain]
     variant = "intent-aware" if args.intent_weight > 0 or args.finetune_epochs > 0 or args.adapter_from else "plain"
@@ -357,7 +358,8 @@ if __name__ == "__main__":
         "recon_cosine_test": metrics["test"]["recon_cosine"],
         **{key: value for key, value in metrics.items() if key not in ("train", "test")},
         "intent_order": intents,
-        "train_seconds": round(time.time() - start_time, 1),
+        "vae_train_seconds": round(time.time() - start_time, 1),
+        "wall_seconds": round(time.time() - script_start, 1),
         "config": config,
         "loss_history": history[::stride] + ([history[-1]] if (len(history) - 1) % stride else []),
     }

@@ -86,6 +86,8 @@ class CommWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.intents = list(INTENTS[source.domain])
         if mode == "oracle":
             self.message_dim = len(self.intents)
+        elif encoder is None and message_dim is None:
+            raise ValueError("mode 'none' needs message_dim (the size of the slot that comm would fill)")
         else:
             self.message_dim = int(encoder.latent_dim if encoder is not None else message_dim)
             if encoder is not None and message_dim is not None and message_dim != encoder.latent_dim:

@@ -161,6 +161,8 @@ def test_wrapper_refuses_bad_configurations(test_source, plain_encoder):
         make_wrapped("telepathy", test_source)
     with pytest.raises(ValueError, match="needs a MessageEncoder"):
         make_wrapped("comm", test_source)
+    with pytest.raises(ValueError, match="needs message_dim"):
+        CommWrapper(gym.make("DangerZoneLander-v0"), "none", test_source)
     with pytest.raises(ValueError, match="message_dim 32"):
         CommWrapper(gym.make("DangerZoneLander-v0"), "comm", test_source, plain_encoder, 0, "zone", message_dim=32)
 
