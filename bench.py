@@ -54,7 +54,7 @@ def bench_encoder(args: Args) -> dict:
         encoder.encode(batch)
         throughput = args.batch / (time.perf_counter() - start)
         results[domain] = {
-            "checkpoint": str(encoder.path),
+            "checkpoint": os.path.relpath(encoder.path),
             "uncached_ms_per_message": round(uncached * 1e3, 3),
             "cached_us_per_message": round(cached * 1e6, 2),
             "batch_messages_per_s": round(throughput, 1),

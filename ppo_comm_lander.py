@@ -45,6 +45,8 @@ class Args:
     # Algorithm specific arguments
     env_id: str = "DangerZoneLander-v0"
     """the id of the environment"""
+    zone_penalty: float = 1.0
+    """reward lost per step inside the danger zone (envs/lander.py)"""
     total_timesteps: int = 5_000_000
     """total timesteps of the experiments (paper A.1)"""
     learning_rate: float = 2.5e-4
@@ -117,9 +119,9 @@ class Args:
     """the number of iterations (computed in runtime)"""
 
 
-def make_env(env_id, comm_mode, source, encoder, message_every, message_dim, render_mode=None):
+def make_env(env_id, comm_mode, source, encoder, message_every, message_dim, zone_penalty, render_mode=None):
     def thunk():
-        env = gym.make(env_id, render_mode=render_mode)
+        env = gym.make(env_id, render_mode=render_mode, zone_penalty=zone_penalty)
         env = gym.wrappers.RecordEpisodeStatistics(env)
         return CommWrapper(env, comm_mode, source, encoder, message_every, INTENT_OPTION, message_dim)
 
@@ -199,7 +201,7 @@ def run_evaluation(args, agent, encoder, out_path, device):
     """Greedy episodes on the evaluation phrasings (default: unseen wording) -> ``out_path`` (JSON)."""
     source = MessageSource.resolve(args.eval_messages, DOMAIN)
     env = make_env(args.env_id, args.comm_mode, source, encoder, args.message_every, args.message_dim,
-                   render_mode="rgb_array" if args.capture_video else None)()
+                   args.zone_penalty, render_mode="rgb_array" if args.capture_video else None)()
     start = time.time()
     episodes, frames = evaluate_policy(env, agent, list(INTENTS[DOMAIN]), args.eval_episodes, args.eval_seed,
                                        INTENT_OPTION, EPISODE_INFO, device,
@@ -229,7 +231,7 @@ if __name__ == "__main__":
         if not args.checkpoint:
             raise SystemExit("--eval-only needs --checkpoint PATH")
         saved = torch.load(args.checkpoint, map_location=device, weights_only=True)
-        for key in ("comm_mode", "message_dim", "vae_checkpoint", "env_id", "message_every"):
+        for key in ("comm_mode", "message_dim", "vae_checkpoint", "env_id", "message_every", "zone_penalty"):
             setattr(args, key, saved["args"][key])  # the observation must be built as in training
         agent = Agent(saved["obs_dim"], saved["n_actions"]).to(device)
         agent.load_state_dict(saved["model"])
@@ -268,8 +270,8 @@ if __name__ == "__main__":
     encoder = load_message_encoder(args)
     train_source = MessageSource.resolve(args.train_messages, DOMAIN)
     envs_ = gym.vector.SyncVectorEnv(
-        [make_env(args.env_id, args.comm_mode, train_source, encoder, args.message_every, args.message_dim)
-         for _ in range(args.num_envs)],
+        [make_env(args.env_id, args.comm_mode, train_source, encoder, args.message_every, args.message_dim,
+                  args.zone_penalty) for _ in range(args.num_envs)],
         autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
     )
     assert isinstance(envs_.single_action_space, gym.spaces.Discrete), "only discrete action space is supported"

@@ -49,7 +49,7 @@ class DangerZoneLander(LunarLander):
     velocity, left leg contact, right leg contact. The zone is never part of it.
 
     ## Rewards
-    The `LunarLander-v3` reward, minus `zone_penalty` (default 2.0) for every step that ends with the
+    The `LunarLander-v3` reward, minus `zone_penalty` (default 1.0) for every step that ends with the
     lander's centre inside the zone. Zone geometry, in observation units (x across, y above the pad):
 
     | zone | x range | y range |
@@ -73,13 +73,13 @@ class DangerZoneLander(LunarLander):
     `landed_on_pad` (at rest between the flags), `rewards` (named terms: `lander`, `zone`).
 
     ## Arguments
-    - `zone_penalty=2.0`: reward lost per step inside the zone.
+    - `zone_penalty=1.0`: reward lost per step inside the zone.
     - `zones=ZONE_CONFIGS`: the configurations sampled at reset (uniformly);
       `reset(options={"zone": "left"})` fixes one for that episode.
     - `render_mode`: `"rgb_array"` frames show the zone as a translucent red rectangle.
     """
 
-    def __init__(self, render_mode: str | None = None, zone_penalty: float = 2.0, zones=ZONE_CONFIGS, **kwargs):
+    def __init__(self, render_mode: str | None = None, zone_penalty: float = 1.0, zones=ZONE_CONFIGS, **kwargs):
         super().__init__(render_mode=render_mode, continuous=False, **kwargs)
         unknown = set(zones) - set(ZONE_CONFIGS)
         if unknown or not zones:
