@@ -353,6 +353,6 @@ if __name__ == "__main__":
         if args.backend != "corpus":
             generate(args)
         write_embeddings_if_stale(args)
-    except (CorpusError, FileNotFoundError, RuntimeError, OSError) as exc:
+    except (ValueError, RuntimeError, OSError) as exc:  # CorpusError and bad JSON are ValueErrors
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(1)

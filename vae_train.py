@@ -318,7 +318,7 @@ if __name__ == "__main__":
         for key, value in epoch_losses.items():
             writer.add_scalar(f"losses/{key}", value, epoch)
         if epoch % args.log_every == 0 or epoch == args.epochs:
-            metrics, _ = evaluate(model, x, intent_ids, train_mask, mean, std, raw, baselines)
+            metrics, _ = evaluate(model, x, intent_ids, train_mask, mean, std, raw, {})  # baselines: once, at the end
             writer.add_scalar("charts/test_recon_cosine", metrics["test"]["recon_cosine"], epoch)
             writer.add_scalar("charts/test_intent_accuracy_centroid", metrics["latent_intent_accuracy_centroid"], epoch)
             writer.add_scalar("charts/test_intent_accuracy_logreg", metrics["latent_intent_accuracy_logreg"], epoch)
@@ -337,7 +337,7 @@ if __name__ == "__main__":
         "sbert_model": data["sbert_model"],
         "embedding_dim": int(data["dim"]),
         "normalisation": "per-dimension standardisation with train-split mean and std",
-        "sbert_adapter": f"LoRA rank {args.lora_rank}" if adapter else None,
+        "sbert_adapter": f"LoRA rank {(adapter_source or vars(args))['lora_rank']}" if adapter else None,
         "n_finetune_phrasings": n_finetune,
         "adapter_source": adapter_source,
         "intents": intents,
