@@ -14,7 +14,6 @@ latent mean, which keeps the intents apart when SBERT's geometry is dominated by
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import random
