@@ -263,3 +263,17 @@ def test_none_and_oracle_runs(tmp_path):
                    "--eval-episodes", "2", cwd=tmp_path)
         saved = torch.load(latest_run(tmp_path, mode) / "agent.pt", weights_only=True)
         assert saved["obs_dim"] == (10 if mode == "none" else 12)
+
+
+def test_summarise_on_known_values():
+    from envs.evaluation import summarise
+
+    episodes = [{"intent": "left", "return": 1.0, "landed": True}, {"intent": "left", "return": 3.0, "landed": False},
+                {"intent": "none", "return": 8.0, "landed": True}]
+    summary = summarise(episodes, ("landed",))
+    assert summary["n"] == 3 and summary["mean_return"] == pytest.approx(4.0)
+    assert summary["se_return"] == pytest.approx(np.std([1, 3, 8], ddof=1) / np.sqrt(3))
+    assert summary["mean_landed"] == pytest.approx(2 / 3)
+    assert summary["per_intent"]["left"]["mean_return"] == pytest.approx(2.0)
+    assert summary["per_intent"]["left"]["se_return"] == pytest.approx(1.0)
+    assert np.isnan(summary["per_intent"]["none"]["se_return"])
