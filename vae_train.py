@@ -30,7 +30,7 @@ import torch.nn.functional as F
 import tyro
 from torch.utils.tensorboard import SummaryWriter
 
-from envs.adapter import add_lora, lora_state, merge_lora, unwrap_lora
+from envs.adapter import add_lora, load_adapted_sbert, lora_state, unwrap_lora
 from envs.messages import (
     INTENTS,
     MIRRORED_INTENTS,
@@ -45,7 +45,7 @@ from envs.messages import (
     sbert_dimension,
     write_json_atomic,
 )
-from envs.vae import MessageVAE, save_checkpoint
+from envs.vae import MessageVAE, load_checkpoint, save_checkpoint
 
 PAPER_LATENT_DIM = {"lander": 2, "merge": 32}
 
@@ -260,14 +260,13 @@ if __name__ == "__main__":
     raw, adapter, n_finetune, adapter_source = torch.as_tensor(data["embeddings"]), None, 0, None
     baselines = {"sbert": data["embeddings"]}  # how well the frozen embeddings alone separate the intents
     if args.adapter_from:
-        source = torch.load(args.adapter_from, map_location="cpu", weights_only=True)
+        _, source = load_checkpoint(args.adapter_from)  # checks it is one of our VAE checkpoints
         if not source.get("sbert_adapter") or source["config"]["sbert_model"] != data["sbert_model"]:
             raise SystemExit(f"{args.adapter_from} has no adapter for SBERT model {data['sbert_model']!r}")
         if source["config"].get("embedding_hash") != data["content_hash"]:
             raise SystemExit(f"{args.adapter_from} was fine-tuned on another corpus; fine-tune again")
         adapter = source["sbert_adapter"]
-        sbert = load_sbert(data["sbert_model"], fresh=True)
-        merge_lora(sbert, adapter["state"], adapter["scale"])
+        sbert = load_adapted_sbert(data["sbert_model"], adapter)
         raw = torch.as_tensor(encode_texts(sbert, [str(t) for t in data["texts"]]))
         baselines["adapted_sbert"] = raw.numpy()
         keys = ("finetune_epochs", "lora_rank", "lora_alpha", "finetune_lr", "finetune_batch_size",

@@ -15,6 +15,8 @@ import math
 import torch
 import torch.nn as nn
 
+from envs.messages import load_sbert
+
 # the attention projections and feed-forward layers of every BERT layer (the unused pooler is left alone)
 DEFAULT_TARGETS = ("query", "key", "value", "dense")
 
@@ -91,3 +93,10 @@ def merge_lora(sbert, state: dict[str, torch.Tensor], scale: float) -> None:
         if update.shape != linear.weight.shape:
             raise ValueError(f"adapter for {name} has shape {tuple(update.shape)}, the layer {tuple(linear.weight.shape)}")
         linear.weight += scale * update
+
+
+def load_adapted_sbert(sbert_model: str, adapter: dict):
+    """A private copy of ``sbert_model`` with a checkpoint's ``{"scale", "state"}`` adapter merged in."""
+    sbert = load_sbert(sbert_model, fresh=True)
+    merge_lora(sbert, adapter["state"], adapter["scale"])
+    return sbert

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from envs.adapter import merge_lora
+from envs.adapter import load_adapted_sbert
 from envs.messages import REPO_ROOT, encode_texts, load_sbert, resolve_sbert, sbert_dimension
 from envs.vae import load_checkpoint
 
@@ -71,8 +71,7 @@ class MessageEncoder:
             raise ValueError(f"{self.path} has a {self.latent_dim}-d latent, but {latent_dim} was asked for")
         adapter = ckpt.get("sbert_adapter")
         if adapter:  # intent-aware extension: a private copy of SBERT with the checkpoint's LoRA update merged in
-            self.sbert = load_sbert(self.sbert_model, fresh=True)
-            merge_lora(self.sbert, adapter["state"], adapter["scale"])
+            self.sbert = load_adapted_sbert(self.sbert_model, adapter)
         else:
             self.sbert = load_sbert(self.sbert_model)
         embedding_dim = sbert_dimension(self.sbert)
