@@ -20,13 +20,20 @@ from torch.distributions.categorical import Categorical
 from torch.utils.tensorboard import SummaryWriter
 
 import envs  # noqa: F401  (registers the environments)
-from envs.comm import CommWrapper, MessageSource
-from envs.evaluation import evaluate_policy, save_gif, summarise, write_eval
+from envs.comm import CommWrapper, MessageSource, PrecomputedLatents
+from envs.evaluation import evaluate_policy, info_at, save_gif, summarise, write_eval
 from envs.messages import INTENTS, atomic_path
 
 DOMAIN = "lander"
 INTENT_OPTION = "zone"  # reset(options={"zone": ...}) and info["zone"]
-EPISODE_INFO = ("steps_in_zone", "landed", "landed_on_pad")  # per-episode facts logged and evaluated
+ENV_ARGS = ("zone_penalty",)  # Args passed to gym.make (and restored from a checkpoint by --eval-only)
+
+
+def episode_facts(info) -> dict[str, float]:
+    """What a finished episode is judged by besides its return, from its final info: TensorBoard
+    charts/<name> during training, per-episode fields and their means in eval.json."""
+    return {"entered_zone": float(info["steps_in_zone"] > 0), "steps_in_zone": float(info["steps_in_zone"]),
+            "landed": float(info["landed"]), "landed_on_pad": float(info["landed_on_pad"])}
 
 
 @dataclass
@@ -53,6 +60,9 @@ class Args:
     """the learning rate of the optimizer"""
     num_envs: int = 4
     """the number of parallel game environments"""
+    async_envs: bool = False
+    """step the environments in worker processes (gym.vector.AsyncVectorEnv); Lunar Lander steps are too
+    cheap for that to pay off"""
     num_steps: int = 128
     """the number of steps to run in each environment per policy rollout"""
     anneal_lr: bool = True
@@ -119,9 +129,9 @@ class Args:
     """the number of iterations (computed in runtime)"""
 
 
-def make_env(env_id, comm_mode, source, encoder, message_every, message_dim, zone_penalty, render_mode=None):
+def make_env(env_id, comm_mode, source, encoder, message_every, message_dim, env_kwargs, render_mode=None):
     def thunk():
-        env = gym.make(env_id, render_mode=render_mode, zone_penalty=zone_penalty)
+        env = gym.make(env_id, render_mode=render_mode, **env_kwargs)
         env = gym.wrappers.RecordEpisodeStatistics(env)
         return CommWrapper(env, comm_mode, source, encoder, message_every, INTENT_OPTION, message_dim)
 
@@ -189,6 +199,10 @@ def save_agent(path, agent, optimizer, args, iteration, global_step, obs_dim, n_
                     "domain": DOMAIN, "intents": list(INTENTS[DOMAIN])}, tmp)
 
 
+def env_kwargs(args) -> dict:
+    return {key: getattr(args, key) for key in ENV_ARGS}
+
+
 def load_message_encoder(args):
     if args.comm_mode != "comm":
         return None
@@ -201,20 +215,18 @@ def run_evaluation(args, agent, encoder, out_path, device):
     """Greedy episodes on the evaluation phrasings (default: unseen wording) -> ``out_path`` (JSON)."""
     source = MessageSource.resolve(args.eval_messages, DOMAIN)
     env = make_env(args.env_id, args.comm_mode, source, encoder, args.message_every, args.message_dim,
-                   args.zone_penalty, render_mode="rgb_array" if args.capture_video else None)()
+                   env_kwargs(args), render_mode="rgb_array" if args.capture_video else None)()
     start = time.time()
     episodes, frames = evaluate_policy(env, agent, list(INTENTS[DOMAIN]), args.eval_episodes, args.eval_seed,
-                                       INTENT_OPTION, EPISODE_INFO, device,
-                                       record_first=args.capture_video)
-    for episode in episodes:
-        episode["entered_zone"] = episode["steps_in_zone"] > 0
-    summary = summarise(episodes, ("entered_zone", "steps_in_zone", "landed", "landed_on_pad"))
+                                       INTENT_OPTION, episode_facts, device, record_first=args.capture_video)
+    facts = [key for key in episodes[0] if key not in ("episode", "seed", "intent", "return", "length", "message")]
+    summary = summarise(episodes, facts)
     write_eval(out_path, episodes, summary, {"comm_mode": args.comm_mode, "eval_messages": source.name,
                                              "vae_checkpoint": args.vae_checkpoint, "checkpoint": args.checkpoint,
                                              "args": vars(args)})
     print(f"eval on {source.name} ({args.eval_episodes} episodes, {time.time() - start:.0f}s): "
           f"return {summary['mean_return']:.2f} +- {summary['se_return']:.2f} (SE), "
-          f"zone entered {summary['mean_entered_zone']:.2f}, landed {summary['mean_landed']:.2f} -> {out_path}")
+          + ", ".join(f"{key} {summary['mean_' + key]:.2f}" for key in facts) + f" -> {out_path}")
     if frames:
         gif = Path(out_path).with_suffix(".gif")
         save_gif(frames, gif)
@@ -231,7 +243,7 @@ if __name__ == "__main__":
         if not args.checkpoint:
             raise SystemExit("--eval-only needs --checkpoint PATH")
         saved = torch.load(args.checkpoint, map_location=device, weights_only=True)
-        for key in ("comm_mode", "message_dim", "vae_checkpoint", "env_id", "message_every", "zone_penalty"):
+        for key in ("comm_mode", "message_dim", "vae_checkpoint", "env_id", "message_every", *ENV_ARGS):
             setattr(args, key, saved["args"][key])  # the observation must be built as in training
         agent = Agent(saved["obs_dim"], saved["n_actions"]).to(device)
         agent.load_state_dict(saved["model"])
@@ -265,13 +277,16 @@ if __name__ == "__main__":
     torch.manual_seed(args.seed)
     torch.backends.cudnn.deterministic = args.torch_deterministic
 
-    # env setup: the partner speaks the training phrasings; SAME_STEP autoreset keeps CleanRL's rollout
-    # semantics (no extra transition across episode boundaries), episode stats come in infos["final_info"]
+    # env setup: the partner speaks the training phrasings, encoded once here (the envs get a latent
+    # table, not SBERT); SAME_STEP autoreset keeps CleanRL's rollout semantics (no extra transition across
+    # episode boundaries), episode stats come in infos["final_info"]
     encoder = load_message_encoder(args)
     train_source = MessageSource.resolve(args.train_messages, DOMAIN)
-    envs_ = gym.vector.SyncVectorEnv(
-        [make_env(args.env_id, args.comm_mode, train_source, encoder, args.message_every, args.message_dim,
-                  args.zone_penalty) for _ in range(args.num_envs)],
+    train_latents = PrecomputedLatents(encoder, train_source) if encoder is not None else None
+    vector_env = gym.vector.AsyncVectorEnv if args.async_envs else gym.vector.SyncVectorEnv
+    envs_ = vector_env(
+        [make_env(args.env_id, args.comm_mode, train_source, train_latents, args.message_every, args.message_dim,
+                  env_kwargs(args)) for _ in range(args.num_envs)],
         autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
     )
     assert isinstance(envs_.single_action_space, gym.spaces.Discrete), "only discrete action space is supported"
@@ -330,9 +345,8 @@ if __name__ == "__main__":
                 for i in np.flatnonzero(final.get("_episode", [])):
                     writer.add_scalar("charts/episodic_return", final["episode"]["r"][i], global_step)
                     writer.add_scalar("charts/episodic_length", final["episode"]["l"][i], global_step)
-                    writer.add_scalar("charts/zone_entered", float(final["steps_in_zone"][i] > 0), global_step)
-                    writer.add_scalar("charts/steps_in_zone", final["steps_in_zone"][i], global_step)
-                    writer.add_scalar("charts/landed", float(final["landed"][i]), global_step)
+                    for name, value in episode_facts(info_at(final, i)).items():
+                        writer.add_scalar(f"charts/{name}", value, global_step)
 
         # bootstrap value if not done
         with torch.no_grad():

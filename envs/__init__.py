@@ -2,7 +2,7 @@
 environments and the communication wrapper.
 
 Import what you need from the submodules (``envs.messages``, ``envs.vae``, ``envs.encoder``,
-``envs.lander``, ``envs.comm``); ``MessageEncoder`` is re-exported here lazily so that importing
+``envs.lander``, ``envs.merge``, ``envs.comm``); ``MessageEncoder`` is re-exported here lazily so that importing
 ``envs`` stays cheap. Importing ``envs`` registers the environments with Gymnasium.
 """
 
@@ -10,6 +10,8 @@ from gymnasium.envs.registration import register, registry
 
 if "DangerZoneLander-v0" not in registry:
     register(id="DangerZoneLander-v0", entry_point="envs.lander:DangerZoneLander", max_episode_steps=600)
+if "SideMerge-v0" not in registry:
+    register(id="SideMerge-v0", entry_point="envs.merge:SideMergeEnv", max_episode_steps=256)
 
 
 def __getattr__(name):

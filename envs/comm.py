@@ -63,6 +63,23 @@ class MessageSource:
         return cls.from_corpus(domain, spec) if spec in ("train", "test") else cls.from_file(spec, domain)
 
 
+class PrecomputedLatents:
+    """The latents of every phrasing of a source, computed once by a ``MessageEncoder``; it stands in for
+    the encoder in ``CommWrapper`` (same ``encode`` and ``latent_dim``), so environments in worker
+    processes carry a small table instead of SBERT."""
+
+    def __init__(self, encoder, source: MessageSource):
+        texts = [text for phrasings in source.phrasings.values() for text in phrasings]
+        self.latent_dim = encoder.latent_dim
+        self.table = dict(zip(texts, encoder.encode(texts)))
+
+    def encode(self, texts: list[str]) -> np.ndarray:
+        missing = [t for t in texts if t not in self.table]
+        if missing:
+            raise KeyError(f"{len(missing)} messages were not precomputed, e.g. {missing[0]!r}")
+        return np.stack([self.table[t] for t in texts]).astype(np.float32)
+
+
 class CommWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Appends the partner's latest message (as the agent perceives it) to a Box observation.
 

@@ -12,11 +12,12 @@ from envs.messages import atomic_path, write_json_atomic
 
 
 @torch.no_grad()
-def evaluate_policy(env, agent, intents, n_episodes: int, seed: int, intent_option: str, info_keys=(),
+def evaluate_policy(env, agent, intents, n_episodes: int, seed: int, intent_option: str, episode_facts=None,
                     device="cpu", record_first: bool = False):
     """Run ``n_episodes`` greedy episodes, balanced over ``intents`` (episode k has intent k mod n and
-    seed ``seed + k``), on one (Comm-wrapped) env. Returns one dict per episode and, if asked, the first
-    episode's frames with the message the agent heard at each."""
+    seed ``seed + k``), on one (Comm-wrapped) env. ``episode_facts(final_info) -> dict`` adds what else an
+    episode is judged by (zone entered, crashed, ...). Returns one dict per episode and, if asked, the
+    first episode's frames with the message the agent heard at each."""
     episodes, frames = [], []
     for k in range(n_episodes):
         intent = intents[k % len(intents)]
@@ -32,13 +33,20 @@ def evaluate_policy(env, agent, intents, n_episodes: int, seed: int, intent_opti
             done = terminated or truncated
         episode = {"episode": k, "seed": seed + k, "intent": intent, "return": total, "length": length,
                    "message": info.get("message", "")}
-        episode.update({key: _plain(info[key]) for key in info_keys if key in info})
+        if episode_facts is not None:
+            episode.update({key: _plain(value) for key, value in episode_facts(info).items()})
         episodes.append(episode)
     return episodes, frames
 
 
 def _plain(value):
     return value.item() if isinstance(value, np.generic) else value
+
+
+def info_at(infos: dict, i: int) -> dict:
+    """The ``i``-th environment's entries of a vector env's info dict (nested dicts too; masks dropped)."""
+    return {key: info_at(value, i) if isinstance(value, dict) else value[i]
+            for key, value in infos.items() if not key.startswith("_")}
 
 
 def summarise(episodes, flags=()) -> dict:

@@ -226,7 +226,7 @@ def test_smoke_run_trains_logs_saves_and_evaluates(smoke_run):
 
     events = EventAccumulator(str(run)).Reload()
     tags = set(events.Tags()["scalars"])
-    assert {"charts/SPS", "losses/value_loss", "charts/episodic_return", "charts/zone_entered"} <= tags
+    assert {"charts/SPS", "losses/value_loss", "charts/episodic_return", "charts/entered_zone"} <= tags
 
 
 def test_eval_only_with_my_messages_and_video(smoke_run, tmp_path):

@@ -1,0 +1,447 @@
+# PPO with communication (paper Algorithm 1) on the side-merge highway; CleanRL's ppo.py structure,
+# a deliberate near-copy of ppo_comm_lander.py (`diff` the two: only the domain differs).
+#   python ppo_comm_merge.py --comm-mode comm           # the paper's method (message latent from the VAE)
+#   python ppo_comm_merge.py --comm-mode none           # same network, zeros instead of the message
+#   python ppo_comm_merge.py --comm-mode oracle         # one-hot of the true side (upper bound)
+#   python ppo_comm_merge.py --eval-only --checkpoint runs/<run>/agent.pt --eval-messages my.json
+import os
+import random
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import gymnasium as gym
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.optim as optim
+import tyro
+from torch.distributions.categorical import Categorical
+from torch.utils.tensorboard import SummaryWriter
+
+import envs  # noqa: F401  (registers the environments)
+from envs.comm import CommWrapper, MessageSource, PrecomputedLatents
+from envs.evaluation import evaluate_policy, info_at, save_gif, summarise, write_eval
+from envs.messages import INTENTS, atomic_path
+
+DOMAIN = "merge"
+INTENT_OPTION = "side"  # reset(options={"side": ...}) and info["side"]
+ENV_ARGS = ()  # Args passed to gym.make (and restored from a checkpoint by --eval-only)
+
+
+def episode_facts(info) -> dict[str, float]:
+    """What a finished episode is judged by besides its return, from its final info: TensorBoard
+    charts/<name> during training, per-episode fields and their means in eval.json."""
+    facts = {"crashed": float(info["crashed"]), "distance": float(info["distance"])}
+    facts.update({f"return_{name}": float(value) for name, value in info["episode_rewards"].items()})
+    return facts
+
+
+@dataclass
+class Args:
+    exp_name: str = os.path.basename(__file__)[: -len(".py")]
+    """the name of this experiment"""
+    seed: int = 1
+    """seed of the experiment"""
+    torch_deterministic: bool = True
+    """if toggled, `torch.backends.cudnn.deterministic=False`"""
+    cuda: bool = False
+    """if toggled, cuda will be enabled (the MLP is small: the CPU is usually as fast)"""
+    capture_video: bool = False
+    """write a GIF of the first evaluation episode, with the message the agent heard, beside the eval JSON"""
+
+    # Algorithm specific arguments
+    env_id: str = "SideMerge-v0"
+    """the id of the environment"""
+    total_timesteps: int = 200_000
+    """total timesteps of the experiments (paper A.2)"""
+    learning_rate: float = 2.5e-4
+    """the learning rate of the optimizer"""
+    num_envs: int = 4
+    """the number of parallel game environments"""
+    async_envs: bool = True
+    """step the environments in worker processes (gym.vector.AsyncVectorEnv): a highway-env step is slow
+    enough for this to use a second core"""
+    num_steps: int = 128
+    """the number of steps to run in each environment per policy rollout"""
+    anneal_lr: bool = True
+    """Toggle learning rate annealing for policy and value networks"""
+    gamma: float = 0.99
+    """the discount factor gamma"""
+    gae_lambda: float = 0.95
+    """the lambda for the general advantage estimation"""
+    num_minibatches: int = 4
+    """the number of mini-batches"""
+    update_epochs: int = 4
+    """the K epochs to update the policy"""
+    norm_adv: bool = True
+    """Toggles advantages normalization"""
+    clip_coef: float = 0.2
+    """the surrogate clipping coefficient"""
+    clip_vloss: bool = True
+    """Toggles whether or not to use a clipped loss for the value function, as per the paper."""
+    ent_coef: float = 0.01
+    """coefficient of the entropy"""
+    vf_coef: float = 0.5
+    """coefficient of the value function"""
+    max_grad_norm: float = 0.5
+    """the maximum norm for the gradient clipping"""
+    target_kl: float | None = None
+    """the target KL divergence threshold"""
+
+    # Communication
+    comm_mode: Literal["comm", "none", "oracle"] = "comm"
+    """comm: message latent from the VAE; none: zeros in its place; oracle: one-hot of the true side"""
+    message_dim: int = 32
+    """size of the message latent (paper A.2: 32); must match the VAE checkpoint"""
+    vae_checkpoint: str = "merge"
+    """the message encoder: a shipped one by name (merge: intent-aware, merge_plain: the paper's plain VAE)
+    or a checkpoint path"""
+    train_messages: str = "train"
+    """phrasings the partner uses in training: a corpus split (train/test) or a JSON file {intent: [...]}"""
+    message_every: int = 1
+    """the partner speaks at reset and every N steps, a new phrasing each time (1: every step, as in
+    Algorithm 1; 0: only at reset)"""
+
+    # Checkpoints and evaluation
+    save_every: int = 100
+    """save runs/<run>/agent.pt every N iterations (and at the end)"""
+    resume: str = ""
+    """continue the run of this checkpoint (its Args are kept; --total-timesteps may be raised)"""
+    eval_episodes: int = 100
+    """evaluation episodes at the end, balanced over merge sides"""
+    eval_messages: str = "test"
+    """phrasings the partner uses in evaluation: test (unseen wording), train, or a JSON file"""
+    eval_seed: int = 100_000
+    """seed of the first evaluation episode (episode k uses eval_seed + k)"""
+    eval_only: bool = False
+    """only evaluate --checkpoint (no training)"""
+    checkpoint: str = ""
+    """the agent to evaluate with --eval-only"""
+
+    # to be filled in runtime
+    batch_size: int = 0
+    """the batch size (computed in runtime)"""
+    minibatch_size: int = 0
+    """the mini-batch size (computed in runtime)"""
+    num_iterations: int = 0
+    """the number of iterations (computed in runtime)"""
+
+
+def make_env(env_id, comm_mode, source, encoder, message_every, message_dim, env_kwargs, render_mode=None):
+    def thunk():
+        env = gym.make(env_id, render_mode=render_mode, **env_kwargs)
+        env = gym.wrappers.FlattenObservation(env)  # the Kinematics table (5 vehicles x 5 features) as a vector
+        env = gym.wrappers.RecordEpisodeStatistics(env)
+        return CommWrapper(env, comm_mode, source, encoder, message_every, INTENT_OPTION, message_dim)
+
+    return thunk
+
+
+def layer_init(layer, std=np.sqrt(2), bias_const=0.0):
+    torch.nn.init.orthogonal_(layer.weight, std)
+    torch.nn.init.constant_(layer.bias, bias_const)
+    return layer
+
+
+class Agent(nn.Module):
+    def __init__(self, obs_dim, n_actions):
+        super().__init__()
+        self.critic = nn.Sequential(
+            layer_init(nn.Linear(obs_dim, 64)),
+            nn.Tanh(),
+            layer_init(nn.Linear(64, 64)),
+            nn.Tanh(),
+            layer_init(nn.Linear(64, 1), std=1.0),
+        )
+        self.actor = nn.Sequential(
+            layer_init(nn.Linear(obs_dim, 64)),
+            nn.Tanh(),
+            layer_init(nn.Linear(64, 64)),
+            nn.Tanh(),
+            layer_init(nn.Linear(64, n_actions), std=0.01),
+        )
+
+    def get_value(self, x):
+        return self.critic(x)
+
+    def get_action_and_value(self, x, action=None):
+        logits = self.actor(x)
+        probs = Categorical(logits=logits)
+        if action is None:
+            action = probs.sample()
+        return action, probs.log_prob(action), probs.entropy(), self.critic(x)
+
+
+def compute_gae(rewards, values, dones, next_value, next_done, gamma, gae_lambda):
+    """Generalised advantage estimation over a (num_steps, num_envs) rollout; ``dones[t]`` marks that
+    ``obs[t]`` starts a new episode. Returns (advantages, returns)."""
+    num_steps = rewards.shape[0]
+    advantages = torch.zeros_like(rewards)
+    lastgaelam = 0
+    for t in reversed(range(num_steps)):
+        if t == num_steps - 1:
+            nextnonterminal = 1.0 - next_done
+            nextvalues = next_value
+        else:
+            nextnonterminal = 1.0 - dones[t + 1]
+            nextvalues = values[t + 1]
+        delta = rewards[t] + gamma * nextvalues * nextnonterminal - values[t]
+        advantages[t] = lastgaelam = delta + gamma * gae_lambda * nextnonterminal * lastgaelam
+    return advantages, advantages + values
+
+
+def save_agent(path, agent, optimizer, args, iteration, global_step, obs_dim, n_actions):
+    """Weights + optimizer + vars(args) + what is needed to rebuild the observation, written atomically."""
+    with atomic_path(path) as tmp:
+        torch.save({"model": agent.state_dict(), "optimizer": optimizer.state_dict(), "args": vars(args),
+                    "iteration": iteration, "global_step": global_step, "obs_dim": obs_dim, "n_actions": n_actions,
+                    "domain": DOMAIN, "intents": list(INTENTS[DOMAIN])}, tmp)
+
+
+def env_kwargs(args) -> dict:
+    return {key: getattr(args, key) for key in ENV_ARGS}
+
+
+def load_message_encoder(args):
+    if args.comm_mode != "comm":
+        return None
+    from envs.encoder import MessageEncoder
+
+    return MessageEncoder(args.vae_checkpoint, latent_dim=args.message_dim)
+
+
+def run_evaluation(args, agent, encoder, out_path, device):
+    """Greedy episodes on the evaluation phrasings (default: unseen wording) -> ``out_path`` (JSON)."""
+    source = MessageSource.resolve(args.eval_messages, DOMAIN)
+    env = make_env(args.env_id, args.comm_mode, source, encoder, args.message_every, args.message_dim,
+                   env_kwargs(args), render_mode="rgb_array" if args.capture_video else None)()
+    start = time.time()
+    episodes, frames = evaluate_policy(env, agent, list(INTENTS[DOMAIN]), args.eval_episodes, args.eval_seed,
+                                       INTENT_OPTION, episode_facts, device, record_first=args.capture_video)
+    facts = [key for key in episodes[0] if key not in ("episode", "seed", "intent", "return", "length", "message")]
+    summary = summarise(episodes, facts)
+    write_eval(out_path, episodes, summary, {"comm_mode": args.comm_mode, "eval_messages": source.name,
+                                             "vae_checkpoint": args.vae_checkpoint, "checkpoint": args.checkpoint,
+                                             "args": vars(args)})
+    print(f"eval on {source.name} ({args.eval_episodes} episodes, {time.time() - start:.0f}s): "
+          f"return {summary['mean_return']:.2f} +- {summary['se_return']:.2f} (SE), "
+          + ", ".join(f"{key} {summary['mean_' + key]:.2f}" for key in facts) + f" -> {out_path}")
+    if frames:
+        gif = Path(out_path).with_suffix(".gif")
+        save_gif(frames, gif)
+        print(f"wrote {gif}")
+    env.close()
+    return summary
+
+
+if __name__ == "__main__":
+    args = tyro.cli(Args)
+    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
+
+    if args.eval_only:
+        if not args.checkpoint:
+            raise SystemExit("--eval-only needs --checkpoint PATH")
+        saved = torch.load(args.checkpoint, map_location=device, weights_only=True)
+        for key in ("comm_mode", "message_dim", "vae_checkpoint", "env_id", "message_every", *ENV_ARGS):
+            setattr(args, key, saved["args"][key])  # the observation must be built as in training
+        agent = Agent(saved["obs_dim"], saved["n_actions"]).to(device)
+        agent.load_state_dict(saved["model"])
+        # next to the checkpoint, named after the messages, so the end-of-training eval.json is kept
+        tag = args.eval_messages if args.eval_messages in ("train", "test") else Path(args.eval_messages).stem
+        run_evaluation(args, agent, load_message_encoder(args), Path(args.checkpoint).parent / f"eval_{tag}.json",
+                       device)
+        raise SystemExit(0)
+
+    start_iteration, global_step, saved = 1, 0, None
+    if args.resume:  # the run's own Args and directory; training goes on to its total_timesteps
+        saved = torch.load(args.resume, map_location=device, weights_only=True)
+        resume_path = args.resume
+        args = Args(**{k: v for k, v in saved["args"].items() if k in Args.__dataclass_fields__})
+        args.resume, run_dir = resume_path, Path(resume_path).parent
+    args.batch_size = int(args.num_envs * args.num_steps)
+    args.minibatch_size = int(args.batch_size // args.num_minibatches)
+    args.num_iterations = args.total_timesteps // args.batch_size
+    if saved is None:
+        run_name = f"{args.env_id}__{args.exp_name}__{args.comm_mode}__{args.seed}__{int(time.time())}"
+        run_dir = Path("runs") / run_name
+    writer = SummaryWriter(str(run_dir))
+    writer.add_text(
+        "hyperparameters",
+        "|param|value|\n|-|-|\n%s" % ("\n".join([f"|{key}|{value}|" for key, value in vars(args).items()])),
+    )
+
+    # TRY NOT TO MODIFY: seeding
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
+    torch.backends.cudnn.deterministic = args.torch_deterministic
+
+    # env setup: the partner speaks the training phrasings, encoded once here (the envs get a latent
+    # table, not SBERT); SAME_STEP autoreset keeps CleanRL's rollout semantics (no extra transition across
+    # episode boundaries), episode stats come in infos["final_info"]
+    encoder = load_message_encoder(args)
+    train_source = MessageSource.resolve(args.train_messages, DOMAIN)
+    train_latents = PrecomputedLatents(encoder, train_source) if encoder is not None else None
+    vector_env = gym.vector.AsyncVectorEnv if args.async_envs else gym.vector.SyncVectorEnv
+    envs_ = vector_env(
+        [make_env(args.env_id, args.comm_mode, train_source, train_latents, args.message_every, args.message_dim,
+                  env_kwargs(args)) for _ in range(args.num_envs)],
+        autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
+    )
+    assert isinstance(envs_.single_action_space, gym.spaces.Discrete), "only discrete action space is supported"
+    obs_dim = int(np.prod(envs_.single_observation_space.shape))
+    n_actions = int(envs_.single_action_space.n)
+
+    agent = Agent(obs_dim, n_actions).to(device)
+    optimizer = optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)
+    if saved is not None:
+        agent.load_state_dict(saved["model"])
+        optimizer.load_state_dict(saved["optimizer"])
+        start_iteration, global_step = saved["iteration"] + 1, saved["global_step"]
+        print(f"resuming {run_dir} at iteration {start_iteration}, step {global_step}")
+
+    # ALGO Logic: Storage setup
+    obs = torch.zeros((args.num_steps, args.num_envs) + envs_.single_observation_space.shape).to(device)
+    actions = torch.zeros((args.num_steps, args.num_envs) + envs_.single_action_space.shape).to(device)
+    logprobs = torch.zeros((args.num_steps, args.num_envs)).to(device)
+    rewards = torch.zeros((args.num_steps, args.num_envs)).to(device)
+    dones = torch.zeros((args.num_steps, args.num_envs)).to(device)
+    values = torch.zeros((args.num_steps, args.num_envs)).to(device)
+
+    # TRY NOT TO MODIFY: start the game
+    start_time, start_step = time.time(), global_step
+    next_obs, _ = envs_.reset(seed=args.seed + 1000 * (start_iteration - 1))
+    next_obs = torch.Tensor(next_obs).to(device)
+    next_done = torch.zeros(args.num_envs).to(device)
+
+    for iteration in range(start_iteration, args.num_iterations + 1):
+        # Annealing the rate if instructed to do so.
+        if args.anneal_lr:
+            frac = 1.0 - (iteration - 1.0) / args.num_iterations
+            lrnow = frac * args.learning_rate
+            optimizer.param_groups[0]["lr"] = lrnow
+
+        for step in range(0, args.num_steps):
+            global_step += args.num_envs
+            obs[step] = next_obs
+            dones[step] = next_done
+
+            # ALGO LOGIC: action logic
+            with torch.no_grad():
+                action, logprob, _, value = agent.get_action_and_value(next_obs)
+                values[step] = value.flatten()
+            actions[step] = action
+            logprobs[step] = logprob
+
+            # TRY NOT TO MODIFY: execute the game and log data.
+            next_obs, reward, terminations, truncations, infos = envs_.step(action.cpu().numpy())
+            next_done = np.logical_or(terminations, truncations)
+            rewards[step] = torch.tensor(reward).to(device).view(-1)
+            next_obs, next_done = torch.Tensor(next_obs).to(device), torch.Tensor(next_done).to(device)
+
+            if "final_info" in infos:
+                final = infos["final_info"]
+                for i in np.flatnonzero(final.get("_episode", [])):
+                    writer.add_scalar("charts/episodic_return", final["episode"]["r"][i], global_step)
+                    writer.add_scalar("charts/episodic_length", final["episode"]["l"][i], global_step)
+                    for name, value in episode_facts(info_at(final, i)).items():
+                        writer.add_scalar(f"charts/{name}", value, global_step)
+
+        # bootstrap value if not done
+        with torch.no_grad():
+            next_value = agent.get_value(next_obs).reshape(1, -1)
+            advantages, returns = compute_gae(rewards, values, dones, next_value, next_done, args.gamma, args.gae_lambda)
+
+        # flatten the batch
+        b_obs = obs.reshape((-1,) + envs_.single_observation_space.shape)
+        b_logprobs = logprobs.reshape(-1)
+        b_actions = actions.reshape((-1,) + envs_.single_action_space.shape)
+        b_advantages = advantages.reshape(-1)
+        b_returns = returns.reshape(-1)
+        b_values = values.reshape(-1)
+
+        # Optimizing the policy and value network
+        b_inds = np.arange(args.batch_size)
+        clipfracs = []
+        for epoch in range(args.update_epochs):
+            np.random.shuffle(b_inds)
+            for start in range(0, args.batch_size, args.minibatch_size):
+                end = start + args.minibatch_size
+                mb_inds = b_inds[start:end]
+
+                _, newlogprob, entropy, newvalue = agent.get_action_and_value(b_obs[mb_inds], b_actions.long()[mb_inds])
+                logratio = newlogprob - b_logprobs[mb_inds]
+                ratio = logratio.exp()
+
+                with torch.no_grad():
+                    # calculate approx_kl http://joschu.net/blog/kl-approx.html
+                    old_approx_kl = (-logratio).mean()
+                    approx_kl = ((ratio - 1) - logratio).mean()
+                    clipfracs += [((ratio - 1.0).abs() > args.clip_coef).float().mean().item()]
+
+                mb_advantages = b_advantages[mb_inds]
+                if args.norm_adv:
+                    mb_advantages = (mb_advantages - mb_advantages.mean()) / (mb_advantages.std() + 1e-8)
+
+                # Policy loss
+                pg_loss1 = -mb_advantages * ratio
+                pg_loss2 = -mb_advantages * torch.clamp(ratio, 1 - args.clip_coef, 1 + args.clip_coef)
+                pg_loss = torch.max(pg_loss1, pg_loss2).mean()
+
+                # Value loss
+                newvalue = newvalue.view(-1)
+                if args.clip_vloss:
+                    v_loss_unclipped = (newvalue - b_returns[mb_inds]) ** 2
+                    v_clipped = b_values[mb_inds] + torch.clamp(
+                        newvalue - b_values[mb_inds],
+                        -args.clip_coef,
+                        args.clip_coef,
+                    )
+                    v_loss_clipped = (v_clipped - b_returns[mb_inds]) ** 2
+                    v_loss_max = torch.max(v_loss_unclipped, v_loss_clipped)
+                    v_loss = 0.5 * v_loss_max.mean()
+                else:
+                    v_loss = 0.5 * ((newvalue - b_returns[mb_inds]) ** 2).mean()
+
+                entropy_loss = entropy.mean()
+                loss = pg_loss - args.ent_coef * entropy_loss + v_loss * args.vf_coef
+
+                optimizer.zero_grad()
+                loss.backward()
+                nn.utils.clip_grad_norm_(agent.parameters(), args.max_grad_norm)
+                optimizer.step()
+
+            if args.target_kl is not None and approx_kl > args.target_kl:
+                break
+
+        y_pred, y_true = b_values.cpu().numpy(), b_returns.cpu().numpy()
+        var_y = np.var(y_true)
+        explained_var = np.nan if var_y == 0 else 1 - np.var(y_true - y_pred) / var_y
+
+        # TRY NOT TO MODIFY: record rewards for plotting purposes
+        writer.add_scalar("charts/learning_rate", optimizer.param_groups[0]["lr"], global_step)
+        writer.add_scalar("losses/value_loss", v_loss.item(), global_step)
+        writer.add_scalar("losses/policy_loss", pg_loss.item(), global_step)
+        writer.add_scalar("losses/entropy", entropy_loss.item(), global_step)
+        writer.add_scalar("losses/old_approx_kl", old_approx_kl.item(), global_step)
+        writer.add_scalar("losses/approx_kl", approx_kl.item(), global_step)
+        writer.add_scalar("losses/clipfrac", np.mean(clipfracs), global_step)
+        writer.add_scalar("losses/explained_variance", explained_var, global_step)
+        sps = int((global_step - start_step) / (time.time() - start_time))
+        writer.add_scalar("charts/SPS", sps, global_step)
+        if iteration % 10 == 0 or iteration == args.num_iterations:
+            eta = (args.total_timesteps - global_step) / max(sps, 1)
+            print(f"iteration {iteration}/{args.num_iterations}  step {global_step}  SPS {sps}  ETA {eta / 60:.1f} min",
+                  flush=True)
+        if iteration % args.save_every == 0 or iteration == args.num_iterations:
+            save_agent(run_dir / "agent.pt", agent, optimizer, args, iteration, global_step, obs_dim, n_actions)
+
+    envs_.close()
+    writer.close()
+    if start_iteration > args.num_iterations:
+        print(f"nothing to train: the checkpoint is at iteration {start_iteration - 1} of {args.num_iterations}")
+    args.checkpoint = str(run_dir / "agent.pt")
+    if args.eval_episodes > 0:
+        run_evaluation(args, agent, encoder, run_dir / "eval.json", device)
