@@ -4,7 +4,10 @@
     python bench.py --sections encoder
 
 Sections so far: `encoder` (latency of MessageEncoder per message, cached and uncached, and batch
-throughput, on the shipped checkpoints). Each figure is measured in this run, on this machine.
+throughput, on the shipped checkpoints); `envs` (env steps/s with random actions, ours against the stock
+env, measured in alternating rounds so that both see the same machine load, and the Kinematics
+observation alone, pandas against numpy, on the same states). Each figure is measured in this run, on
+this machine; `load_average` says how busy the machine was.
 """
 
 from __future__ import annotations
@@ -23,12 +26,14 @@ from envs.messages import INTENTS, load_corpus, write_json_atomic
 
 @dataclass
 class Args:
-    sections: tuple[str, ...] = ("encoder",)
+    sections: tuple[str, ...] = ("encoder", "envs")
     """which benchmarks to run"""
     repeats: int = 200
     """timed calls per latency figure"""
     batch: int = 256
     """messages per call for the batch-throughput figure"""
+    env_steps: int = 3000
+    """random-action steps per env in the env benchmark (split into alternating rounds)"""
     out: str = "results/bench.json"
     """where the results go (merged with what is there)"""
 
@@ -63,9 +68,72 @@ def bench_encoder(args: Args) -> dict:
     return results
 
 
+def _steps_per_s(env_ids_kwargs: dict, total_steps: int, rounds: int = 6) -> dict:
+    """Steps/s of each named ``(env_id, kwargs)`` with seeded random actions, interleaved round by round."""
+    import gymnasium as gym
+    import numpy as np
+
+    import envs  # noqa: F401
+
+    elapsed, steps, live = {}, {}, {}
+    for name, (env_id, kwargs) in env_ids_kwargs.items():
+        env = gym.make(env_id, **kwargs)
+        env.reset(seed=0)
+        live[name] = (env, np.random.default_rng(0))
+        elapsed[name], steps[name] = 0.0, 0
+    for _ in range(rounds):
+        for name, (env, rng) in live.items():
+            start = time.perf_counter()
+            for _ in range(total_steps // rounds):
+                _, _, terminated, truncated, _ = env.step(int(rng.integers(env.action_space.n)))
+                if terminated or truncated:
+                    env.reset()
+            elapsed[name] += time.perf_counter() - start
+            steps[name] += total_steps // rounds
+    return {name: steps[name] / elapsed[name] for name in live}
+
+
+def bench_envs(args: Args) -> dict:
+    import gymnasium as gym
+    import numpy as np
+    from highway_env.envs.common.observation import KinematicObservation
+
+    from envs.merge import NumpyKinematicObservation
+
+    lander = _steps_per_s({"ours": ("DangerZoneLander-v0", {}), "stock": ("LunarLander-v3", {})}, args.env_steps * 10)
+    merge = _steps_per_s({"ours": ("SideMerge-v0", {}),
+                          "ours_pandas_obs": ("SideMerge-v0", {"config": {"numpy_observation": False}}),
+                          "stock": ("merge-v0", {})}, args.env_steps)
+    # the observation alone, on the same states of stock merge-v0 (its traffic and obstacle)
+    env = gym.make("merge-v0").unwrapped
+    env.reset(seed=0)
+    rng, pandas_s, numpy_s, n = np.random.default_rng(0), 0.0, 0.0, 0
+    config = {k: v for k, v in env.config["observation"].items() if k != "type"}
+    for _ in range(300):
+        for cls in (KinematicObservation, NumpyKinematicObservation):
+            observation = cls(env, **config)
+            start = time.perf_counter()
+            observation.observe()
+            took = time.perf_counter() - start
+            pandas_s, numpy_s = (pandas_s + took, numpy_s) if cls is KinematicObservation else (pandas_s, numpy_s + took)
+        n += 1
+        _, _, terminated, truncated, _ = env.step(int(rng.integers(5)))
+        if terminated or truncated:
+            env.reset()
+    return {
+        "lander": {"ours_steps_per_s": round(lander["ours"]), "stock_LunarLander-v3_steps_per_s": round(lander["stock"]),
+                   "ratio": round(lander["ours"] / lander["stock"], 3)},
+        "merge": {"ours_steps_per_s": round(merge["ours"]), "ours_with_pandas_obs_steps_per_s": round(merge["ours_pandas_obs"]),
+                  "stock_merge-v0_steps_per_s": round(merge["stock"]), "ratio": round(merge["ours"] / merge["stock"], 2)},
+        "kinematics_observation": {"pandas_us": round(1e6 * pandas_s / n), "numpy_us": round(1e6 * numpy_s / n),
+                                   "speedup": round(pandas_s / numpy_s, 1)},
+        "load_average": {"1min": round(os.getloadavg()[0], 2)},
+    }
+
+
 if __name__ == "__main__":
     args = tyro.cli(Args)
-    sections = {"encoder": bench_encoder}
+    sections = {"encoder": bench_encoder, "envs": bench_envs}
     unknown = set(args.sections) - set(sections)
     if unknown:
         raise SystemExit(f"unknown sections {sorted(unknown)}; known: {sorted(sections)}")

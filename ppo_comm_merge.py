@@ -23,7 +23,7 @@ from torch.utils.tensorboard import SummaryWriter
 import envs  # noqa: F401  (registers the environments)
 from envs.comm import CommWrapper, MessageSource, PrecomputedLatents
 from envs.evaluation import evaluate_policy, info_at, save_gif, summarise, write_eval
-from envs.messages import INTENTS, atomic_path
+from envs.messages import INTENTS, atomic_path, git_commit
 
 DOMAIN = "merge"
 INTENT_OPTION = "side"  # reset(options={"side": ...}) and info["side"]
@@ -192,12 +192,15 @@ def compute_gae(rewards, values, dones, next_value, next_done, gamma, gae_lambda
     return advantages, advantages + values
 
 
+COMMIT = git_commit()  # recorded in every checkpoint
+
+
 def save_agent(path, agent, optimizer, args, iteration, global_step, obs_dim, n_actions):
     """Weights + optimizer + vars(args) + what is needed to rebuild the observation, written atomically."""
     with atomic_path(path) as tmp:
         torch.save({"model": agent.state_dict(), "optimizer": optimizer.state_dict(), "args": vars(args),
                     "iteration": iteration, "global_step": global_step, "obs_dim": obs_dim, "n_actions": n_actions,
-                    "domain": DOMAIN, "intents": list(INTENTS[DOMAIN])}, tmp)
+                    "domain": DOMAIN, "intents": list(INTENTS[DOMAIN]), "commit": COMMIT}, tmp)
 
 
 def env_kwargs(args) -> dict:

@@ -65,6 +65,19 @@ def summarise(episodes, flags=()) -> dict:
     return summary
 
 
+def compare(a, b) -> dict:
+    """``a`` against ``b`` (e.g. returns with and without communication): Welch's t-test (scipy) and
+    Cohen's d with the pooled standard deviation, ``(mean(a) - mean(b)) / s_pooled``."""
+    from scipy import stats
+
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    test = stats.ttest_ind(a, b, equal_var=False)
+    pooled = math.sqrt(((len(a) - 1) * a.var(ddof=1) + (len(b) - 1) * b.var(ddof=1)) / (len(a) + len(b) - 2))
+    return {"n_a": len(a), "n_b": len(b), "mean_difference": float(a.mean() - b.mean()),
+            "welch_t": float(test.statistic), "welch_df": float(test.df), "p_value": float(test.pvalue),
+            "cohens_d": float((a.mean() - b.mean()) / pooled) if pooled > 0 else float("nan")}
+
+
 def write_eval(path, episodes, summary, meta: dict) -> None:
     write_json_atomic(path, {**meta, "summary": summary, "episodes": episodes})
 

@@ -80,9 +80,10 @@ class MergingVehicle(ControlledVehicle):
 class SideMergeEnv(AbstractEnv):
     """
     ## Description
-    The ego drives in the middle of a three-lane highway flanked by two merge lanes (lanes 0 and 4 of
-    the road; the ego may not enter them). A vehicle rides on each merge lane, `gap` metres ahead of the
-    ego (drawn per vehicle from `gap_range`), matching the ego's speed. When the ego passes `merge_x`
+    The ego drives on a three-lane highway flanked by two merge lanes (lanes 0 and 4 of the road; the
+    ego may not enter them), starting in a lane drawn from `ego_lanes` (1, 2 or 3). A vehicle rides on
+    each merge lane, `gap` metres ahead of the ego (drawn per vehicle from `gap_range`), matching the
+    ego's speed. When the ego passes `merge_x`
     (drawn from `merge_x_range`), the vehicle on the `side` of the episode (`left` or `right`: the
     intents of `data/messages/merge.json`) cuts across the adjacent highway lane into the middle lane
     and brakes by `merge_brake` m/s; the other holds its lane. The episode ends when the ego reaches
@@ -92,13 +93,17 @@ class SideMergeEnv(AbstractEnv):
 
         lane 0  y= 0   left merge lane    ==> vehicle L (cuts into lane 2 if side == "left")
         lane 1  y= 4   highway
-        lane 2  y= 8   highway (middle)   ==> ego starts here at x = 50 m, 25 m/s
+        lane 2  y= 8   highway (middle)   ==> the ego starts in lane 1, 2 or 3 at x = 50 m, 25 m/s
         lane 3  y=12   highway
         lane 4  y=16   right merge lane   ==> vehicle R (cuts into lane 2 if side == "right")
 
     A merging vehicle crosses lane 1 (or 3) on its way to lane 2, so the only lane it never enters is
-    the highway lane on the other side: an agent that knows the side moves there before `merge_x`;
-    one that does not can only guess a side, or brake once it sees the cut-in begin.
+    the highway lane on the other side: an agent that knows the side moves there (or stays there)
+    before `merge_x`; one that does not can only guess a side, or react once it sees the cut-in begin.
+    Random start lanes matter for learning: from a fixed middle start, PPO settles on always moving to
+    one side (right half the time) and the move that would undo that guess takes two lane changes
+    through the middle lane, which it never explores (we saw `oracle` stuck at that guess for 140k
+    steps); starting in a side lane, staying put is already the right action for one side.
 
     ## Action Space
     highway-env's `DiscreteMetaAction`: 0 LANE_LEFT, 1 IDLE, 2 LANE_RIGHT, 3 FASTER, 4 SLOWER (target
@@ -138,6 +143,7 @@ class SideMergeEnv(AbstractEnv):
             "reward_speed_range": [20, 30],
             "sides": list(SIDES),  # sampled uniformly at reset
             "road_length": 700.0,
+            "ego_lanes": [1, 2, 3],  # the ego's start lane, drawn uniformly
             "ego_start_x": 50.0,
             "ego_speed": 25.0,
             "merge_x_range": [200.0, 300.0],  # where the cut-in starts (the ego's x)
@@ -166,7 +172,8 @@ class SideMergeEnv(AbstractEnv):
 
     def _reset(self) -> None:
         sides = self.config["sides"]
-        self.side = self._requested_side or sides[int(self.np_random.integers(len(sides)))]
+        drawn = sides[int(self.np_random.integers(len(sides)))]  # drawn even when fixed: same scene per seed
+        self.side = self._requested_side or drawn
         self.merge_x = float(self.np_random.uniform(*self.config["merge_x_range"]))
         self._lane_changed, self._last_rewards = False, None
         self.episode_rewards = {name: 0.0 for name in ("collision_reward", "high_speed_reward", "lane_change_reward")}
@@ -187,7 +194,9 @@ class SideMergeEnv(AbstractEnv):
 
     def _make_vehicles(self) -> None:
         road = self.road
-        ego = self.action_type.vehicle_class(road, road.network.get_lane(("a", "b", MIDDLE_LANE)).position(
+        ego_lanes = self.config["ego_lanes"]
+        self.ego_lane = int(ego_lanes[int(self.np_random.integers(len(ego_lanes)))])
+        ego = self.action_type.vehicle_class(road, road.network.get_lane(("a", "b", self.ego_lane)).position(
             self.config["ego_start_x"], 0.0), speed=self.config["ego_speed"])
         road.vehicles.append(ego)
         self.vehicle = ego
@@ -305,3 +314,43 @@ class NumpyKinematicObservation(KinematicObservation):
         if self.order == "shuffled":
             self.env.np_random.shuffle(obs[1:])
         return obs.astype(self.space().dtype)
+
+
+def drive_to(env: SideMergeEnv, lane: int):
+    """A scripted policy: change lanes until the ego's target lane is ``lane``, then accelerate."""
+    def policy(obs=None):
+        current = env.vehicle.target_lane_index[2]
+        return 2 if current < lane else 0 if current > lane else 3  # LANE_RIGHT / LANE_LEFT / FASTER
+    return policy
+
+
+def scripted_returns(episodes: int = 300) -> dict:
+    """Return and crash rate of fixed strategies, on alternating sides with seeds 0..episodes-1: what the
+    message is worth before any learning (``python -m envs.merge``)."""
+    env = SideMergeEnv()
+    strategies = {"opposite lane (knows the side)": lambda side: 3 if side == "left" else 1,
+                  "always lane 1": lambda side: 1, "always lane 3": lambda side: 3,
+                  "same-side lane (wrong)": lambda side: 1 if side == "left" else 3,
+                  "middle lane": lambda side: MIDDLE_LANE, "start lane": None}
+    table = {}
+    for name, target in strategies.items():
+        returns, crashes = [], []
+        for k in range(episodes):
+            side = SIDES[k % len(SIDES)]
+            env.reset(seed=k, options={"side": side})
+            policy = drive_to(env, target(side) if target else env.ego_lane)
+            total, done = 0.0, False
+            while not done:
+                _, reward, terminated, truncated, info = env.step(policy())
+                total, done = total + reward, terminated or truncated or env.time >= 256
+            returns.append(total)
+            crashes.append(info["crashed"])
+        table[name] = {"mean_return": float(np.mean(returns)),
+                       "se_return": float(np.std(returns, ddof=1) / np.sqrt(episodes)),
+                       "crash_rate": float(np.mean(crashes))}
+    return table
+
+
+if __name__ == "__main__":
+    for name, row in scripted_returns().items():
+        print(f"{name:32s} return {row['mean_return']:6.2f} +- {row['se_return']:.2f}  crashed {row['crash_rate']:.2f}")

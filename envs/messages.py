@@ -223,6 +223,20 @@ def write_json_atomic(path: Path | str, obj) -> None:
 # Sentence-BERT
 
 
+def git_commit(repo: Path | str = Path(__file__).resolve().parent.parent) -> str:
+    """The commit the code runs at (with ``-dirty`` if tracked files differ), or ``"unknown"`` outside git."""
+    import subprocess
+
+    try:
+        commit = subprocess.run(["git", "-C", str(repo), "rev-parse", "HEAD"], capture_output=True, text=True,
+                                check=True, timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(repo), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return commit + ("-dirty" if dirty else "")
+
+
 def resolve_sbert(name_or_path: str) -> str:
     """Where to load an SBERT model from: the packaged all-MiniLM-L6-v2, a local path, or a hub name.
 

@@ -277,3 +277,21 @@ def test_summarise_on_known_values():
     assert summary["per_intent"]["left"]["mean_return"] == pytest.approx(2.0)
     assert summary["per_intent"]["left"]["se_return"] == pytest.approx(1.0)
     assert np.isnan(summary["per_intent"]["none"]["se_return"])
+
+
+def test_compare_on_known_values():
+    from envs.evaluation import compare
+
+    # equal variances 2.5, means 4 and 3: Welch t = 1 / sqrt(2.5/5 + 2.5/5) = 1 on 8 df, p = 0.3466 (t table)
+    result = compare([2, 3, 4, 5, 6], [1, 2, 3, 4, 5])
+    assert result["welch_t"] == pytest.approx(1.0) and result["welch_df"] == pytest.approx(8.0)
+    assert result["p_value"] == pytest.approx(0.34659, abs=1e-5)
+    assert result["cohens_d"] == pytest.approx(1 / np.sqrt(2.5))
+    # unequal sizes and variances: Welch's df from the Welch-Satterthwaite formula
+    a, b = np.array([10.0, 12, 14, 16]), np.array([1.0, 2, 3])
+    va, vb = a.var(ddof=1) / 4, b.var(ddof=1) / 3
+    result = compare(a, b)
+    assert result["welch_df"] == pytest.approx((va + vb) ** 2 / (va ** 2 / 3 + vb ** 2 / 2))
+    assert result["welch_t"] == pytest.approx((13 - 2) / np.sqrt(va + vb))
+    pooled = np.sqrt((3 * a.var(ddof=1) + 2 * b.var(ddof=1)) / 5)
+    assert result["cohens_d"] == pytest.approx(11 / pooled)

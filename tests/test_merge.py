@@ -12,7 +12,7 @@ from highway_env.road.road import RoadNetwork
 
 import envs  # noqa: F401
 from envs.comm import CommWrapper, MessageSource, PrecomputedLatents
-from envs.merge import MIDDLE_LANE, SIDES, NumpyKinematicObservation, SideMergeEnv
+from envs.merge import MIDDLE_LANE, SIDES, NumpyKinematicObservation, SideMergeEnv, drive_to
 
 LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER = range(5)
 PLAIN_VAE = REPO / "data" / "vae" / "merge_plain.pt"
@@ -60,27 +60,31 @@ def test_the_side_is_not_observable_before_the_merge_starts():
 
 
 def test_only_the_lane_opposite_the_merge_is_safe():
-    """Scripted policies show the geometry: knowing the side avoids every crash, staying or guessing wrong does
-    not (the oracle condition's advantage, before any learning)."""
+    """Scripted policies show the geometry: knowing the side avoids every crash, staying in the middle or
+    guessing the side does not (the oracle condition's advantage, before any learning)."""
     env = SideMergeEnv()
-    away = {"left": LANE_RIGHT, "right": LANE_LEFT}
-    toward = {"left": LANE_LEFT, "right": LANE_RIGHT}
-    crashes = {"stay": 0, "away": 0, "toward": 0}
-    returns = {"stay": [], "away": []}
-    for seed in range(20):
+    safe_lane = {"left": 3, "right": 1}
+    crashes = {"opposite": 0, "middle": 0, "lane 1": 0, "lane 3": 0}
+    returns = {name: [] for name in crashes}
+    starts = set()
+    for seed in range(30):
         side = SIDES[seed % 2]
-        for name, first in (("stay", FASTER), ("away", away[side]), ("toward", toward[side])):
-            total, info, trace = run_episode(env, seed, side, lambda t: first if t == 0 else IDLE)
+        for name, lane in (("opposite", safe_lane[side]), ("middle", MIDDLE_LANE), ("lane 1", 1), ("lane 3", 3)):
+            policy = drive_to(env, lane)
+            total, info, trace = run_episode(env, seed, side, lambda t: policy())
             crashes[name] += info["crashed"]
-            returns.setdefault(name, []).append(total)
+            returns[name].append(total)
+        starts.add(env.ego_lane)
         merger = env.candidates[side]
         assert merger.merging and merger.target_lane_index[2] == MIDDLE_LANE
-    assert crashes["away"] == 0 and crashes["stay"] == 20 and crashes["toward"] >= 8
-    assert np.mean(returns["away"]) > np.mean(returns["stay"]) + 5
+    assert starts == {1, 2, 3}, "the ego starts in each highway lane"
+    assert crashes["opposite"] == 0 and crashes["middle"] == 30
+    assert 5 <= crashes["lane 1"] <= 25 and 5 <= crashes["lane 3"] <= 25, "a fixed guess is right about half the time"
+    assert np.mean(returns["opposite"]) > max(np.mean(returns["lane 1"]), np.mean(returns["lane 3"])) + 2
 
 
 def test_reward_terms_sum_to_the_reward():
-    env = SideMergeEnv()
+    env = SideMergeEnv({"ego_lanes": [2]})
     env.reset(seed=2, options={"side": "left"})
     actions = [LANE_LEFT, LANE_LEFT, FASTER, IDLE, LANE_RIGHT, IDLE, IDLE, IDLE, IDLE, IDLE, IDLE, IDLE, IDLE, IDLE]
     total, changes, done = 0.0, [], False

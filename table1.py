@@ -1,0 +1,415 @@
+# Table 1 of the paper, reproduced: evaluation return with vs without communication on unseen wording.
+#   python table1.py                          # evaluate the shipped agents (data/agents/) -> results/table1.{md,json}
+#   python table1.py --messages my.json       # the same agents, with your own phrasings {"<intent>": [...]}
+#   python table1.py --train                  # retrain every agent (paper budgets, 5 seeds), then aggregate
+#   python table1.py --print-commands         # one training command per line, for your scheduler
+#   python table1.py --from-runs --runs-dir runs   # aggregate finished runs (their end-of-training eval.json)
+#   python table1.py --ship                   # copy finished runs into data/agents/ (weights, Args, curves)
+import glob
+import importlib
+import json
+import os
+import shlex
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import tyro
+
+from envs.evaluation import compare
+from envs.messages import git_commit, write_json_atomic
+
+DOMAINS = {  # the script and environment of each domain, its paper budget and what an episode is judged by
+    "lander": {"script": "ppo_comm_lander.py", "env_id": "DangerZoneLander-v0", "total_timesteps": 5_000_000,
+               "facts": ("entered_zone", "landed")},
+    "merge": {"script": "ppo_comm_merge.py", "env_id": "SideMerge-v0", "total_timesteps": 200_000,
+              "facts": ("crashed",)},
+}
+# condition -> how the agent's messages are encoded; {domain} is filled in
+CONDITIONS = {
+    "none": {"comm_mode": "none", "vae_checkpoint": "{domain}"},
+    "comm_plain": {"comm_mode": "comm", "vae_checkpoint": "{domain}_plain"},
+    "comm": {"comm_mode": "comm", "vae_checkpoint": "{domain}"},
+    "oracle": {"comm_mode": "oracle", "vae_checkpoint": "{domain}"},
+}
+LABELS = {"none": "w/o comm (`none`)", "comm_plain": "w/ comm, plain VAE (the paper's method)",
+          "comm": "w/ comm, intent-aware encoder (ours)", "oracle": "oracle (true intent, upper bound)"}
+
+
+@dataclass
+class Args:
+    agents_dir: str = "data/agents"
+    """the trained agents: <agents_dir>/<domain>/<condition>_seed<k>.pt"""
+    domains: tuple[str, ...] = ("lander", "merge")
+    """which domains to tabulate"""
+    conditions: tuple[str, ...] = ("none", "comm_plain", "comm", "oracle")
+    """which conditions (rows); missing agents are reported, not invented"""
+    messages: str = "test"
+    """phrasings the partner uses: test (unseen wording: Table 1), train, or a JSON file {intent: [...]}"""
+    episodes: int = 100
+    """evaluation episodes per agent, balanced over intents, the same seeds for every agent"""
+    out_dir: str = "results"
+    """where table1.md, table1.json, the per-agent evaluations and the plots go"""
+    from_runs: bool = False
+    """aggregate the end-of-training eval.json of finished runs in --runs-dir instead of evaluating agents_dir"""
+    runs_dir: str = "runs"
+    """run directories (written by --train, read by --from-runs and --ship)"""
+    exp_prefix: tuple[str, ...] = ("table1",)
+    """--train names its runs <env>__<first prefix>_<condition>__<mode>__<seed>__<time>; aggregation reads the
+    runs whose exp_name starts with any prefix, and tells a run's condition from its Args"""
+    train: bool = False
+    """train every missing run (paper budgets), as many at once as --jobs, then aggregate them"""
+    print_commands: bool = False
+    """print one training command per line (finished runs skipped) and exit"""
+    seeds: int = 5
+    """seeds per domain and condition for --train / --print-commands"""
+    jobs: int = os.cpu_count() or 1
+    """training runs at once (each gets one thread)"""
+    total_timesteps: int = 0
+    """override the paper budgets for --train (0: 5M lander, 200k merge)"""
+    ship: bool = False
+    """copy the finished runs into --agents-dir (weights without optimizer, Args, commit, curves) and exit"""
+    ship_commit: str = ""
+    """with --ship: the commit the runs were trained at, if their checkpoints do not record it"""
+    plots: bool = True
+    """write learning curves (from the shipped curves or the runs' TensorBoard logs) and the lander latent"""
+
+
+def condition_of(run_args: dict) -> str:
+    """A run's condition from its Args: the comm mode, and for comm whether the encoder is a plain VAE
+    (a checkpoint named *_plain, like the shipped data/vae/<domain>_plain.pt)."""
+    if run_args["comm_mode"] != "comm":
+        return run_args["comm_mode"]
+    return "comm_plain" if Path(run_args["vae_checkpoint"]).stem.endswith("_plain") else "comm"
+
+
+def finished_runs(args, domain, condition):
+    """Run directories of ``condition`` with an end-of-training eval.json (the last thing a run writes), by
+    seed; the latest finished run of a seed wins."""
+    runs = {}
+    for path in sorted(glob.glob(str(Path(args.runs_dir) / f"{DOMAINS[domain]['env_id']}__*" / "eval.json")),
+                       key=lambda p: int(Path(p).parent.name.rsplit("__", 1)[-1])):
+        run_args = json.loads(Path(path).read_text())["args"]
+        if run_args["exp_name"].startswith(tuple(args.exp_prefix)) and condition_of(run_args) == condition:
+            runs[int(run_args["seed"])] = Path(path).parent
+    return dict(sorted(runs.items()))
+
+
+def training_commands(args):
+    """(domain, condition, seed, total steps, argv) of every run that is not finished yet."""
+    todo = []
+    for domain in args.domains:
+        steps = args.total_timesteps or DOMAINS[domain]["total_timesteps"]
+        for condition in args.conditions:
+            done = finished_runs(args, domain, condition)
+            spec = {k: v.format(domain=domain) for k, v in CONDITIONS[condition].items()}
+            for seed in range(1, args.seeds + 1):
+                if seed in done:
+                    continue
+                argv = [sys.executable, DOMAINS[domain]["script"], "--comm-mode", spec["comm_mode"],
+                        "--vae-checkpoint", spec["vae_checkpoint"], "--seed", str(seed),
+                        "--total-timesteps", str(steps), "--exp-name", f"{args.exp_prefix[0]}_{condition}"]
+                todo.append((domain, condition, seed, steps, argv))
+    return todo
+
+
+def last_step(log: Path) -> int:
+    try:
+        lines = log.read_text().splitlines()
+    except OSError:
+        return 0
+    for line in reversed(lines):
+        if line.startswith("iteration ") and " step " in line:
+            return int(line.split(" step ")[1].split()[0])
+    return 0
+
+
+def train(args):
+    """Run the missing runs, ``--jobs`` at a time, one thread each; overall progress and ETA every 30 s."""
+    todo = training_commands(args)
+    if not todo:
+        print("every run is finished")
+        return
+    logs = Path(args.runs_dir) / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    total = sum(steps for *_, steps, _ in todo)
+    print(f"{len(todo)} runs to train ({total:,} steps), {args.jobs} at a time; logs in {logs}/", flush=True)
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
+    queue, running, finished_steps, failed, start = list(todo), [], 0, [], time.time()
+    while queue or running:
+        while queue and len(running) < args.jobs:
+            domain, condition, seed, steps, argv = queue.pop(0)
+            log = logs / f"{args.exp_prefix[0]}_{domain}_{condition}_{seed}.log"
+            with open(log, "w") as out:
+                process = subprocess.Popen(argv + ["--async-envs" if domain == "merge" and args.jobs == 1
+                                                   else "--no-async-envs"], stdout=out, stderr=subprocess.STDOUT,
+                                           env=env)
+            running.append((process, log, steps, f"{domain}/{condition}/seed{seed}"))
+        time.sleep(30 if running else 0)
+        still = []
+        for process, log, steps, name in running:
+            if process.poll() is None:
+                still.append((process, log, steps, name))
+            else:
+                finished_steps += steps
+                if process.returncode != 0:
+                    failed.append(name)
+                    print(f"FAILED {name} (exit {process.returncode}); see {log}", flush=True)
+                else:
+                    print(f"finished {name}", flush=True)
+        running = still
+        done = finished_steps + sum(last_step(log) for _, log, _, _ in running)
+        elapsed = time.time() - start
+        eta = (total - done) / (done / elapsed) if done else float("nan")
+        print(f"progress {done:,}/{total:,} steps ({100 * done / total:.1f}%), {len(running)} running, "
+              f"{len(queue)} queued, elapsed {elapsed / 60:.1f} min, ETA {eta / 60:.1f} min", flush=True)
+    if failed:
+        raise SystemExit(f"{len(failed)} runs failed: {failed}")
+
+
+_ENCODERS = {}
+
+
+def evaluate_agent(domain, checkpoint, messages, episodes, out_path):
+    """Evaluate one saved agent in-process with the domain script's own evaluation; returns the eval JSON."""
+    script = importlib.import_module(Path(DOMAINS[domain]["script"]).stem)
+    saved = torch.load(checkpoint, map_location="cpu", weights_only=True)
+    if saved.get("domain") != domain:
+        raise ValueError(f"{checkpoint} is a {saved.get('domain')!r} agent, expected {domain!r}")
+    args = script.Args(**{k: v for k, v in saved["args"].items() if k in script.Args.__dataclass_fields__})
+    args.eval_messages, args.eval_episodes, args.capture_video, args.checkpoint = messages, episodes, False, str(checkpoint)
+    agent = script.Agent(saved["obs_dim"], saved["n_actions"])
+    agent.load_state_dict(saved["model"])
+    key = (args.comm_mode == "comm", args.vae_checkpoint)
+    if key not in _ENCODERS:
+        _ENCODERS[key] = script.load_message_encoder(args)
+    script.run_evaluation(args, agent, _ENCODERS[key], out_path, torch.device("cpu"))
+    return json.loads(Path(out_path).read_text())
+
+
+def collect(args):
+    """{domain: {condition: [eval JSON per seed]}} from the shipped agents or from finished runs."""
+    evals = {}
+    for domain in args.domains:
+        evals[domain] = {}
+        for condition in args.conditions:
+            if args.from_runs:
+                found = finished_runs(args, domain, condition)
+                if args.messages == "test":
+                    results = [json.loads((run / "eval.json").read_text()) for run in found.values()]
+                else:  # re-evaluate the run's agent with other phrasings
+                    results = [evaluate_agent(domain, run / "agent.pt", args.messages, args.episodes,
+                                              Path(args.out_dir) / "evals" / f"{domain}_{condition}_seed{s}.json")
+                               for s, run in found.items()]
+            else:
+                checkpoints = sorted(glob.glob(str(Path(args.agents_dir) / domain / f"{condition}_seed*.pt")))
+                results = [evaluate_agent(domain, path, args.messages, args.episodes,
+                                          Path(args.out_dir) / "evals" / f"{domain}_{Path(path).stem}.json")
+                           for path in checkpoints]
+            if results:
+                evals[domain][condition] = results
+    return evals
+
+
+def tabulate(evals, paper, messages):
+    """Pool the episodes of all seeds per condition: mean, SE, flags, and comm-vs-none statistics."""
+    table = {}
+    for domain, conditions in evals.items():
+        rows = {}
+        for condition, results in conditions.items():
+            returns = np.array([e["return"] for r in results for e in r["episodes"]], dtype=np.float64)
+            row = {"seeds": len(results), "episodes": len(returns), "mean": float(returns.mean()),
+                   "se": float(returns.std(ddof=1) / np.sqrt(len(returns))) if len(returns) > 1 else float("nan"),
+                   "seed_means": [float(np.mean([e["return"] for e in r["episodes"]])) for r in results],
+                   "messages": sorted({r["eval_messages"] for r in results}),
+                   "total_timesteps": sorted({r["args"]["total_timesteps"] for r in results})}
+            for fact in DOMAINS[domain]["facts"]:
+                row[fact] = float(np.mean([float(e[fact]) for r in results for e in r["episodes"]]))
+            rows[condition] = row
+        for condition in ("comm", "comm_plain", "oracle"):
+            if condition in conditions and "none" in conditions:
+                with_comm = [e["return"] for r in conditions[condition] for e in r["episodes"]]
+                without = [e["return"] for r in conditions["none"] for e in r["episodes"]]
+                rows[condition]["vs_none"] = compare(with_comm, without)
+        table[domain] = {"rows": rows, "paper": paper["table1"][domain]}
+    return {"messages": messages, "domains": table}
+
+
+def markdown(result) -> str:
+    lines = [f"# Table 1, reproduced (messages: {result['messages']})", "",
+             "Evaluation return, mean +- standard error over all episodes of all seeds; Cohen's d (pooled SD) "
+             "and Welch's t-test p-value against `none`. Our reward scales differ from the paper's (its zone "
+             "geometry, penalty and merge road are not published): compare the sign and size of the effect "
+             "and its significance, not the absolute returns.", ""]
+    for domain, block in result["domains"].items():
+        facts = DOMAINS[domain]["facts"]
+        paper = block["paper"]
+        lines += [f"## {domain}", "",
+                  "| condition | steps | seeds x episodes | return | " + " | ".join(facts) + " | d vs none | p vs none |",
+                  "|---|---|---|---|" + "---|" * len(facts) + "---|---|"]
+        for condition, row in block["rows"].items():
+            vs = row.get("vs_none")
+            budget = "/".join(f"{t / 1e6:g}M" if t >= 1e6 else f"{t / 1e3:g}k" for t in row["total_timesteps"])
+            lines.append(f"| {LABELS[condition]} | {budget} | {row['seeds']} x {row['episodes'] // max(row['seeds'], 1)} | "
+                         f"{row['mean']:.2f} +- {row['se']:.2f} | " + " | ".join(f"{row[f]:.2f}" for f in facts)
+                         + (f" | {vs['cohens_d']:.3f} | {vs['p_value']:.2g} |" if vs else " | | |"))
+        lines += ["", f"Paper: w/ comm {paper['comm']['mean']} +- {paper['comm']['se']}, w/o comm "
+                      f"{paper['none']['mean']} +- {paper['none']['se']}, Cohen's d {paper['cohens_d']}, "
+                      f"p < {paper['p_below']}.", ""]
+    return "\n".join(lines)
+
+
+def read_curve(run: Path):
+    """(steps, episodic returns) from a run's TensorBoard log."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(run), size_guidance={"scalars": 0}).Reload()
+    scalars = events.Scalars("charts/episodic_return")
+    return [e.step for e in scalars], [e.value for e in scalars]
+
+
+def binned(steps, values, edges):
+    steps, values = np.asarray(steps), np.asarray(values)
+    index = np.digitize(steps, edges) - 1
+    return np.array([values[index == i].mean() if (index == i).any() else np.nan for i in range(len(edges) - 1)])
+
+
+def plot_curves(args, curves, out):
+    """Mean and SE band over seeds of the binned training return, per domain and condition."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    domains = [d for d in args.domains if curves.get(d)]
+    if not domains:
+        return None
+    fig, axes = plt.subplots(1, len(domains), figsize=(6 * len(domains), 4), squeeze=False)
+    for ax, domain in zip(axes[0], domains):
+        for condition, runs in curves[domain].items():
+            last = max(max(s) for s, _ in runs)
+            edges = np.linspace(0, last, 41)
+            per_seed = np.array([binned(s, v, edges) for s, v in runs])
+            mean = np.nanmean(per_seed, axis=0)
+            se = np.nanstd(per_seed, axis=0, ddof=1) / np.sqrt(len(runs)) if len(runs) > 1 else 0 * mean
+            centres = (edges[:-1] + edges[1:]) / 2
+            ax.plot(centres, mean, label=f"{condition} ({len(runs)} seeds)")
+            ax.fill_between(centres, mean - se, mean + se, alpha=0.25)
+        ax.set_title(domain)
+        ax.set_xlabel("environment steps")
+        ax.set_ylabel("training episodic return")
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def collect_curves(args):
+    curves = {}
+    for domain in args.domains:
+        curves[domain] = {}
+        for condition in args.conditions:
+            if args.from_runs:
+                runs = [read_curve(run) for run in finished_runs(args, domain, condition).values()]
+            else:
+                runs = []
+                for path in sorted(glob.glob(str(Path(args.agents_dir) / domain / f"{condition}_seed*_curve.json"))):
+                    curve = json.loads(Path(path).read_text())
+                    runs.append((curve["steps"], curve["episodic_return"]))
+            if runs:
+                curves[domain][condition] = runs
+    return curves
+
+
+def plot_latent(out):
+    """The 2-d lander message latent of the corpus, train (o) and test (x), coloured by intent."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from envs.encoder import MessageEncoder
+    from envs.messages import load_corpus
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
+    for ax, name in zip(axes, ("lander_plain", "lander")):
+        encoder = MessageEncoder(name)
+        for intent, splits in load_corpus("lander")["intents"].items():
+            for split, marker in (("train", "o"), ("test", "x")):
+                z = encoder.encode(splits[split])
+                ax.scatter(z[:, 0], z[:, 1], s=6, marker=marker, alpha=0.5, label=f"{intent} ({split})")
+        ax.set_title(f"{name}: 2-d message latent")
+    axes[1].legend(fontsize=7, markerscale=2)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def ship(args):
+    """Finished runs -> <agents_dir>/<domain>/<condition>_seed<k>.pt (no optimizer) + _curve.json + _eval.json."""
+    shipped = 0
+    for domain in args.domains:
+        for condition in args.conditions:
+            for seed, run in finished_runs(args, domain, condition).items():
+                saved = torch.load(run / "agent.pt", map_location="cpu", weights_only=True)
+                commit = saved.get("commit") or args.ship_commit
+                if not commit:
+                    raise SystemExit(f"{run}: the checkpoint records no commit; pass --ship-commit")
+                out = Path(args.agents_dir) / domain
+                out.mkdir(parents=True, exist_ok=True)
+                stem = f"{condition}_seed{seed}"
+                torch.save({k: v for k, v in saved.items() if k != "optimizer"} | {"commit": commit, "run": run.name},
+                           out / f"{stem}.pt")
+                steps, returns = read_curve(run)
+                keep = max(1, len(steps) // 2000)  # at most ~2000 points: enough for the plots, small on disk
+                write_json_atomic(out / f"{stem}_curve.json", {"run": run.name, "steps": steps[::keep],
+                                                              "episodic_return": [round(v, 3) for v in returns[::keep]]})
+                write_json_atomic(out / f"{stem}_eval.json", json.loads((run / "eval.json").read_text()))
+                shipped += 1
+                print(f"shipped {run.name} -> {out / stem}.pt (commit {commit[:12]})")
+    print(f"{shipped} agents in {args.agents_dir}")
+
+
+if __name__ == "__main__":
+    args = tyro.cli(Args)
+    unknown = set(args.domains) - set(DOMAINS) or set(args.conditions) - set(CONDITIONS)
+    if unknown:
+        raise SystemExit(f"unknown domains/conditions {sorted(unknown)}; known: {sorted(DOMAINS)}, {sorted(CONDITIONS)}")
+    if args.print_commands:
+        for *_, argv in training_commands(args):
+            print(shlex.join(["OMP_NUM_THREADS=1", "python"] + argv[1:]))
+        raise SystemExit(0)
+    if args.ship:
+        ship(args)
+        raise SystemExit(0)
+    if args.train:
+        train(args)
+        args.from_runs = True
+    start = time.time()
+    evals = collect(args)
+    missing = [f"{d}/{c}" for d in args.domains for c in args.conditions if c not in evals[d]]
+    if not any(evals.values()):
+        source = args.runs_dir if args.from_runs else args.agents_dir
+        raise SystemExit(f"no agents found in {source} for {args.domains} x {args.conditions}")
+    paper = json.loads(Path("seeds/paper.json").read_text())
+    result = tabulate(evals, paper, args.messages)
+    result.update({"source": args.runs_dir if args.from_runs else args.agents_dir, "missing": missing,
+                   "episodes_per_agent": args.episodes, "commit": git_commit(),
+                   "wall_time_s": round(time.time() - start, 1)})
+    out = Path(args.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    text = markdown(result) + ("\n" + "Not available (no agents): " + ", ".join(missing) + "\n" if missing else "")
+    (out / "table1.md").write_text(text)
+    write_json_atomic(out / "table1.json", result)
+    print(text)
+    if args.plots:
+        curves = plot_curves(args, collect_curves(args), out / "learning_curves.png")
+        latent = plot_latent(out / "lander_latent.png") if "lander" in args.domains else None
+        print("plots:", ", ".join(str(p) for p in (curves, latent) if p))
+    print(f"wrote {out / 'table1.md'} and {out / 'table1.json'} ({time.time() - start:.0f} s)")
