@@ -7,7 +7,10 @@ Sections so far: `encoder` (latency of MessageEncoder per message, cached and un
 throughput, on the shipped checkpoints); `envs` (env steps/s with random actions, ours against the stock
 env, measured in alternating rounds so that both see the same machine load, and the Kinematics
 observation alone, pandas against numpy, on the same states). Each figure is measured in this run, on
-this machine; `load_average` says how busy the machine was.
+this machine; `load_average` says how busy the machine was. `ppo`: training throughput (env steps/s
+including updates) of `ppo_comm_<domain>.py` in `comm` against `none` mode, two runs side by side with
+one thread each (the communication overhead), and of `none` against stable-baselines3 PPO with matched
+hyperparameters on the same wrapped env, also side by side.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ from envs.messages import INTENTS, load_corpus, write_json_atomic
 
 @dataclass
 class Args:
-    sections: tuple[str, ...] = ("encoder", "envs")
+    sections: tuple[str, ...] = ("encoder", "envs", "ppo")
     """which benchmarks to run"""
     repeats: int = 200
     """timed calls per latency figure"""
@@ -34,6 +37,8 @@ class Args:
     """messages per call for the batch-throughput figure"""
     env_steps: int = 3000
     """random-action steps per env in the env benchmark (split into alternating rounds)"""
+    ppo_steps: tuple[int, ...] = (200_000, 20_000)
+    """training steps per run in the ppo section: lander, merge"""
     out: str = "results/bench.json"
     """where the results go (merged with what is there)"""
 
@@ -131,9 +136,72 @@ def bench_envs(args: Args) -> dict:
     }
 
 
+SB3_PPO = """
+import sys, time, numpy as np, torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.vec_env import DummyVecEnv
+import ppo_comm_{domain} as script
+from envs.comm import MessageSource
+steps = int(sys.argv[1])
+source = MessageSource.resolve("train", script.DOMAIN)
+a = script.Args(comm_mode="none")
+vec = DummyVecEnv([script.make_env(a.env_id, "none", source, None, a.message_every, a.message_dim, script.env_kwargs(a))
+                   for _ in range(a.num_envs)])
+model = PPO("MlpPolicy", vec, learning_rate=lambda f: f * a.learning_rate, n_steps=a.num_steps,
+            batch_size=a.num_envs * a.num_steps // a.num_minibatches, n_epochs=a.update_epochs, gamma=a.gamma,
+            gae_lambda=a.gae_lambda, clip_range=a.clip_coef, ent_coef=a.ent_coef, vf_coef=a.vf_coef,
+            max_grad_norm=a.max_grad_norm, policy_kwargs=dict(net_arch=[64, 64], activation_fn=torch.nn.Tanh),
+            seed=1, device="cpu", verbose=0)
+start = time.time()
+model.learn(total_timesteps=steps)
+print(f"SPS {{int(steps / (time.time() - start))}}")
+"""
+
+
+def _side_by_side(commands: dict, cwd) -> dict:
+    """Start every command at once (one thread each) and read the last "SPS N" each prints."""
+    import re
+    import subprocess
+    import sys
+
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1",
+           "PYTHONPATH": os.path.dirname(os.path.abspath(__file__))}
+    processes = {name: subprocess.Popen([sys.executable, *argv], cwd=cwd, env=env, stdout=subprocess.PIPE,
+                                        stderr=subprocess.STDOUT, text=True) for name, argv in commands.items()}
+    sps = {}
+    for name, process in processes.items():
+        out, _ = process.communicate()
+        found = re.findall(r"SPS (\d+)", out)
+        if process.returncode != 0 or not found:
+            raise RuntimeError(f"{name} failed:\n{out[-2000:]}")
+        sps[name] = int(found[-1])
+    return sps
+
+
+def bench_ppo(args: Args) -> dict:
+    import tempfile
+
+    here = os.path.dirname(os.path.abspath(__file__))
+    results = {}
+    for domain, steps in zip(("lander", "merge"), args.ppo_steps):
+        script = os.path.join(here, f"ppo_comm_{domain}.py")
+        common = ["--total-timesteps", str(steps), "--eval-episodes", "0", "--exp-name", "bench", "--no-async-envs"]
+        with tempfile.TemporaryDirectory() as tmp:
+            overhead = _side_by_side({"comm": [script, "--comm-mode", "comm", *common],
+                                      "none": [script, "--comm-mode", "none", *common]}, tmp)
+            versus = _side_by_side({"ours": [script, "--comm-mode", "none", *common],
+                                    "sb3": ["-c", SB3_PPO.format(domain=domain), str(steps)]}, tmp)
+        results[domain] = {"steps": steps, "comm_sps": overhead["comm"], "none_sps": overhead["none"],
+                           "comm_overhead": round(1 - overhead["comm"] / overhead["none"], 3),
+                           "ours_none_sps": versus["ours"], "sb3_none_sps": versus["sb3"],
+                           "ours_vs_sb3": round(versus["ours"] / versus["sb3"], 2)}
+    results["load_average"] = {"1min": round(os.getloadavg()[0], 2)}
+    return results
+
+
 if __name__ == "__main__":
     args = tyro.cli(Args)
-    sections = {"encoder": bench_encoder, "envs": bench_envs}
+    sections = {"encoder": bench_encoder, "envs": bench_envs, "ppo": bench_ppo}
     unknown = set(args.sections) - set(sections)
     if unknown:
         raise SystemExit(f"unknown sections {sorted(unknown)}; known: {sorted(sections)}")

@@ -83,10 +83,9 @@ class SideMergeEnv(AbstractEnv):
     The ego drives on a three-lane highway flanked by two merge lanes (lanes 0 and 4 of the road; the
     ego may not enter them), starting in a lane drawn from `ego_lanes` (1, 2 or 3). A vehicle rides on
     each merge lane, `gap` metres ahead of the ego (drawn per vehicle from `gap_range`), matching the
-    ego's speed. When the ego passes `merge_x`
-    (drawn from `merge_x_range`), the vehicle on the `side` of the episode (`left` or `right`: the
-    intents of `data/messages/merge.json`) cuts across the adjacent highway lane into the middle lane
-    and brakes by `merge_brake` m/s; the other holds its lane. The episode ends when the ego reaches
+    ego's speed. When the ego passes `merge_x` (drawn from `merge_x_range`), the vehicle on the `side`
+    of the episode (`left` or `right`: the intents of `data/messages/merge.json`) cuts across the
+    adjacent highway lane into the middle lane and brakes by `merge_brake` m/s; the other holds its lane. The episode ends when the ego reaches
     `end_x` or crashes.
 
     Road (y grows to the ego's right; each lane is 4 m wide):
@@ -101,7 +100,7 @@ class SideMergeEnv(AbstractEnv):
     the highway lane on the other side: an agent that knows the side moves there (or stays there)
     before `merge_x`; one that does not can only guess a side, or react once it sees the cut-in begin.
     Random start lanes matter for learning: from a fixed middle start, PPO settles on always moving to
-    one side (right half the time) and the move that would undo that guess takes two lane changes
+    one side (a guess that is right half the time) and the move that would undo that guess takes two lane changes
     through the middle lane, which it never explores (we saw `oracle` stuck at that guess for 140k
     steps); starting in a side lane, staying put is already the right action for one side.
 
