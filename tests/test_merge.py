@@ -87,7 +87,7 @@ def test_reward_terms_sum_to_the_reward():
     env = SideMergeEnv({"ego_lanes": [2]})
     env.reset(seed=2, options={"side": "left"})
     actions = [LANE_LEFT, LANE_LEFT, FASTER, IDLE, LANE_RIGHT, IDLE, IDLE, IDLE, IDLE, IDLE, IDLE, IDLE, IDLE, IDLE]
-    total, changes, done = 0.0, [], False
+    total, changes = 0.0, []
     for action in actions:
         obs, reward, terminated, truncated, info = env.step(action)
         weighted = sum(env.config[name] * value for name, value in info["rewards"].items())
