@@ -10,7 +10,8 @@ observation alone, pandas against numpy, on the same states). Each figure is mea
 this machine; `load_average` says how busy the machine was. `ppo`: training throughput (env steps/s
 including updates) of `ppo_comm_<domain>.py` in `comm` against `none` mode, two runs side by side with
 one thread each (the communication overhead), and of `none` against stable-baselines3 PPO with matched
-hyperparameters on the same wrapped env, also side by side.
+hyperparameters on the same wrapped env, also side by side; then one `comm` run alone with its envs
+stepped in-process (sync) and in worker processes (async).
 """
 
 from __future__ import annotations
@@ -191,10 +192,14 @@ def bench_ppo(args: Args) -> dict:
                                       "none": [script, "--comm-mode", "none", *common]}, tmp)
             versus = _side_by_side({"ours": [script, "--comm-mode", "none", *common],
                                     "sb3": ["-c", SB3_PPO.format(domain=domain), str(steps)]}, tmp)
+            # one run alone, its 4 envs stepped in this process or in worker processes (uses the second core)
+            alone = {mode: _side_by_side({mode: [script, "--comm-mode", "comm", *common[:-1], f"--{mode}-envs"]}, tmp)
+                     for mode in ("no-async", "async")}
         results[domain] = {"steps": steps, "comm_sps": overhead["comm"], "none_sps": overhead["none"],
                            "comm_overhead": round(1 - overhead["comm"] / overhead["none"], 3),
                            "ours_none_sps": versus["ours"], "sb3_none_sps": versus["sb3"],
-                           "ours_vs_sb3": round(versus["ours"] / versus["sb3"], 2)}
+                           "ours_vs_sb3": round(versus["ours"] / versus["sb3"], 2),
+                           "alone_sync_sps": alone["no-async"]["no-async"], "alone_async_sps": alone["async"]["async"]}
     results["load_average"] = {"1min": round(os.getloadavg()[0], 2)}
     return results
 
