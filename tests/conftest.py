@@ -50,6 +50,13 @@ def run_script(*argv, cwd=REPO, check=True, env=None, timeout=600):
     return proc
 
 
+def find_run(root, run_prefix, mode):
+    """The latest run directory ``<root>/runs/<run_prefix>__<mode>__*`` written by a PPO script."""
+    runs = sorted((Path(root) / "runs").glob(f"{run_prefix}__{mode}__*"))
+    assert runs, f"no run directory for {mode}"
+    return runs[-1]
+
+
 @pytest.fixture(scope="session")
 def tiny_workspace(tmp_path_factory):
     """A workspace with the tiny lander corpus, its embeddings, and a tiny intent-aware VAE trained on them."""

@@ -6,7 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from conftest import REPO, run_script
+from conftest import REPO, find_run, run_script
 
 import envs  # noqa: F401
 from envs.comm import CommWrapper, MessageSource
@@ -195,9 +195,7 @@ def test_gae_matches_a_hand_computation():
 
 
 def latest_run(root, mode):
-    runs = sorted((root / "runs").glob(f"DangerZoneLander-v0__ppo_comm_lander__{mode}__*"))
-    assert runs, f"no run directory for {mode}"
-    return runs[-1]
+    return find_run(root, "DangerZoneLander-v0__ppo_comm_lander", mode)
 
 
 @pytest.fixture(scope="module")

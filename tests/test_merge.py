@@ -6,7 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from conftest import REPO, run_script
+from conftest import REPO, find_run, run_script
 from highway_env.envs.common.observation import KinematicObservation
 from highway_env.road.road import RoadNetwork
 
@@ -188,9 +188,7 @@ def test_precomputed_latents_equal_the_encoder(merge_encoder):
 
 
 def latest_run(root, mode):
-    runs = sorted((root / "runs").glob(f"SideMerge-v0__ppo_comm_merge__{mode}__*"))
-    assert runs, f"no run directory for {mode}"
-    return runs[-1]
+    return find_run(root, "SideMerge-v0__ppo_comm_merge", mode)
 
 
 @pytest.fixture(scope="module")
