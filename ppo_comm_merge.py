@@ -173,6 +173,13 @@ class Agent(nn.Module):
             action = probs.sample()
         return action, probs.log_prob(action), probs.entropy(), self.critic(x)
 
+    def act(self, x):
+        """Rollout sampling: the same draws as ``get_action_and_value(x)`` (tested) without building a torch
+        ``Categorical``, which at 4 envs on a CPU costs more than the two MLPs; returns (action, logprob, value)."""
+        log_probs = torch.log_softmax(self.actor(x), dim=-1)
+        action = torch.multinomial(log_probs.exp(), 1, True).squeeze(-1)
+        return action, log_probs.gather(-1, action.unsqueeze(-1)).squeeze(-1), self.critic(x)
+
 
 def compute_gae(rewards, values, dones, next_value, next_done, gamma, gae_lambda):
     """Generalised advantage estimation over a (num_steps, num_envs) rollout; ``dones[t]`` marks that
@@ -333,7 +340,7 @@ if __name__ == "__main__":
 
             # ALGO LOGIC: action logic
             with torch.no_grad():
-                action, logprob, _, value = agent.get_action_and_value(next_obs)
+                action, logprob, value = agent.act(next_obs)
                 values[step] = value.flatten()
             actions[step] = action
             logprobs[step] = logprob
