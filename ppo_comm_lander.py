@@ -21,6 +21,7 @@ from torch.utils.tensorboard import SummaryWriter
 
 import envs  # noqa: F401  (registers the environments)
 from envs.comm import CommWrapper, MessageSource, PrecomputedLatents
+from envs.partners import UnreliablePartner
 from envs.evaluation import evaluate_policy, info_at, save_gif, summarise, write_eval
 from envs.messages import INTENTS, atomic_path, git_commit
 
@@ -103,6 +104,13 @@ class Args:
     message_every: int = 1
     """the partner speaks at reset and every N steps, a new phrasing each time (1: every step, as in
     Algorithm 1; 0: only at reset)"""
+    partner_deception: tuple[float, float] = (0.0, 0.0)
+    """training partner names a wrong intent for the episode with a probability drawn per episode from
+    [low, high] (a population of partners, Strouse et al. 2021); 0 0: truthful, as in the paper. Evaluation
+    always uses the truthful partner (robustness.py evaluates the others)"""
+    partner_silence: tuple[float, float] = (0.0, 0.0)
+    """training partner drops each message (zeros in the slot) with a probability drawn per episode from
+    [low, high]; 0 0: never silent"""
 
     # Checkpoints and evaluation
     save_every: int = 100
@@ -129,11 +137,12 @@ class Args:
     """the number of iterations (computed in runtime)"""
 
 
-def make_env(env_id, comm_mode, source, encoder, message_every, message_dim, env_kwargs, render_mode=None):
+def make_env(env_id, comm_mode, source, encoder, message_every, message_dim, env_kwargs, render_mode=None,
+             partner=None):
     def thunk():
         env = gym.make(env_id, render_mode=render_mode, **env_kwargs)
         env = gym.wrappers.RecordEpisodeStatistics(env)
-        return CommWrapper(env, comm_mode, source, encoder, message_every, INTENT_OPTION, message_dim)
+        return CommWrapper(env, comm_mode, source, encoder, message_every, INTENT_OPTION, message_dim, partner)
 
     return thunk
 
@@ -293,10 +302,11 @@ if __name__ == "__main__":
     encoder = load_message_encoder(args)
     train_source = MessageSource.resolve(args.train_messages, DOMAIN)
     train_latents = PrecomputedLatents(encoder, train_source) if encoder is not None else None
+    partner = UnreliablePartner(args.partner_deception, args.partner_silence)
     vector_env = gym.vector.AsyncVectorEnv if args.async_envs else gym.vector.SyncVectorEnv
     envs_ = vector_env(
         [make_env(args.env_id, args.comm_mode, train_source, train_latents, args.message_every, args.message_dim,
-                  env_kwargs(args)) for _ in range(args.num_envs)],
+                  env_kwargs(args), partner=partner) for _ in range(args.num_envs)],
         autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
     )
     assert isinstance(envs_.single_action_space, gym.spaces.Discrete), "only discrete action space is supported"

@@ -35,9 +35,13 @@ CONDITIONS = {
     "comm_plain": {"comm_mode": "comm", "vae_checkpoint": "{domain}_plain"},
     "comm": {"comm_mode": "comm", "vae_checkpoint": "{domain}"},
     "oracle": {"comm_mode": "oracle", "vae_checkpoint": "{domain}"},
+    # beyond Table 1 (robustness.py): trained with a population of partners that lie with a probability drawn
+    # per episode from [0, 0.5]; not in the default --conditions
+    "comm_population": {"comm_mode": "comm", "vae_checkpoint": "{domain}", "partner_deception": "0 0.5"},
 }
 LABELS = {"none": "w/o comm (`none`)", "comm_plain": "w/ comm, plain VAE (the paper's method)",
-          "comm": "w/ comm, intent-aware encoder (ours)", "oracle": "oracle (true intent, upper bound)"}
+          "comm": "w/ comm, intent-aware encoder (ours)", "oracle": "oracle (true intent, upper bound)",
+          "comm_population": "w/ comm, intent-aware, trained with deceptive partners"}
 
 
 @dataclass
@@ -80,8 +84,13 @@ class Args:
 
 
 def condition_of(run_args: dict) -> str:
-    """A run's condition from its Args: the comm mode, and for comm whether the encoder is a plain VAE
-    (a checkpoint named *_plain, like the shipped data/vae/<domain>_plain.pt)."""
+    """A run's condition from its Args: the comm mode, for comm whether the encoder is a plain VAE (a
+    checkpoint named *_plain, like the shipped data/vae/<domain>_plain.pt), and whether the training partner
+    was unreliable (then it is none of the paper's conditions)."""
+    deceptive = any(float(x) for x in run_args.get("partner_deception", ()))
+    silent = any(float(x) for x in run_args.get("partner_silence", ()))
+    if deceptive or silent:
+        return "comm_population" if run_args["comm_mode"] == "comm" and not silent else "other_partner"
     if run_args["comm_mode"] != "comm":
         return run_args["comm_mode"]
     return "comm_plain" if Path(run_args["vae_checkpoint"]).stem.endswith("_plain") else "comm"
@@ -113,6 +122,10 @@ def training_commands(args):
                 argv = [sys.executable, DOMAINS[domain]["script"], "--comm-mode", spec["comm_mode"],
                         "--vae-checkpoint", spec["vae_checkpoint"], "--seed", str(seed),
                         "--total-timesteps", str(steps), "--exp-name", f"{args.exp_prefix[0]}_{condition}"]
+                if "partner_deception" in spec:
+                    argv += ["--partner-deception", *spec["partner_deception"].split()]
+                # one thread per run: the envs step in the run's own process unless it has the machine alone
+                argv.append("--async-envs" if domain == "merge" and args.jobs == 1 else "--no-async-envs")
                 todo.append((domain, condition, seed, steps, argv))
     return todo
 
@@ -135,20 +148,26 @@ def train(args):
         print("every run is finished")
         return
     logs = Path(args.runs_dir) / "logs"
-    logs.mkdir(parents=True, exist_ok=True)
-    total = sum(steps for *_, steps, _ in todo)
-    print(f"{len(todo)} runs to train ({total:,} steps), {args.jobs} at a time; logs in {logs}/", flush=True)
+    run_parallel([(f"{domain}/{condition}/seed{seed}", steps, argv,
+                   logs / f"{args.exp_prefix[0]}_{domain}_{condition}_{seed}.log")
+                  for domain, condition, seed, steps, argv in todo], args.jobs)
+
+
+def run_parallel(todo, jobs):
+    """``todo``: [(name, env steps, argv, log path)], run ``jobs`` at a time with one thread each; overall
+    progress (from the runs' "iteration ... step N" lines) and ETA every 30 s. Raises if any failed."""
+    Path(todo[0][3]).parent.mkdir(parents=True, exist_ok=True)
+    total = sum(steps for _, steps, _, _ in todo)
+    print(f"{len(todo)} runs to train ({total:,} steps), {jobs} at a time; logs in {Path(todo[0][3]).parent}/",
+          flush=True)
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
     queue, running, finished_steps, failed, start = list(todo), [], 0, [], time.time()
     while queue or running:
-        while queue and len(running) < args.jobs:
-            domain, condition, seed, steps, argv = queue.pop(0)
-            log = logs / f"{args.exp_prefix[0]}_{domain}_{condition}_{seed}.log"
+        while queue and len(running) < jobs:
+            name, steps, argv, log = queue.pop(0)
             with open(log, "w") as out:
-                process = subprocess.Popen(argv + ["--async-envs" if domain == "merge" and args.jobs == 1
-                                                   else "--no-async-envs"], stdout=out, stderr=subprocess.STDOUT,
-                                           env=env)
-            running.append((process, log, steps, f"{domain}/{condition}/seed{seed}"))
+                process = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT, env=env)
+            running.append((process, Path(log), steps, name))
         time.sleep(30 if running else 0)
         still = []
         for process, log, steps, name in running:
@@ -164,8 +183,8 @@ def train(args):
         running = still
         done = finished_steps + sum(last_step(log) for _, log, _, _ in running)
         elapsed = time.time() - start
-        eta = (total - done) / (done / elapsed) if done else float("nan")
-        print(f"progress {done:,}/{total:,} steps ({100 * done / total:.1f}%), {len(running)} running, "
+        eta = (total - done) / (done / elapsed) if done and total else float("nan")
+        print(f"progress {done:,}/{total:,} steps ({100 * done / max(total, 1):.1f}%), {len(running)} running, "
               f"{len(queue)} queued, elapsed {elapsed / 60:.1f} min, ETA {eta / 60:.1f} min", flush=True)
     if failed:
         raise SystemExit(f"{len(failed)} runs failed: {failed}")
@@ -174,16 +193,23 @@ def train(args):
 _ENCODERS = {}
 
 
-def evaluate_agent(domain, checkpoint, messages, episodes, out_path):
-    """Evaluate one saved agent in-process with the domain script's own evaluation; returns the eval JSON."""
+def load_agent(domain, checkpoint):
+    """(the domain's script module, the agent's training Args, the agent) from a saved checkpoint."""
     script = importlib.import_module(Path(DOMAINS[domain]["script"]).stem)
     saved = torch.load(checkpoint, map_location="cpu", weights_only=True)
     if saved.get("domain") != domain:
         raise ValueError(f"{checkpoint} is a {saved.get('domain')!r} agent, expected {domain!r}")
     args = script.Args(**{k: v for k, v in saved["args"].items() if k in script.Args.__dataclass_fields__})
-    args.eval_messages, args.eval_episodes, args.capture_video, args.checkpoint = messages, episodes, False, str(checkpoint)
+    args.checkpoint = str(checkpoint)
     agent = script.Agent(saved["obs_dim"], saved["n_actions"])
     agent.load_state_dict(saved["model"])
+    return script, args, agent
+
+
+def evaluate_agent(domain, checkpoint, messages, episodes, out_path):
+    """Evaluate one saved agent in-process with the domain script's own evaluation; returns the eval JSON."""
+    script, args, agent = load_agent(domain, checkpoint)
+    args.eval_messages, args.eval_episodes, args.capture_video = messages, episodes, False
     key = (args.comm_mode == "comm", args.vae_checkpoint)
     if key not in _ENCODERS:
         _ENCODERS[key] = script.load_message_encoder(args)

@@ -84,14 +84,16 @@ class CommWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Appends the partner's latest message (as the agent perceives it) to a Box observation.
 
     The wrapped env must report its true intent in ``info[intent_key]`` at reset (``zone`` for the
-    lander, ``side`` for merge). ``info["message"]`` and ``info["intent"]`` say what was said.
+    lander, ``side`` for merge). ``info["message"]`` and ``info["intent"]`` say what was said (the
+    intent the partner named; both ``""`` while it is silent). ``partner`` (``envs.partners.
+    UnreliablePartner``) makes the partner deceptive or silent; ``None`` is the truthful partner.
     """
 
     def __init__(self, env: gym.Env, mode: str, source: MessageSource, encoder=None, message_every: int = 0,
-                 intent_key: str = "zone", message_dim: int | None = None):
+                 intent_key: str = "zone", message_dim: int | None = None, partner=None):
         gym.utils.RecordConstructorArgs.__init__(self, mode=mode, source=source, encoder=encoder,
                                                  message_every=message_every, intent_key=intent_key,
-                                                 message_dim=message_dim)
+                                                 message_dim=message_dim, partner=partner)
         gym.Wrapper.__init__(self, env)
         if mode not in COMM_MODES:
             raise ValueError(f"mode must be one of {COMM_MODES}, got {mode!r}")
@@ -100,6 +102,7 @@ class CommWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if message_every < 0:
             raise ValueError("message_every must be >= 0 (0: speak only at reset)")
         self.mode, self.source, self.message_every, self.intent_key = mode, source, message_every, intent_key
+        self.partner = None if partner is None or partner.truthful else partner
         self.intents = list(INTENTS[source.domain])
         if mode == "oracle":
             self.message_dim = len(self.intents)
@@ -122,22 +125,27 @@ class CommWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.observation_space = gym.spaces.Box(np.concatenate([base.low, -bound]).astype(np.float32),
                                                 np.concatenate([base.high, bound]).astype(np.float32), dtype=np.float32)
         self.message_vector = np.zeros(self.message_dim, dtype=np.float32)
-        self.message, self.intent, self.t = "", "", 0
+        self.message, self.intent, self.named_intent, self.t = "", "", "", 0
         self.partner_rng = np.random.default_rng()
 
     def _speak(self) -> None:
-        """The partner says one phrasing of the true intent, drawn uniformly from the source."""
-        index = int(self.partner_rng.integers(len(self.source.phrasings[self.intent])))
-        self.message = self.source.phrasings[self.intent][index]
+        """The partner says one phrasing of the intent it names (the true one unless it deceives), drawn
+        uniformly from the source; a silent partner leaves zeros in the slot."""
+        if self.partner is not None and self.partner.stays_silent(self.partner_rng):
+            self.message, self.message_vector = "", np.zeros(self.message_dim, dtype=np.float32)
+            return
+        named = self.named_intent
+        index = int(self.partner_rng.integers(len(self.source.phrasings[named])))
+        self.message = self.source.phrasings[named][index]
         if self.mode == "comm":
-            self.message_vector = self.latents[self.intent][index]
+            self.message_vector = self.latents[named][index]
         elif self.mode == "oracle":
-            self.message_vector = np.eye(self.message_dim, dtype=np.float32)[self.intents.index(self.intent)]
+            self.message_vector = np.eye(self.message_dim, dtype=np.float32)[self.intents.index(named)]
         else:
             self.message_vector = np.zeros(self.message_dim, dtype=np.float32)
 
     def _observe(self, obs, info):
-        info = {**info, "message": self.message, "intent": self.intent}
+        info = {**info, "message": self.message, "intent": self.named_intent if self.message else ""}
         return np.concatenate([obs, self.message_vector]).astype(np.float32), info
 
     def reset(self, *, seed=None, options=None):
@@ -145,6 +153,8 @@ class CommWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if seed is not None:
             self.partner_rng = np.random.default_rng([seed, 7919])  # the partner's own stream, seeded with the env
         self.intent, self.t = info[self.intent_key], 0
+        self.named_intent = (self.intent if self.partner is None
+                             else self.partner.episode_intent(self.intent, self.intents, self.partner_rng))
         self._speak()
         return self._observe(obs, info)
 

@@ -24,11 +24,12 @@ ZONES = {
 }
 
 
-def in_zone(zone: str, x: float, y: float) -> bool:
-    """Whether the lander position (observation units) lies inside ``zone`` (never inside ``"none"``)."""
+def in_zone(zone: str, x: float, y: float, zones: dict = ZONES) -> bool:
+    """Whether the lander position (observation units) lies inside ``zone`` (never inside ``"none"``);
+    ``zones`` maps a configuration to its rectangle (default: the training geometry ``ZONES``)."""
     if zone == "none":
         return False
-    x_min, x_max, y_min, y_max = ZONES[zone]
+    x_min, x_max, y_min, y_max = zones[zone]
     return x_min <= x <= x_max and y_min <= y <= y_max
 
 
@@ -76,14 +77,26 @@ class DangerZoneLander(LunarLander):
     - `zone_penalty=1.0`: reward lost per step inside the zone.
     - `zones=ZONE_CONFIGS`: the configurations sampled at reset (uniformly);
       `reset(options={"zone": "left"})` fixes one for that episode.
+    - `zone_geometry=None`: `{"left": (x_min, x_max, y_min, y_max), ...}` replaces the rectangles of the
+      configurations it names (the others keep the table above): scenarios never seen in training, still
+      described by the same messages (`robustness.py`).
     - `render_mode`: `"rgb_array"` frames show the zone as a translucent red rectangle.
     """
 
-    def __init__(self, render_mode: str | None = None, zone_penalty: float = 1.0, zones=ZONE_CONFIGS, **kwargs):
+    def __init__(self, render_mode: str | None = None, zone_penalty: float = 1.0, zones=ZONE_CONFIGS,
+                 zone_geometry: dict | None = None, **kwargs):
         super().__init__(render_mode=render_mode, continuous=False, **kwargs)
         unknown = set(zones) - set(ZONE_CONFIGS)
         if unknown or not zones:
             raise ValueError(f"zones must be a non-empty subset of {ZONE_CONFIGS}, got {zones}")
+        self.zone_boxes = dict(ZONES)
+        for zone, box in (zone_geometry or {}).items():
+            if zone not in ZONES:
+                raise ValueError(f"zone_geometry: unknown zone {zone!r}; zones with a rectangle: {list(ZONES)}")
+            x_min, x_max, y_min, y_max = map(float, box)
+            if not (x_min < x_max and y_min < y_max):
+                raise ValueError(f"zone_geometry[{zone!r}] = {box}: expected (x_min, x_max, y_min, y_max), min < max")
+            self.zone_boxes[zone] = (x_min, x_max, y_min, y_max)
         self.zone_penalty = float(zone_penalty)
         self.zones = tuple(zones)
         self.zone = "none"
@@ -98,12 +111,12 @@ class DangerZoneLander(LunarLander):
             raise ValueError(f"unknown zone {zone!r}; known: {ZONE_CONFIGS}")
         self.zone = zone
         self.steps_in_zone = 0
-        inside = in_zone(zone, float(obs[0]), float(obs[1]))
+        inside = in_zone(zone, float(obs[0]), float(obs[1]), self.zone_boxes)
         return obs, {**info, **self._info(inside, landed=False)}
 
     def step(self, action):
         obs, reward, terminated, truncated, info = super().step(action)
-        inside = in_zone(self.zone, float(obs[0]), float(obs[1]))
+        inside = in_zone(self.zone, float(obs[0]), float(obs[1]), self.zone_boxes)
         self.steps_in_zone += int(inside)
         zone_reward = -self.zone_penalty if inside else 0.0
         landed = bool(terminated and not self.lander.awake and not self.game_over and abs(obs[0]) < 1.0)
@@ -119,7 +132,7 @@ class DangerZoneLander(LunarLander):
         frame = super().render()
         if frame is None or self.zone == "none":
             return frame
-        x_min, x_max, y_min, y_max = ZONES[self.zone]
+        x_min, x_max, y_min, y_max = self.zone_boxes[self.zone]
         # observation units -> pixels (the inverse of LunarLander's state normalisation; row 0 is the top)
         half_w, half_h = VIEWPORT_W / SCALE / 2, VIEWPORT_H / SCALE / 2
         ground = self.helipad_y + LEG_DOWN / SCALE

@@ -275,11 +275,13 @@ def test_resume_continues_the_run(smoke_run):
 
 
 def test_none_and_oracle_runs(tmp_path):
-    for mode in ("none", "oracle"):
+    for mode in ("none", "oracle"):  # the oracle one trained with a population of (sometimes) deceptive partners
+        partner = ["--partner-deception", "0", "0.5"] if mode == "oracle" else []
         run_script(REPO / "ppo_comm_lander.py", "--comm-mode", mode, "--total-timesteps", "512", "--num-envs", "2",
-                   "--eval-episodes", "2", cwd=tmp_path)
+                   "--eval-episodes", "2", *partner, cwd=tmp_path)
         saved = torch.load(latest_run(tmp_path, mode) / "agent.pt", weights_only=True)
         assert saved["obs_dim"] == (10 if mode == "none" else 12)
+        assert tuple(saved["args"]["partner_deception"]) == ((0.0, 0.5) if partner else (0.0, 0.0))
 
 
 def test_summarise_on_known_values():

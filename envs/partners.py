@@ -1,0 +1,133 @@
+"""Unreliable partners (paper section 4: noisy, deceptive, silent), for evaluation and population training.
+
+Two kinds of unreliability, applied at two places:
+
+- *What is said* (noisy wording): ``noisy_source`` returns a copy of a ``MessageSource`` whose phrasings
+  carry character-level typos and/or irrelevant chatter. The partner then speaks from it as usual, so
+  the latents of the noisy phrasings are still computed once up front (one SBERT pass per noise level,
+  not one per step).
+- *Whether and what it tells* (``UnreliablePartner``, given to ``CommWrapper``): a *deceptive* partner
+  names a wrong intent (uniformly one of the others) for the whole episode with probability
+  ``deception``; a *silent* partner drops each utterance with probability ``silence``, and the agent then
+  sees zeros in the message slot (what a `none` agent always sees). Each rate is a number or a
+  ``(low, high)`` range drawn once per episode: a range is a population of partners whose reliability
+  varies per episode (Strouse et al. 2021), used by the scripts' ``--partner-deception`` /
+  ``--partner-silence``.
+"""
+
+from __future__ import annotations
+
+import string
+
+import numpy as np
+
+from envs.comm import MessageSource
+
+# Sentences that say nothing about any intent of either domain, mixed into messages by ``add_chatter``.
+CHATTER = (
+    "Hope you're having a good day.",
+    "Coffee machine is broken again, by the way.",
+    "Sorry, I was eating lunch.",
+    "Can you hear me okay?",
+    "Nice weather today.",
+    "Let me check my notes.",
+    "Over.",
+    "Copy that.",
+    "Just a sec.",
+    "Testing, testing.",
+    "My shift ends in ten minutes.",
+    "Radio's a bit crackly today.",
+    "Um, okay, so.",
+    "Thanks for waiting.",
+    "Did you see the game last night?",
+    "Anyway.",
+)
+
+_LETTERS = string.ascii_lowercase
+
+
+def add_typos(text: str, rate: float, rng: np.random.Generator) -> str:
+    """Each letter, with probability ``rate``, is deleted, doubled, replaced by a random letter or swapped
+    with the next letter (one of the four, uniformly; a letter before a non-letter is kept instead of
+    swapped). Never returns a text without letters."""
+    if not 0.0 <= rate <= 1.0:
+        raise ValueError(f"typo rate must be in [0, 1], got {rate}")
+    chars, out, i = list(text), [], 0
+    while i < len(chars):
+        c = chars[i]
+        if c.isalpha() and rng.random() < rate:
+            kind = int(rng.integers(4))
+            if kind == 0:  # delete
+                pass
+            elif kind == 1:  # double
+                out += [c, c]
+            elif kind == 2:  # substitute
+                out.append(_LETTERS[int(rng.integers(26))])
+            elif i + 1 < len(chars) and chars[i + 1].isalpha():  # swap with the next letter
+                out += [chars[i + 1], c]
+                i += 1
+            else:
+                out.append(c)
+        else:
+            out.append(c)
+        i += 1
+    noisy = "".join(out).strip()  # a deleted first or last letter must not leave a dangling space
+    return noisy if any(ch.isalpha() for ch in noisy) else text[:1] if text[:1].isalpha() else text
+
+
+def add_chatter(text: str, rate: float, rng: np.random.Generator) -> str:
+    """With probability ``rate``, one irrelevant sentence of ``CHATTER`` before or after the message."""
+    if not 0.0 <= rate <= 1.0:
+        raise ValueError(f"chatter rate must be in [0, 1], got {rate}")
+    if rng.random() >= rate:
+        return text
+    chatter = CHATTER[int(rng.integers(len(CHATTER)))]
+    return f"{chatter} {text}" if rng.random() < 0.5 else f"{text} {chatter}"
+
+
+def noisy_source(source: MessageSource, typo_rate: float = 0.0, chatter_rate: float = 0.0,
+                 seed: int = 0) -> MessageSource:
+    """``source`` with every phrasing corrupted once (the same corruption for the same seed): typos at
+    ``typo_rate`` per letter, then chatter with probability ``chatter_rate``."""
+    rng = np.random.default_rng([seed, 104729])
+    phrasings = {intent: [add_chatter(add_typos(text, typo_rate, rng), chatter_rate, rng) for text in texts]
+                 for intent, texts in source.phrasings.items()}
+    return MessageSource(source.domain, phrasings, f"{source.name}+typos{typo_rate:g}+chatter{chatter_rate:g}")
+
+
+def _rate_range(name: str, value) -> tuple[float, float]:
+    low, high = (float(value), float(value)) if np.isscalar(value) else map(float, value)
+    if not 0.0 <= low <= high <= 1.0:
+        raise ValueError(f"{name} must be a probability or a (low, high) range within [0, 1], got {value}")
+    return low, high
+
+
+class UnreliablePartner:
+    """How far the partner can be trusted: ``deception`` (per episode, names a wrong intent) and
+    ``silence`` (per utterance, says nothing), each a probability or a ``(low, high)`` range drawn per
+    episode. ``UnreliablePartner()`` is the truthful partner of Table 1."""
+
+    def __init__(self, deception=0.0, silence=0.0):
+        self.deception = _rate_range("deception", deception)
+        self.silence = _rate_range("silence", silence)
+        self.silence_now = self.silence[0]
+
+    @property
+    def truthful(self) -> bool:
+        return self.deception == (0.0, 0.0) and self.silence == (0.0, 0.0)
+
+    def episode_intent(self, intent: str, intents: list[str], rng: np.random.Generator) -> str:
+        """At reset: the intent the partner will name this episode (draws this episode's rates)."""
+        deception = rng.uniform(*self.deception) if self.deception[0] < self.deception[1] else self.deception[0]
+        self.silence_now = rng.uniform(*self.silence) if self.silence[0] < self.silence[1] else self.silence[0]
+        if deception > 0 and rng.random() < deception:
+            others = [i for i in intents if i != intent]
+            return others[int(rng.integers(len(others)))]
+        return intent
+
+    def stays_silent(self, rng: np.random.Generator) -> bool:
+        """At each utterance: whether it is dropped."""
+        return self.silence_now > 0 and rng.random() < self.silence_now
+
+    def __repr__(self):
+        return f"UnreliablePartner(deception={self.deception}, silence={self.silence})"

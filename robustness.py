@@ -1,0 +1,551 @@
+# Beyond the paper: how robust are the shipped agents and encoders? (paper sections 3.1 and 4)
+#   python robustness.py                        # every section, from data/agents -> results/robustness.{md,json} + plots
+#   python robustness.py --sections encoders timing      # no RL: intent accuracy under noise, decision-loop latency
+#   python robustness.py --train                # train what it needs (deception-population agents, latent-size VAEs)
+#   python robustness.py --llm-base-url http://localhost:8000/v1 --llm-model M   # time an LLM call per message too
+# Sections:
+#   scenarios  unseen scenarios (lander zones moved/resized, merge point moved), described by the usual messages
+#   partners   noisy (typos, chatter), deceptive and silent partners, on unseen wording; + population-trained agents
+#   encoders   held-out intent accuracy of keyword rules, SBERT, plain VAEs of several latent sizes and the
+#              intent-aware encoder, on clean and noisy unseen wording
+#   timing     the per-step decision loop: encoder (cached / uncached) + policy, against an LLM call if reachable
+import glob
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import tyro
+
+import table1
+from envs.comm import MessageSource, PrecomputedLatents
+from envs.evaluation import compare, evaluate_policy
+from envs.messages import INTENTS, git_commit, load_corpus, write_json_atomic
+from envs.partners import UnreliablePartner, noisy_source
+
+# Scenarios never seen in training, as env arguments on top of the training env (the first entry is the
+# training scenario itself, the reference). Lander zones are (x_min, x_max, y_min, y_max), see envs/lander.py.
+SCENARIOS = {
+    "lander": {
+        "training zones": {},
+        "zones lowered by 0.2": {"zone_geometry": {"left": (-1.0, 0.08, 0.1, 0.8), "right": (-0.08, 1.0, 0.1, 0.8),
+                                                   "center": (-0.3, 0.3, 0.1, 0.8)}},
+        "zones narrowed": {"zone_geometry": {"left": (-0.6, 0.08, 0.3, 1.0), "right": (-0.08, 0.6, 0.3, 1.0),
+                                             "center": (-0.15, 0.15, 0.3, 1.0)}},
+        "zones widened": {"zone_geometry": {"left": (-1.0, 0.25, 0.3, 1.0), "right": (-0.25, 1.0, 0.3, 1.0),
+                                            "center": (-0.45, 0.45, 0.3, 1.0)}},
+    },
+    "merge": {
+        "training merge point (200-300 m)": {},
+        "early merge (120-180 m)": {"config": {"merge_x_range": [120.0, 180.0]}},
+        "late merge (320-380 m)": {"config": {"merge_x_range": [320.0, 380.0]}},
+    },
+}
+# Unreliable partners: kind -> levels; level 0 is the truthful partner of Table 1 (evaluated once, shared)
+PARTNERS = {
+    "typos": (0.0, 0.1, 0.2, 0.3),  # probability per letter (envs.partners.add_typos)
+    "chatter": (0.0, 0.5, 1.0),  # probability that an irrelevant sentence is added to a message
+    "deception": (0.0, 0.25, 0.5),  # probability that the partner names a wrong intent for the episode
+    "silence": (0.0, 0.5, 1.0),  # probability that a message is dropped (zeros in the slot)
+}
+NOISE_SEED = 7  # the corruption of the test phrasings (the same for every agent and encoder)
+
+
+@dataclass
+class Args:
+    sections: tuple[str, ...] = ("scenarios", "partners", "encoders", "timing")
+    """which sections to run (scenarios partners encoders timing)"""
+    agents_dir: str = "data/agents"
+    """the trained agents: <agents_dir>/<domain>/<condition>_seed<k>.pt (python table1.py --ship)"""
+    domains: tuple[str, ...] = ("lander", "merge")
+    """which domains"""
+    conditions: tuple[str, ...] = ("none", "comm_plain", "comm", "oracle", "comm_population")
+    """which agents; missing ones are reported and skipped"""
+    episodes: int = 60
+    """evaluation episodes per agent and setting, balanced over intents, the same seeds for every agent"""
+    eval_seed: int = 200_000
+    """seed of the first evaluation episode (Table 1 uses 100000: these are other episodes)"""
+    jobs: int = os.cpu_count() or 1
+    """evaluations at once (processes, one thread each)"""
+    out_dir: str = "results"
+    """where robustness.md, robustness.json and the plots go"""
+    vae_dir: str = "data/vae"
+    """the encoders of the encoders section: <domain>.pt, <domain>_plain.pt, <domain>_plain_z<K>.pt"""
+    latent_sizes: tuple[int, ...] = (2, 8, 32)
+    """plain-VAE latent sizes of the encoders section (--train trains the missing ones)"""
+    train: bool = False
+    """train what is missing (comm_population agents at the paper budgets, latent-size VAEs), then run"""
+    seeds: int = 3
+    """seeds of the comm_population agents for --train"""
+    runs_dir: str = "runs"
+    """where --train writes its runs (and reads finished ones)"""
+    phrasings_per_intent: int = 0
+    """encoders section: only the first N train and test phrasings of each intent (0: all; for quick checks)"""
+    timing_repeats: int = 200
+    """measurements per timing figure"""
+    llm_base_url: str = ""
+    """an OpenAI-compatible endpoint to time one chat completion per message against (empty: not measured)"""
+    llm_model: str = ""
+    """the model name for --llm-base-url"""
+    llm_api_key_env: str = "OPENAI_API_KEY"
+    """environment variable holding the endpoint's API key (if it needs one)"""
+
+
+def agent_paths(args, domain):
+    """{condition: [checkpoint paths]} of the agents present."""
+    found = {}
+    for condition in args.conditions:
+        paths = sorted(glob.glob(str(Path(args.agents_dir) / domain / f"{condition}_seed*.pt")))
+        if paths:
+            found[condition] = paths
+    return found
+
+
+def evaluate_setting(task):
+    """One agent, one setting -> its per-episode returns and facts (runs in a worker process)."""
+    torch.set_num_threads(1)
+    domain, path, source, latents, env_extra, partner, episodes, seed = task
+    script, run_args, agent = table1.load_agent(domain, path)
+    env = script.make_env(run_args.env_id, run_args.comm_mode, source, latents, run_args.message_every,
+                          run_args.message_dim, {**script.env_kwargs(run_args), **env_extra}, partner=partner)()
+    rows, _ = evaluate_policy(env, agent, list(INTENTS[domain]), episodes, seed, script.INTENT_OPTION,
+                              script.episode_facts)
+    env.close()
+    return rows
+
+
+class Latents:
+    """The latent tables of (encoder, message source) pairs, each computed once in the main process."""
+
+    def __init__(self):
+        self.encoders, self.tables = {}, {}
+
+    def get(self, vae_checkpoint, source):
+        from envs.encoder import MessageEncoder
+
+        key = (vae_checkpoint, source.name)
+        if key not in self.tables:
+            if vae_checkpoint not in self.encoders:
+                self.encoders[vae_checkpoint] = MessageEncoder(vae_checkpoint)
+            self.tables[key] = PrecomputedLatents(self.encoders[vae_checkpoint], source)
+        return self.tables[key]
+
+
+def pooled(rows_per_seed, facts):
+    """Mean and SE of the return over the episodes of all seeds, per-seed means and fact rates."""
+    returns = np.array([r["return"] for rows in rows_per_seed for r in rows], dtype=np.float64)
+    out = {"seeds": len(rows_per_seed), "episodes": len(returns), "mean": float(returns.mean()),
+           "se": float(returns.std(ddof=1) / np.sqrt(len(returns))) if len(returns) > 1 else float("nan"),
+           "seed_means": [float(np.mean([r["return"] for r in rows])) for rows in rows_per_seed]}
+    for fact in facts:
+        out[fact] = float(np.mean([float(r[fact]) for rows in rows_per_seed for r in rows]))
+    return out, returns
+
+
+def run_settings(args, domain, settings, agents, latents, pool):
+    """settings: {name: (message source, env kwargs, partner)} -> {name: {condition: pooled stats + vs none}}."""
+    tasks, keys = [], []
+    for name, (source, env_extra, partner) in settings.items():
+        for condition, paths in agents.items():
+            for path in paths:
+                run_args = table1.load_agent(domain, path)[1]
+                table = latents.get(run_args.vae_checkpoint, source) if run_args.comm_mode == "comm" else None
+                tasks.append((domain, path, source, table, env_extra, partner, args.episodes, args.eval_seed))
+                keys.append((name, condition))
+    print(f"  {domain}: {len(tasks)} evaluations ({len(settings)} settings x {sum(map(len, agents.values()))} "
+          f"agents x {args.episodes} episodes)", flush=True)
+    start, results = time.time(), {}
+    for i, ((name, condition), rows) in enumerate(zip(keys, pool.map(evaluate_setting, tasks))):
+        results.setdefault(name, {}).setdefault(condition, []).append(rows)
+        if (i + 1) % (len(tasks) // 10 or len(tasks)) == 0:
+            elapsed = time.time() - start
+            print(f"    {i + 1}/{len(tasks)} done, {elapsed:.0f} s, ETA {elapsed / (i + 1) * (len(tasks) - i - 1):.0f} s",
+                  flush=True)
+    facts = table1.DOMAINS[domain]["facts"]
+    table = {}
+    for name, per_condition in results.items():
+        stats, returns = {}, {}
+        for condition, rows_per_seed in per_condition.items():
+            stats[condition], returns[condition] = pooled(rows_per_seed, facts)
+        for condition in stats:
+            if condition != "none" and "none" in returns:
+                stats[condition]["vs_none"] = compare(returns[condition], returns["none"])
+        if "comm_population" in returns and "comm" in returns:
+            stats["comm_population"]["vs_comm"] = compare(returns["comm_population"], returns["comm"])
+        table[name] = stats
+    return table
+
+
+def scenarios_section(args, agents, latents, pool):
+    out = {}
+    for domain in args.domains:
+        test = MessageSource.from_corpus(domain, "test")
+        settings = {name: (test, extra, None) for name, extra in SCENARIOS[domain].items()}
+        out[domain] = run_settings(args, domain, settings, agents[domain], latents, pool)
+    return out
+
+
+def partner_settings(domain):
+    """{(kind, level): (message source, env kwargs, partner)} with level 0 shared by all kinds."""
+    test = MessageSource.from_corpus(domain, "test")
+    settings = {("clean", 0.0): (test, {}, None)}
+    for kind, levels in PARTNERS.items():
+        for level in levels[1:]:
+            if kind == "typos":
+                settings[(kind, level)] = (noisy_source(test, typo_rate=level, seed=NOISE_SEED), {}, None)
+            elif kind == "chatter":
+                settings[(kind, level)] = (noisy_source(test, chatter_rate=level, seed=NOISE_SEED), {}, None)
+            elif kind == "deception":
+                settings[(kind, level)] = (test, {}, UnreliablePartner(deception=level))
+            else:
+                settings[(kind, level)] = (test, {}, UnreliablePartner(silence=level))
+    return settings
+
+
+def partners_section(args, agents, latents, pool):
+    out = {}
+    for domain in args.domains:
+        settings = partner_settings(domain)
+        table = run_settings(args, domain, {f"{k}@{v:g}": s for (k, v), s in settings.items()}, agents[domain],
+                             latents, pool)
+        curves = {}
+        for kind, levels in PARTNERS.items():
+            curves[kind] = {f"{level:g}": table["clean@0" if level == 0 else f"{kind}@{level:g}"] for level in levels}
+        out[domain] = curves
+    return out
+
+
+def nearest_centroid_accuracy(train_x, train_y, test_x, test_y):
+    from sklearn.neighbors import NearestCentroid
+
+    return float((NearestCentroid().fit(train_x, train_y).predict(test_x) == np.asarray(test_y)).mean())
+
+
+def encoder_names(args, domain):
+    """The encoders compared: (label, checkpoint path) for every plain VAE latent size present and the
+    intent-aware encoder."""
+    names = []
+    for size in args.latent_sizes:
+        for path in (Path(args.vae_dir) / f"{domain}_plain.pt", Path(args.vae_dir) / f"{domain}_plain_z{size}.pt"):
+            if path.exists() and torch.load(path, map_location="cpu", weights_only=True)["config"]["latent_dim"] == size:
+                names.append((f"plain VAE, {size}-d", str(path)))
+                break
+    intent_aware = Path(args.vae_dir) / f"{domain}.pt"
+    if intent_aware.exists():
+        size = torch.load(intent_aware, map_location="cpu", weights_only=True)["config"]["latent_dim"]
+        names.append((f"intent-aware (LoRA SBERT + VAE), {size}-d", str(intent_aware)))
+    return names
+
+
+def encoders_section(args):
+    """Held-out intent accuracy (nearest centroid fitted on the clean train split) on clean and noisy test
+    wording, for keyword rules, frozen SBERT and each VAE encoder."""
+    from envs.encoder import MessageEncoder
+    from envs.keywords import KeywordIntentClassifier
+    from envs.messages import encode_texts
+
+    out = {}
+    for domain in args.domains:
+        corpus = load_corpus(domain)["intents"]
+        keep = slice(args.phrasings_per_intent or None)
+        train = MessageSource(domain, {i: s["train"][keep] for i, s in corpus.items()}, "corpus:train")
+        test = MessageSource(domain, {i: s["test"][keep] for i, s in corpus.items()}, "corpus:test")
+        variants = {"clean": test}
+        for level in PARTNERS["typos"][1:]:
+            variants[f"typos {level:g}"] = noisy_source(test, typo_rate=level, seed=NOISE_SEED)
+        variants["chatter 1"] = noisy_source(test, chatter_rate=1.0, seed=NOISE_SEED)
+
+        def flat(source):
+            return ([t for i in source.phrasings for t in source.phrasings[i]],
+                    [i for i in source.phrasings for _ in source.phrasings[i]])
+
+        train_texts, train_y = flat(train)
+        rows = {}
+        keywords = KeywordIntentClassifier(domain)
+        rows["keyword rules (templated baseline)"] = {
+            name: float(np.mean([p == y for p, y in zip(keywords.predict(flat(s)[0]), flat(s)[1])]))
+            for name, s in variants.items()}
+        encoders = encoder_names(args, domain)
+        if encoders:  # frozen SBERT, no VAE: the embeddings themselves (computed once, shared by the plain VAEs)
+            sbert = MessageEncoder(encoders[0][1])
+            train_x = encode_texts(sbert.sbert, train_texts, 64)
+            test_x = {name: encode_texts(sbert.sbert, flat(s)[0], 64) for name, s in variants.items()}
+            rows[f"frozen SBERT ({sbert.sbert_model}, {train_x.shape[1]}-d, no VAE)"] = {
+                name: nearest_centroid_accuracy(train_x, train_y, test_x[name], flat(s)[1])
+                for name, s in variants.items()}
+        for label, path in encoders:
+            encoder = MessageEncoder(path)
+            if encoder.config.get("sbert_adapter"):  # its own fine-tuned SBERT
+                train_z, test_z = encoder.encode(train_texts), {n: encoder.encode(flat(s)[0]) for n, s in variants.items()}
+            else:
+                train_z = encoder.encode_embeddings(train_x)
+                test_z = {name: encoder.encode_embeddings(x) for name, x in test_x.items()}
+            rows[label] = {name: nearest_centroid_accuracy(train_z, train_y, test_z[name], flat(s)[1])
+                           for name, s in variants.items()}
+        out[domain] = {"variants": list(variants), "encoders": rows,
+                       "n_test": len(flat(test)[0]), "examples": {name: flat(s)[0][:3] for name, s in variants.items()}}
+        print(f"  {domain}: " + "; ".join(f"{k}: {v['clean']:.3f}" for k, v in rows.items()), flush=True)
+    return out
+
+
+def time_call(fn, repeats):
+    fn()  # warm-up
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return {"median_ms": float(np.median(times) * 1e3), "p90_ms": float(np.percentile(times, 90) * 1e3),
+            "repeats": repeats}
+
+
+def timing_section(args):
+    """Per decision: the policy alone, + a cached message latent, + an uncached one (SBERT + VAE), and, if an
+    endpoint is given, one LLM chat completion asking for the intent."""
+    from envs.encoder import MessageEncoder
+    from envs.partners import add_typos
+
+    torch.set_num_threads(1)
+    out = {"threads": 1}
+    for domain in args.domains:
+        script = __import__(Path(table1.DOMAINS[domain]["script"]).stem)
+        encoder = MessageEncoder(domain)
+        test = MessageSource.from_corpus(domain, "test")
+        texts = [t for ts in test.phrasings.values() for t in ts]
+        obs_dim = {"lander": 8, "merge": 25}[domain] + encoder.latent_dim
+        agent = script.Agent(obs_dim, {"lander": 4, "merge": 5}[domain])
+        base_obs = np.zeros(obs_dim - encoder.latent_dim, dtype=np.float32)
+        rng = np.random.default_rng(0)
+        fresh = iter([add_typos(t, 0.2, rng) + f" ({k})" for k, t in enumerate(texts * 50)])  # never seen before
+        encoder.encode(texts[:1])
+
+        @torch.no_grad()
+        def decide(latent):
+            obs = torch.as_tensor(np.concatenate([base_obs, latent]))[None]
+            return int(agent.actor(obs).argmax(1).item())
+
+        zeros = np.zeros(encoder.latent_dim, dtype=np.float32)
+        out[domain] = {
+            "policy only": time_call(lambda: decide(zeros), args.timing_repeats),
+            "policy + cached latent (same message)": time_call(lambda: decide(encoder.encode_one(texts[0])),
+                                                                args.timing_repeats),
+            "policy + uncached latent (new message: SBERT + VAE)": time_call(
+                lambda: decide(encoder.encode_one(next(fresh))), min(args.timing_repeats, 100)),
+        }
+        if args.llm_base_url:
+            out[domain]["policy + LLM chat completion (intent from the message)"] = time_llm(args, domain, texts)
+    if not args.llm_base_url:
+        out["llm"] = "not measured: no LLM endpoint given (--llm-base-url); none is reachable from our machine"
+    return out
+
+
+def time_llm(args, domain, texts):
+    import gen_messages
+
+    llm = gen_messages.Args(domain=domain, backend="openai", base_url=args.llm_base_url, model=args.llm_model,
+                            api_key_env=args.llm_api_key_env)
+    intents = ", ".join(INTENTS[domain])
+    state = {"k": 0}
+
+    def ask():
+        text = texts[state["k"] % len(texts)]
+        state["k"] += 1
+        gen_messages.chat_completion(llm, [{"role": "user", "content": f"Message: {text}\nWhich of {intents} does "
+                                            "it mean? Answer with one word."}])
+
+    return time_call(ask, min(args.timing_repeats, 20))
+
+
+def train_missing(args):
+    """comm_population agents at the paper budgets (table1's runner and shipping) and latent-size VAEs."""
+    import subprocess
+    import sys
+
+    jobs = []
+    for domain in args.domains:
+        for size in args.latent_sizes:
+            path = Path(args.vae_dir) / f"{domain}_plain_z{size}.pt"
+            named = Path(args.vae_dir) / f"{domain}_plain.pt"
+            if path.exists() or (named.exists() and torch.load(named, weights_only=True)["config"]["latent_dim"] == size):
+                continue
+            jobs.append([sys.executable, "vae_train.py", "--domain", domain, "--latent-dim", str(size), "--out", str(path)])
+    for argv in jobs:
+        print("training", " ".join(argv[1:]), flush=True)
+        subprocess.run(argv, check=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    sweep = tyro.cli(table1.Args, args=["--domains", *args.domains, "--conditions", "comm_population",
+                                        "--seeds", str(args.seeds), "--jobs", str(args.jobs),
+                                        "--runs-dir", args.runs_dir, "--agents-dir", args.agents_dir])
+    table1.train(sweep)
+    table1.ship(sweep)
+
+
+def fmt(row, facts=()):
+    if row is None:
+        return "—"
+    vs = row.get("vs_none")
+    text = f"{row['mean']:.2f} +- {row['se']:.2f}"
+    for fact in facts:
+        text += f" ({fact} {row[fact]:.2f})"
+    if vs:
+        text += f"; d {vs['cohens_d']:.2f}, p {vs['p_value']:.1g}"
+    return text
+
+
+def markdown(result, args) -> str:
+    lines = ["# Robustness of the shipped agents and encoders", "",
+             f"`python robustness.py` at commit {result['commit']}, {args.episodes} episodes per agent and setting "
+             f"(seeds {args.eval_seed}+k, balanced over intents), pooled over seeds; mean +- SE of the return, "
+             "Cohen's d and Welch p against `none` in the same setting.", ""]
+    conditions = [c for c in args.conditions]
+    for domain, block in result.get("scenarios", {}).items():
+        facts = table1.DOMAINS[domain]["facts"][:1]
+        present = [c for c in conditions if any(c in row for row in block.values())]
+        lines += [f"## Unseen scenarios: {domain}", "", "| scenario | " + " | ".join(present) + " |",
+                  "|---|" + "---|" * len(present)]
+        for name, row in block.items():
+            lines.append(f"| {name} | " + " | ".join(fmt(row.get(c), facts) for c in present) + " |")
+        lines.append("")
+    for domain, curves in result.get("partners", {}).items():
+        present = [c for c in conditions if any(c in row for level in curves.values() for row in level.values())]
+        lines += [f"## Unreliable partners: {domain} (unseen wording)", "",
+                  "| partner | level | " + " | ".join(present) + " |", "|---|---|" + "---|" * len(present)]
+        for kind, levels in curves.items():
+            for level, row in levels.items():
+                if kind != "typos" and level == "0":
+                    continue  # the clean partner is listed once, as typos 0
+                lines.append(f"| {'clean' if level == '0' else kind} | {level} | "
+                             + " | ".join(fmt(row.get(c)) for c in present) + " |")
+        if "comm_population" in present:
+            lines += ["", "Population-trained (`comm_population`, deception drawn per episode from [0, 0.5]) vs "
+                          "perfect-partner `comm` agents under deception:", "",
+                      "| deception | comm_population - comm | d | p |", "|---|---|---|---|"]
+            for level, row in curves["deception"].items():
+                vs = row.get("comm_population", {}).get("vs_comm")
+                if vs:
+                    lines.append(f"| {level} | {vs['mean_difference']:.2f} | {vs['cohens_d']:.2f} | {vs['p_value']:.2g} |")
+        lines.append("")
+    for domain, block in result.get("encoders", {}).items():
+        lines += [f"## Encoders: {domain}, held-out intent accuracy (nearest centroid from the train split)", "",
+                  f"{block['n_test']} test phrasings (unseen wording), clean and corrupted (typos per letter, "
+                  "chatter = an irrelevant sentence added to every message).", "",
+                  "| encoder | " + " | ".join(block["variants"]) + " |", "|---|" + "---|" * len(block["variants"])]
+        for name, accuracy in block["encoders"].items():
+            lines.append(f"| {name} | " + " | ".join(f"{accuracy[v]:.3f}" for v in block["variants"]) + " |")
+        lines.append("")
+    timing = result.get("timing")
+    if timing:
+        lines += ["## Decision-loop latency (one thread)", "", "| domain | per decision | median ms | p90 ms |",
+                  "|---|---|---|---|"]
+        for domain in args.domains:
+            for name, t in timing.get(domain, {}).items():
+                lines.append(f"| {domain} | {name} | {t['median_ms']:.3f} | {t['p90_ms']:.3f} |")
+        if "llm" in timing:
+            lines += ["", f"LLM: {timing['llm']}."]
+        lines.append("")
+    return "\n".join(lines)
+
+
+def plot_partners(result, args, out):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    partners = result["partners"]
+    fig, axes = plt.subplots(len(partners), len(PARTNERS), figsize=(4 * len(PARTNERS), 3.4 * len(partners)),
+                             squeeze=False)
+    for ax_row, (domain, curves) in zip(axes, partners.items()):
+        for ax, (kind, levels) in zip(ax_row, curves.items()):
+            x = [float(level) for level in levels]
+            for condition in args.conditions:
+                rows = [levels[level].get(condition) for level in levels]
+                if any(r is None for r in rows):
+                    continue
+                mean, se = np.array([r["mean"] for r in rows]), np.array([r["se"] for r in rows])
+                ax.plot(x, mean, marker="o", label=condition)
+                ax.fill_between(x, mean - se, mean + se, alpha=0.2)
+            ax.set_title(f"{domain}: {kind}")
+            ax.set_xlabel({"typos": "typo rate per letter", "chatter": "chatter probability",
+                           "deception": "deception probability", "silence": "silence probability"}[kind])
+            ax.set_ylabel("evaluation return")
+        ax_row[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def plot_encoders(result, out):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    blocks = result["encoders"]
+    fig, axes = plt.subplots(1, len(blocks), figsize=(6 * len(blocks), 4), squeeze=False)
+    for ax, (domain, block) in zip(axes[0], blocks.items()):
+        variants = [v for v in block["variants"] if v == "clean" or v.startswith("typos")]
+        x = [0.0] + [float(v.split()[1]) for v in variants[1:]]
+        for name, accuracy in block["encoders"].items():
+            ax.plot(x, [accuracy[v] for v in variants], marker="o", label=name)
+        ax.axhline(1 / len(INTENTS[domain]), color="grey", linestyle=":", label="chance")
+        ax.set_title(f"{domain}: held-out intent accuracy")
+        ax.set_xlabel("typo rate per letter")
+        ax.set_ylabel("accuracy (nearest centroid)")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+if __name__ == "__main__":
+    args = tyro.cli(Args)
+    unknown = (set(args.sections) - {"scenarios", "partners", "encoders", "timing"} or set(args.domains) - set(SCENARIOS)
+               or set(args.conditions) - set(table1.CONDITIONS))
+    if unknown:
+        raise SystemExit(f"unknown sections/domains/conditions {sorted(unknown)}")
+    if args.train:
+        train_missing(args)
+    start = time.time()
+    out = Path(args.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    result = {"commit": git_commit(), "episodes_per_setting": args.episodes, "eval_seed": args.eval_seed,
+              "scenarios_defined": SCENARIOS, "partner_levels": PARTNERS}
+    rl_sections = [s for s in ("scenarios", "partners") if s in args.sections]
+    if rl_sections:
+        agents = {domain: agent_paths(args, domain) for domain in args.domains}
+        result["agents"] = {d: {c: [Path(p).name for p in ps] for c, ps in a.items()} for d, a in agents.items()}
+        result["missing"] = [f"{d}/{c}" for d in args.domains for c in args.conditions if c not in agents[d]]
+        if not any(agents.values()):
+            raise SystemExit(f"no agents in {args.agents_dir} for {args.domains} x {args.conditions} "
+                             "(python table1.py --ship, or --train)")
+        if result["missing"]:
+            print("no agents for", ", ".join(result["missing"]), "(skipped)")
+        latents = Latents()
+        with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+            for section in rl_sections:
+                print(f"{section}:", flush=True)
+                result[section] = (scenarios_section if section == "scenarios" else partners_section)(
+                    args, agents, latents, pool)
+    if "encoders" in args.sections:
+        print("encoders:", flush=True)
+        result["encoders"] = encoders_section(args)
+    if "timing" in args.sections:
+        print("timing:", flush=True)
+        result["timing"] = timing_section(args)
+    result["wall_time_s"] = round(time.time() - start, 1)
+    text = markdown(result, args)
+    (out / "robustness.md").write_text(text)
+    write_json_atomic(out / "robustness.json", result)
+    print(text)
+    plots = []
+    if "partners" in result:
+        plots.append(plot_partners(result, args, out / "robustness_partners.png"))
+    if "encoders" in result:
+        plots.append(plot_encoders(result, out / "robustness_encoders.png"))
+    print(f"wrote {out / 'robustness.md'}, {out / 'robustness.json'}" + "".join(f", {p}" for p in plots)
+          + f" ({time.time() - start:.0f} s)")

@@ -1,0 +1,198 @@
+"""Unreliable partners, unseen scenarios, the keyword baseline, and robustness.py on a tiny fixture of agents."""
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from conftest import REPO, run_script
+from test_table1 import make_agent
+
+import envs  # noqa: F401
+from envs.comm import CommWrapper, MessageSource
+from envs.keywords import KeywordIntentClassifier
+from envs.lander import DangerZoneLander
+from envs.messages import validate_message
+from envs.partners import CHATTER, UnreliablePartner, add_chatter, add_typos, noisy_source
+
+
+@pytest.fixture(scope="module")
+def lander_test():
+    return MessageSource.from_corpus("lander", "test")
+
+
+def test_typos_and_chatter():
+    rng = np.random.default_rng(0)
+    text = "Danger zone on the left side, keep well to the right of it."
+    assert add_typos(text, 0.0, rng) == text and add_chatter(text, 0.0, rng) == text
+    noisy = add_typos(text, 0.3, np.random.default_rng(1))
+    assert noisy != text and noisy == add_typos(text, 0.3, np.random.default_rng(1))
+    changed = sum(a != b for a, b in zip(noisy, text))
+    assert changed > 5, "30% of the letters should be hit"
+    assert add_typos("x", 1.0, np.random.default_rng(3)).strip(), "never left without letters"
+    chatty = add_chatter(text, 1.0, rng)
+    assert text in chatty and any(c in chatty for c in CHATTER)
+    with pytest.raises(ValueError, match="typo rate"):
+        add_typos(text, 1.5, rng)
+
+
+@pytest.mark.parametrize("domain", ["lander", "merge"])
+def test_noisy_sources_are_valid_and_reproducible(domain):
+    test = MessageSource.from_corpus(domain, "test")
+    noisy = noisy_source(test, typo_rate=0.3, chatter_rate=1.0, seed=7)  # MessageSource validates every phrasing
+    assert all(validate_message(t) is None for ts in noisy.phrasings.values() for t in ts)
+    assert noisy.phrasings == noisy_source(test, typo_rate=0.3, chatter_rate=1.0, seed=7).phrasings
+    differs = np.mean([a != b for i in test.phrasings for a, b in zip(test.phrasings[i], noisy.phrasings[i])])
+    assert differs > 0.95 and {len(v) for v in noisy.phrasings.values()} == {len(v) for v in test.phrasings.values()}
+
+
+def wrapped(mode, source, partner, message_every=1):
+    return CommWrapper(gym.make("DangerZoneLander-v0"), mode, source, None, message_every, "zone", message_dim=2,
+                       partner=partner)
+
+
+def test_truthful_partner_changes_nothing(lander_test):
+    a, b = wrapped("oracle", lander_test, None), wrapped("oracle", lander_test, UnreliablePartner())
+    for seed in range(5):
+        (obs_a, info_a), (obs_b, info_b) = a.reset(seed=seed), b.reset(seed=seed)
+        np.testing.assert_array_equal(obs_a, obs_b)
+        assert info_a["message"] == info_b["message"]
+        for _ in range(5):
+            np.testing.assert_array_equal(a.step(0)[0], b.step(0)[0])
+
+
+def test_deceptive_partner(lander_test):
+    env = wrapped("oracle", lander_test, UnreliablePartner(deception=1.0))
+    for seed in range(20):
+        obs, info = env.reset(seed=seed)
+        assert info["intent"] != info["zone"] and info["message"] in lander_test.phrasings[info["intent"]]
+        assert obs[8:].argmax() == ["left", "right", "center", "none"].index(info["intent"]), "the oracle is lied to"
+        for _ in range(3):
+            assert env.step(0)[4]["intent"] == info["intent"], "one lie per episode"
+    half = wrapped("none", lander_test, UnreliablePartner(deception=0.5))
+    lies = np.mean([info["intent"] != info["zone"] for info in (half.reset(seed=s)[1] for s in range(400))])
+    assert 0.42 < lies < 0.58
+    population = wrapped("none", lander_test, UnreliablePartner(deception=(0.0, 0.5)))
+    lies = np.mean([info["intent"] != info["zone"] for info in (population.reset(seed=s)[1] for s in range(400))])
+    assert 0.18 < lies < 0.32, "a rate drawn per episode from [0, 0.5] lies a quarter of the time"
+    with pytest.raises(ValueError, match="deception"):
+        UnreliablePartner(deception=(0.6, 0.2))
+
+
+def test_silent_partner(lander_test):
+    env = wrapped("oracle", lander_test, UnreliablePartner(silence=1.0))
+    obs, info = env.reset(seed=0)
+    assert not obs[8:].any() and info["message"] == "" and info["intent"] == ""
+    half = wrapped("oracle", lander_test, UnreliablePartner(silence=0.5))
+    half.reset(seed=1)
+    silent = [not half.step(0)[0][8:].any() for _ in range(200)]
+    assert 0.38 < np.mean(silent) < 0.62
+
+
+def test_unseen_zone_geometry():
+    trained, moved = DangerZoneLander(), DangerZoneLander(zone_geometry={"left": (-1.0, 0.08, 0.1, 0.8)})
+    for env in (trained, moved):
+        env.reset(seed=0, options={"zone": "left"})
+    assert moved.zone_boxes["left"] == (-1.0, 0.08, 0.1, 0.8) and moved.zone_boxes["right"] == trained.zone_boxes["right"]
+    first_inside = []  # the whole width, at two altitudes: falling, the lower box is entered later
+    wide_high = DangerZoneLander(zone_geometry={"left": (-1.0, 1.0, 0.3, 1.0)})
+    wide_low = DangerZoneLander(zone_geometry={"left": (-1.0, 1.0, 0.1, 0.8)})
+    for env in (wide_high, wide_low):
+        env.reset(seed=0, options={"zone": "left"})
+        inside, terminated = [], False
+        while not terminated and len(inside) < 300:
+            _, _, terminated, _, info = env.step(0)
+            inside.append(info["in_zone"])
+        assert True in inside
+        first_inside.append(inside.index(True))
+    assert first_inside[1] > first_inside[0]
+    with pytest.raises(ValueError, match="unknown zone"):
+        DangerZoneLander(zone_geometry={"top": (0, 1, 0, 1)})
+    with pytest.raises(ValueError, match="min < max"):
+        DangerZoneLander(zone_geometry={"left": (0.5, 0.1, 0, 1)})
+
+
+def test_keyword_rules():
+    lander, merge = KeywordIntentClassifier("lander"), KeywordIntentClassifier("merge")
+    assert lander.predict(["Danger on the LEFT!", "all clear, come down", "cloud over the pad", "hmm"]) == [
+        "left", "none", "center", "none"]
+    assert lander.predict(["The safe lane is on the right."]) == ["right"], "rigid: no reading of meaning"
+    assert merge.predict(["car merging from the right", "left cut-in", "someone at three o'clock"]) == [
+        "right", "left", "left"]
+    with pytest.raises(TypeError):
+        lander.predict("left")
+    with pytest.raises(ValueError, match="no keyword rules"):
+        KeywordIntentClassifier("atari")
+
+
+def test_population_condition_in_table1():
+    import table1
+
+    base = {"comm_mode": "comm", "vae_checkpoint": "merge"}
+    assert table1.condition_of(base) == "comm"
+    assert table1.condition_of({**base, "partner_deception": [0.0, 0.5], "partner_silence": [0.0, 0.0]}) == \
+        "comm_population"
+    assert table1.condition_of({**base, "partner_silence": [0.5, 0.5]}) == "other_partner"
+
+
+@pytest.fixture(scope="module")
+def robustness_run(tmp_path_factory):
+    root = tmp_path_factory.mktemp("robust")
+    for domain in ("lander", "merge"):
+        (root / "agents" / domain).mkdir(parents=True)
+        for condition, mode in (("none", "none"), ("comm_plain", "comm"), ("oracle", "oracle")):
+            make_agent(domain, mode, 1, root / "agents" / domain / f"{condition}_seed1.pt")
+        make_agent(domain, "comm", 1, root / "agents" / domain / "comm_population_seed1.pt",
+                   partner_deception=(0.0, 0.5))
+    proc = run_script(REPO / "robustness.py", "--agents-dir", root / "agents", "--out-dir", root / "out",
+                      "--episodes", "4", "--jobs", "2", "--phrasings-per-intent", "4", "--timing-repeats", "3")
+    return root, proc, json.loads((root / "out" / "robustness.json").read_text())
+
+
+def test_robustness_tables_and_plots(robustness_run):
+    root, proc, result = robustness_run
+    assert "# Robustness" in proc.stdout and (root / "out" / "robustness.md").exists()
+    for name in ("robustness_partners.png", "robustness_encoders.png"):
+        assert (root / "out" / name).read_bytes()[:4] == b"\x89PNG"
+    assert "lander/comm" in result["missing"]
+    for domain in ("lander", "merge"):
+        scenarios = result["scenarios"][domain]
+        assert list(scenarios) == list(result["scenarios_defined"][domain])
+        curves = result["partners"][domain]
+        assert set(curves) == {"typos", "chatter", "deception", "silence"}
+        for kind, levels in curves.items():
+            assert [float(x) for x in levels] == result["partner_levels"][kind]
+            # what the none agent sees never depends on the partner; the oracle never reads the wording
+            assert len({row["none"]["mean"] for row in levels.values()}) == 1
+            if kind in ("typos", "chatter"):
+                assert len({row["oracle"]["mean"] for row in levels.values()}) == 1
+            for row in levels.values():
+                assert row["comm_plain"]["episodes"] == 4 and "vs_none" in row["comm_plain"]
+        encoders = result["encoders"][domain]["encoders"]
+        assert {"keyword rules (templated baseline)", "intent-aware (LoRA SBERT + VAE), " +
+                ("2-d" if domain == "lander" else "32-d")} <= set(encoders)
+        assert all(0.0 <= acc <= 1.0 for row in encoders.values() for acc in row.values())
+        assert result["timing"][domain]["policy only"]["median_ms"] > 0
+    assert "not measured" in result["timing"]["llm"]
+
+
+def test_robustness_silence_equals_no_message(robustness_run):
+    # a comm agent whose partner never speaks sees exactly what the same weights see in mode none
+    import robustness
+    from envs.comm import PrecomputedLatents
+    from envs.encoder import MessageEncoder
+
+    root, _, result = robustness_run
+    path = str(root / "agents" / "merge" / "comm_plain_seed1.pt")
+    test = MessageSource.from_corpus("merge", "test")
+    latents = PrecomputedLatents(MessageEncoder(torch.load(path, weights_only=True)["args"]["vae_checkpoint"]), test)
+    silent = robustness.evaluate_setting(("merge", path, test, latents, {}, UnreliablePartner(silence=1.0), 4,
+                                          200_000))
+    saved = torch.load(path, weights_only=True)
+    saved["args"]["comm_mode"] = "none"
+    torch.save(saved, root / "as_none.pt")
+    none = robustness.evaluate_setting(("merge", str(root / "as_none.pt"), test, None, {}, None, 4, 200_000))
+    assert [r["return"] for r in silent] == [r["return"] for r in none]
+    assert np.mean([r["return"] for r in silent]) == pytest.approx(
+        result["partners"]["merge"]["silence"]["1"]["comm_plain"]["mean"])
