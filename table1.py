@@ -256,8 +256,8 @@ def tabulate(evals, paper, messages):
             for fact in DOMAINS[domain]["facts"]:
                 row[fact] = float(np.mean([float(e[fact]) for r in results for e in r["episodes"]]))
             rows[condition] = row
-        for condition in ("comm", "comm_plain", "oracle"):
-            if condition in conditions and "none" in conditions:
+        for condition in conditions:
+            if condition != "none" and "none" in conditions:
                 with_comm = [e["return"] for r in conditions[condition] for e in r["episodes"]]
                 without = [e["return"] for r in conditions["none"] for e in r["episodes"]]
                 rows[condition]["vs_none"] = compare(with_comm, without)

@@ -89,3 +89,24 @@ def test_print_commands_skips_finished_runs(tmp_path):
     assert not any("--comm-mode none" in line and "--seed 1 " in line for line in lines)
     assert any("--vae-checkpoint merge_plain" in line for line in lines)
     assert all("--total-timesteps 200000" in line for line in lines)
+
+
+def test_shipped_agents_reproduce_their_evaluation(tmp_path):
+    # `python table1.py` on a fresh clone: every shipped agent loads, and its first evaluation episodes give
+    # the returns recorded at the end of its training (same seeds, greedy policy, unseen wording)
+    shipped = sorted((REPO / "data" / "agents").glob("*/*_seed*.pt"))
+    assert shipped, "no agents in data/agents (python table1.py --ship)"
+    run_script(REPO / "table1.py", "--episodes", "2", "--out-dir", tmp_path, "--no-plots", "--conditions",
+               "none", "comm_plain", "comm", "oracle", "comm_population")
+    result = json.loads((tmp_path / "table1.json").read_text())
+    assert not [m for m in result["missing"] if not m.endswith("comm_population")], result["missing"]
+    for path in shipped:
+        domain = path.parent.name
+        saved = torch.load(path, weights_only=True)
+        assert "optimizer" not in saved and len(saved["commit"]) == 40 and saved["domain"] == domain
+        assert saved["args"]["total_timesteps"] == {"lander": 5_000_000, "merge": 200_000}[domain]
+        curve = json.loads(path.with_name(path.stem + "_curve.json").read_text())
+        assert len(curve["steps"]) == len(curve["episodic_return"]) > 10
+        recorded = json.loads(path.with_name(path.stem + "_eval.json").read_text())["episodes"][:2]
+        again = json.loads((tmp_path / "evals" / f"{domain}_{path.stem}.json").read_text())["episodes"]
+        assert [e["return"] for e in again] == pytest.approx([e["return"] for e in recorded], rel=1e-5), path.name
