@@ -21,9 +21,9 @@ from torch.utils.tensorboard import SummaryWriter
 
 import envs  # noqa: F401  (registers the environments)
 from envs.comm import CommWrapper, MessageSource, PrecomputedLatents
-from envs.partners import UnreliablePartner
 from envs.evaluation import evaluate_policy, info_at, save_gif, summarise, write_eval
 from envs.messages import INTENTS, atomic_path, git_commit
+from envs.partners import UnreliablePartner
 
 DOMAIN = "lander"
 INTENT_OPTION = "zone"  # reset(options={"zone": ...}) and info["zone"]
