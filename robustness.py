@@ -10,6 +10,7 @@
 #              intent-aware encoder, on clean and noisy unseen wording
 #   timing     the per-step decision loop: encoder (cached / uncached) + policy, against an LLM call if reachable
 import glob
+import json
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -92,6 +93,9 @@ class Args:
     """the model name for --llm-base-url"""
     llm_api_key_env: str = "OPENAI_API_KEY"
     """environment variable holding the endpoint's API key (if it needs one)"""
+    keep_previous: bool = True
+    """keep what an earlier <out_dir>/robustness.json has for the sections and domains this run does not
+    recompute (e.g. rerun --sections encoders after training a new VAE)"""
 
 
 def agent_paths(args, domain):
@@ -394,12 +398,17 @@ def fmt(row, facts=()):
     return text
 
 
-def markdown(result, args) -> str:
+def markdown(result) -> str:
     lines = ["# Robustness of the shipped agents and encoders", "",
-             f"`python robustness.py` at commit {result['commit']}, {args.episodes} episodes per agent and setting "
-             f"(seeds {args.eval_seed}+k, balanced over intents), pooled over seeds; mean +- SE of the return, "
-             "Cohen's d and Welch p against `none` in the same setting.", ""]
-    conditions = [c for c in args.conditions]
+             "Made by `python robustness.py` (sections, domains, commit and settings of each part below). RL rows: "
+             "greedy episodes per agent and setting, balanced over intents, pooled over the agents' seeds; mean +- "
+             "SE of the return, Cohen's d and Welch p against `none` in the same setting.", ""]
+    for section, per_domain in result.get("runs", {}).items():
+        for domain, run in per_domain.items():
+            settings = f", {run['episodes']} episodes per agent and setting from seed {run['eval_seed']}" if "episodes" in run else ""
+            lines.append(f"- {section} / {domain}: commit {run['commit'][:12]}, {run['date']}{settings}")
+    lines.append("")
+    conditions = list(table1.CONDITIONS)
     for domain, block in result.get("scenarios", {}).items():
         facts = table1.DOMAINS[domain]["facts"][:1]
         present = [c for c in conditions if any(c in row for row in block.values())]
@@ -439,8 +448,8 @@ def markdown(result, args) -> str:
     if timing:
         lines += ["## Decision-loop latency (one thread)", "", "| domain | per decision | median ms | p90 ms |",
                   "|---|---|---|---|"]
-        for domain in args.domains:
-            for name, t in timing.get(domain, {}).items():
+        for domain in [d for d, v in timing.items() if isinstance(v, dict)]:
+            for name, t in timing[domain].items():
                 lines.append(f"| {domain} | {name} | {t['median_ms']:.3f} | {t['p90_ms']:.3f} |")
         if "llm" in timing:
             lines += ["", f"LLM: {timing['llm']}."]
@@ -460,7 +469,7 @@ def plot_partners(result, args, out):
     for ax_row, (domain, curves) in zip(axes, partners.items()):
         for ax, (kind, levels) in zip(ax_row, curves.items()):
             x = [float(level) for level in levels]
-            for condition in args.conditions:
+            for condition in table1.CONDITIONS:
                 rows = [levels[level].get(condition) for level in levels]
                 if any(r is None for r in rows):
                     continue
@@ -513,32 +522,44 @@ if __name__ == "__main__":
     start = time.time()
     out = Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    result = {"commit": git_commit(), "episodes_per_setting": args.episodes, "eval_seed": args.eval_seed,
-              "scenarios_defined": SCENARIOS, "partner_levels": PARTNERS}
+    previous = out / "robustness.json"
+    result = json.loads(previous.read_text()) if args.keep_previous and previous.exists() else {}
+    result.update({"scenarios_defined": SCENARIOS, "partner_levels": PARTNERS})
+    run = {"commit": git_commit(), "date": time.strftime("%Y-%m-%d %H:%M")}
+    new = {}
     rl_sections = [s for s in ("scenarios", "partners") if s in args.sections]
     if rl_sections:
         agents = {domain: agent_paths(args, domain) for domain in args.domains}
-        result["agents"] = {d: {c: [Path(p).name for p in ps] for c, ps in a.items()} for d, a in agents.items()}
-        result["missing"] = [f"{d}/{c}" for d in args.domains for c in args.conditions if c not in agents[d]]
+        missing = [f"{d}/{c}" for d in args.domains for c in args.conditions if c not in agents[d]]
         if not any(agents.values()):
             raise SystemExit(f"no agents in {args.agents_dir} for {args.domains} x {args.conditions} "
                              "(python table1.py --ship, or --train)")
-        if result["missing"]:
-            print("no agents for", ", ".join(result["missing"]), "(skipped)")
+        if missing:
+            print("no agents for", ", ".join(missing), "(skipped)")
         latents = Latents()
         with ProcessPoolExecutor(max_workers=args.jobs) as pool:
             for section in rl_sections:
                 print(f"{section}:", flush=True)
-                result[section] = (scenarios_section if section == "scenarios" else partners_section)(
+                new[section] = (scenarios_section if section == "scenarios" else partners_section)(
                     args, agents, latents, pool)
+                for domain in args.domains:
+                    result.setdefault("runs", {}).setdefault(section, {})[domain] = {
+                        **run, "episodes": args.episodes, "eval_seed": args.eval_seed,
+                        "agents": {c: [Path(p).name for p in ps] for c, ps in agents[domain].items()},
+                        "missing": [m for m in missing if m.startswith(domain + "/")]}
     if "encoders" in args.sections:
         print("encoders:", flush=True)
-        result["encoders"] = encoders_section(args)
+        new["encoders"] = encoders_section(args)
     if "timing" in args.sections:
         print("timing:", flush=True)
-        result["timing"] = timing_section(args)
+        new["timing"] = timing_section(args)
+    for section, per_domain in new.items():  # only what this run recomputed replaces earlier results
+        result.setdefault(section, {}).update(per_domain)
+        if section not in rl_sections:
+            for domain in args.domains:
+                result.setdefault("runs", {}).setdefault(section, {})[domain] = dict(run)
     result["wall_time_s"] = round(time.time() - start, 1)
-    text = markdown(result, args)
+    text = markdown(result)
     (out / "robustness.md").write_text(text)
     write_json_atomic(out / "robustness.json", result)
     print(text)

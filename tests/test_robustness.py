@@ -155,7 +155,8 @@ def test_robustness_tables_and_plots(robustness_run):
     assert "# Robustness" in proc.stdout and (root / "out" / "robustness.md").exists()
     for name in ("robustness_partners.png", "robustness_encoders.png"):
         assert (root / "out" / name).read_bytes()[:4] == b"\x89PNG"
-    assert "lander/comm" in result["missing"]
+    assert "lander/comm" in result["runs"]["scenarios"]["lander"]["missing"]
+    assert result["runs"]["partners"]["merge"]["agents"]["oracle"] == ["oracle_seed1.pt"]
     for domain in ("lander", "merge"):
         scenarios = result["scenarios"][domain]
         assert list(scenarios) == list(result["scenarios_defined"][domain])
@@ -196,3 +197,19 @@ def test_robustness_silence_equals_no_message(robustness_run):
     assert [r["return"] for r in silent] == [r["return"] for r in none]
     assert np.mean([r["return"] for r in silent]) == pytest.approx(
         result["partners"]["merge"]["silence"]["1"]["comm_plain"]["mean"])
+
+
+def test_robustness_keeps_what_it_does_not_recompute(robustness_run):
+    root, _, before = robustness_run
+    run_script(REPO / "robustness.py", "--sections", "timing", "--domains", "merge", "--out-dir", root / "out",
+               "--timing-repeats", "2")
+    after = json.loads((root / "out" / "robustness.json").read_text())
+    assert after["partners"] == before["partners"] and after["encoders"] == before["encoders"]
+    assert after["timing"]["lander"] == before["timing"]["lander"]
+    assert after["timing"]["merge"]["policy only"]["repeats"] == 2 != before["timing"]["merge"]["policy only"]["repeats"]
+    assert "## Unreliable partners: merge" in (root / "out" / "robustness.md").read_text()
+    fresh = root / "fresh"
+    run_script(REPO / "robustness.py", "--sections", "timing", "--domains", "merge", "--out-dir", fresh,
+               "--timing-repeats", "2", "--no-keep-previous")
+    assert set(json.loads((fresh / "robustness.json").read_text())) >= {"timing"}
+    assert "partners" not in json.loads((fresh / "robustness.json").read_text())
