@@ -275,13 +275,14 @@ def markdown(result) -> str:
         facts = DOMAINS[domain]["facts"]
         paper = block["paper"]
         lines += [f"## {domain}", "",
-                  "| condition | steps | seeds x episodes | return | " + " | ".join(facts) + " | d vs none | p vs none |",
-                  "|---|---|---|---|" + "---|" * len(facts) + "---|---|"]
+                  "| condition | steps | seeds x episodes | return | per-seed means | " + " | ".join(facts)
+                  + " | d vs none | p vs none |", "|---|---|---|---|---|" + "---|" * len(facts) + "---|---|"]
         for condition, row in block["rows"].items():
             vs = row.get("vs_none")
             budget = "/".join(f"{t / 1e6:g}M" if t >= 1e6 else f"{t / 1e3:g}k" for t in row["total_timesteps"])
             lines.append(f"| {LABELS[condition]} | {budget} | {row['seeds']} x {row['episodes'] // max(row['seeds'], 1)} | "
-                         f"{row['mean']:.2f} +- {row['se']:.2f} | " + " | ".join(f"{row[f]:.2f}" for f in facts)
+                         f"{row['mean']:.2f} +- {row['se']:.2f} | " + ", ".join(f"{m:.1f}" for m in row["seed_means"])
+                         + " | " + " | ".join(f"{row[f]:.2f}" for f in facts)
                          + (f" | {vs['cohens_d']:.3f} | {vs['p_value']:.2g} |" if vs else " | | |"))
         lines += ["", f"Paper: w/ comm {paper['comm']['mean']} +- {paper['comm']['se']}, w/o comm "
                       f"{paper['none']['mean']} +- {paper['none']['se']}, Cohen's d {paper['cohens_d']}, "
