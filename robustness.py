@@ -340,7 +340,7 @@ def timing_section(args):
                 lambda: decide(encoder.encode_one(next(fresh))), min(args.timing_repeats, 100)),
         }
         if args.llm_base_url:
-            out[domain]["policy + LLM chat completion (intent from the message)"] = time_llm(args, domain, texts)
+            out[domain]["LLM chat completion alone (the intent of the message)"] = time_llm(args, domain, texts)
     if not args.llm_base_url:
         out["llm"] = "not measured: no LLM endpoint given (--llm-base-url); none is reachable from our machine"
     return out
