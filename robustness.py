@@ -23,7 +23,7 @@ import tyro
 
 import table1
 from envs.comm import MessageSource, PrecomputedLatents
-from envs.evaluation import compare, evaluate_policy
+from envs.evaluation import compare, evaluate_policy, pool_seeds
 from envs.messages import INTENTS, git_commit, load_corpus, write_json_atomic
 from envs.partners import UnreliablePartner, noisy_source
 
@@ -138,25 +138,15 @@ class Latents:
         return self.tables[key]
 
 
-def pooled(rows_per_seed, facts):
-    """Mean and SE of the return over the episodes of all seeds, per-seed means and fact rates."""
-    returns = np.array([r["return"] for rows in rows_per_seed for r in rows], dtype=np.float64)
-    out = {"seeds": len(rows_per_seed), "episodes": len(returns), "mean": float(returns.mean()),
-           "se": float(returns.std(ddof=1) / np.sqrt(len(returns))) if len(returns) > 1 else float("nan"),
-           "seed_means": [float(np.mean([r["return"] for r in rows])) for rows in rows_per_seed]}
-    for fact in facts:
-        out[fact] = float(np.mean([float(r[fact]) for rows in rows_per_seed for r in rows]))
-    return out, returns
-
-
 def run_settings(args, domain, settings, agents, latents, pool):
     """settings: {name: (message source, env kwargs, partner)} -> {name: {condition: pooled stats + vs none}}."""
     tasks, keys = [], []
+    run_args = {path: table1.load_agent(domain, path)[1] for paths in agents.values() for path in paths}
     for name, (source, env_extra, partner) in settings.items():
         for condition, paths in agents.items():
             for path in paths:
-                run_args = table1.load_agent(domain, path)[1]
-                table = latents.get(run_args.vae_checkpoint, source) if run_args.comm_mode == "comm" else None
+                comm = run_args[path].comm_mode == "comm"
+                table = latents.get(run_args[path].vae_checkpoint, source) if comm else None
                 tasks.append((domain, path, source, table, env_extra, partner, args.episodes, args.eval_seed))
                 keys.append((name, condition))
     print(f"  {domain}: {len(tasks)} evaluations ({len(settings)} settings x {sum(map(len, agents.values()))} "
@@ -173,7 +163,7 @@ def run_settings(args, domain, settings, agents, latents, pool):
     for name, per_condition in results.items():
         stats, returns = {}, {}
         for condition, rows_per_seed in per_condition.items():
-            stats[condition], returns[condition] = pooled(rows_per_seed, facts)
+            stats[condition], returns[condition] = pool_seeds(rows_per_seed, facts)
         for condition in stats:
             if condition != "none" and "none" in returns:
                 stats[condition]["vs_none"] = compare(returns[condition], returns["none"])

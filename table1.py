@@ -20,7 +20,7 @@ import numpy as np
 import torch
 import tyro
 
-from envs.evaluation import compare
+from envs.evaluation import compare, pool_seeds
 from envs.messages import git_commit, write_json_atomic
 
 DOMAINS = {  # the script and environment of each domain, its paper budget and what an episode is judged by
@@ -245,22 +245,14 @@ def tabulate(evals, paper, messages):
     """Pool the episodes of all seeds per condition: mean, SE, flags, and comm-vs-none statistics."""
     table = {}
     for domain, conditions in evals.items():
-        rows = {}
+        rows, returns = {}, {}
         for condition, results in conditions.items():
-            returns = np.array([e["return"] for r in results for e in r["episodes"]], dtype=np.float64)
-            row = {"seeds": len(results), "episodes": len(returns), "mean": float(returns.mean()),
-                   "se": float(returns.std(ddof=1) / np.sqrt(len(returns))) if len(returns) > 1 else float("nan"),
-                   "seed_means": [float(np.mean([e["return"] for e in r["episodes"]])) for r in results],
-                   "messages": sorted({r["eval_messages"] for r in results}),
-                   "total_timesteps": sorted({r["args"]["total_timesteps"] for r in results})}
-            for fact in DOMAINS[domain]["facts"]:
-                row[fact] = float(np.mean([float(e[fact]) for r in results for e in r["episodes"]]))
-            rows[condition] = row
+            rows[condition], returns[condition] = pool_seeds([r["episodes"] for r in results], DOMAINS[domain]["facts"])
+            rows[condition].update({"messages": sorted({r["eval_messages"] for r in results}),
+                                    "total_timesteps": sorted({r["args"]["total_timesteps"] for r in results})})
         for condition in conditions:
             if condition != "none" and "none" in conditions:
-                with_comm = [e["return"] for r in conditions[condition] for e in r["episodes"]]
-                without = [e["return"] for r in conditions["none"] for e in r["episodes"]]
-                rows[condition]["vs_none"] = compare(with_comm, without)
+                rows[condition]["vs_none"] = compare(returns[condition], returns["none"])
         table[domain] = {"rows": rows, "paper": paper["table1"][domain]}
     return {"messages": messages, "domains": table}
 

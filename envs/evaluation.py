@@ -65,6 +65,19 @@ def summarise(episodes, flags=()) -> dict:
     return summary
 
 
+def pool_seeds(episodes_per_seed, facts=()) -> tuple[dict, np.ndarray]:
+    """The episodes of several seeds of one condition, pooled: the number of seeds and episodes, mean and
+    standard error of the return over all episodes, each seed's mean and the mean of each fact. Returns
+    (that summary, the pooled returns for ``compare``)."""
+    returns = np.array([e["return"] for episodes in episodes_per_seed for e in episodes], dtype=np.float64)
+    pooled = {"seeds": len(episodes_per_seed), "episodes": len(returns), "mean": float(returns.mean()),
+              "se": float(returns.std(ddof=1) / math.sqrt(len(returns))) if len(returns) > 1 else float("nan"),
+              "seed_means": [float(np.mean([e["return"] for e in episodes])) for episodes in episodes_per_seed]}
+    for fact in facts:
+        pooled[fact] = float(np.mean([float(e[fact]) for episodes in episodes_per_seed for e in episodes]))
+    return pooled, returns
+
+
 def compare(a, b) -> dict:
     """``a`` against ``b`` (e.g. returns with and without communication): Welch's t-test (scipy) and
     Cohen's d with the pooled standard deviation, ``(mean(a) - mean(b)) / s_pooled``."""

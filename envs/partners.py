@@ -102,6 +102,12 @@ def _rate_range(name: str, value) -> tuple[float, float]:
     return low, high
 
 
+def _draw(rate_range: tuple[float, float], rng: np.random.Generator) -> float:
+    """This episode's rate; a fixed rate (low == high) consumes no random number."""
+    low, high = rate_range
+    return float(rng.uniform(low, high)) if low < high else low
+
+
 class UnreliablePartner:
     """How far the partner can be trusted: ``deception`` (per episode, names a wrong intent) and
     ``silence`` (per utterance, says nothing), each a probability or a ``(low, high)`` range drawn per
@@ -118,8 +124,7 @@ class UnreliablePartner:
 
     def episode_intent(self, intent: str, intents: list[str], rng: np.random.Generator) -> str:
         """At reset: the intent the partner will name this episode (draws this episode's rates)."""
-        deception = rng.uniform(*self.deception) if self.deception[0] < self.deception[1] else self.deception[0]
-        self.silence_now = rng.uniform(*self.silence) if self.silence[0] < self.silence[1] else self.silence[0]
+        deception, self.silence_now = _draw(self.deception, rng), _draw(self.silence, rng)
         if deception > 0 and rng.random() < deception:
             others = [i for i in intents if i != intent]
             return others[int(rng.integers(len(others)))]
