@@ -95,10 +95,12 @@ class Args:
     comm_mode: Literal["comm", "none", "oracle"] = "comm"
     """comm: message latent from the VAE; none: zeros in its place; oracle: one-hot of the true zone"""
     message_dim: int = 2
-    """size of the message latent (paper A.1: 2); must match the VAE checkpoint"""
+    """size of the message latent (paper A.1: 2); must match the encoder (--vae-checkpoint)"""
     vae_checkpoint: str = "lander"
-    """the message encoder: a shipped one by name (lander: intent-aware, lander_plain: the paper's plain VAE)
-    or a checkpoint path"""
+    """the message encoder: a shipped VAE by name (lander: intent-aware, lander_plain: the paper's plain VAE,
+    lander_plain_z8: plain with an 8-d latent) or a checkpoint path; or an encoder baseline: keywords (one-hot
+    of the intent keyword rules find; --message-dim 4), sbert or sbert:<model> (frozen SBERT embeddings, no VAE;
+    --message-dim 384)"""
     train_messages: str = "train"
     """phrasings the partner uses in training: a corpus split (train/test) or a JSON file {intent: [...]}"""
     message_every: int = 1
@@ -225,9 +227,9 @@ def env_kwargs(args) -> dict:
 def load_message_encoder(args):
     if args.comm_mode != "comm":
         return None
-    from envs.encoder import MessageEncoder
+    from envs.encoder import load_encoder
 
-    return MessageEncoder(args.vae_checkpoint, latent_dim=args.message_dim)
+    return load_encoder(args.vae_checkpoint, DOMAIN, latent_dim=args.message_dim)
 
 
 def run_evaluation(args, agent, encoder, out_path, device):

@@ -128,12 +128,12 @@ class Latents:
         self.encoders, self.tables = {}, {}
 
     def get(self, vae_checkpoint, source):
-        from envs.encoder import MessageEncoder
+        from envs.encoder import load_encoder
 
         key = (vae_checkpoint, source.name)
         if key not in self.tables:
             if vae_checkpoint not in self.encoders:
-                self.encoders[vae_checkpoint] = MessageEncoder(vae_checkpoint)
+                self.encoders[vae_checkpoint] = load_encoder(vae_checkpoint, source.domain)
             self.tables[key] = PrecomputedLatents(self.encoders[vae_checkpoint], source)
         return self.tables[key]
 

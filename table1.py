@@ -9,6 +9,7 @@ import glob
 import importlib
 import json
 import os
+import re
 import shlex
 import subprocess
 import sys
@@ -38,10 +39,32 @@ CONDITIONS = {
     # beyond Table 1 (robustness.py): trained with a population of partners that lie with a probability drawn
     # per episode from [0, 0.5]; not in the default --conditions
     "comm_population": {"comm_mode": "comm", "vae_checkpoint": "{domain}", "partner_deception": "0 0.5"},
+    # beyond Table 1 (robustness.py): other message encoders; {n_intents}: the domain's number of intents.
+    # A plain VAE of the paper's size (lander 2, merge 32) is comm_plain itself, so lander has no comm_plain_z2
+    # and merge no comm_plain_z32 (condition_spec returns None for them)
+    "comm_keywords": {"comm_mode": "comm", "vae_checkpoint": "keywords", "message_dim": "{n_intents}"},
+    "comm_sbert": {"comm_mode": "comm", "vae_checkpoint": "sbert", "message_dim": "384"},
+    "comm_plain_z2": {"comm_mode": "comm", "vae_checkpoint": "{domain}_plain_z2", "message_dim": "2"},
+    "comm_plain_z8": {"comm_mode": "comm", "vae_checkpoint": "{domain}_plain_z8", "message_dim": "8"},
+    "comm_plain_z32": {"comm_mode": "comm", "vae_checkpoint": "{domain}_plain_z32", "message_dim": "32"},
 }
+PAPER_LATENT_DIM = {"lander": 2, "merge": 32}  # paper A.1 / A.2: the size of comm_plain's latent
 LABELS = {"none": "w/o comm (`none`)", "comm_plain": "w/ comm, plain VAE (the paper's method)",
           "comm": "w/ comm, intent-aware encoder (ours)", "oracle": "oracle (true intent, upper bound)",
-          "comm_population": "w/ comm, intent-aware, trained with deceptive partners"}
+          "comm_population": "w/ comm, intent-aware, trained with deceptive partners",
+          "comm_keywords": "w/ comm, keyword rules (templated baseline)",
+          "comm_sbert": "w/ comm, frozen SBERT, no VAE",
+          **{f"comm_plain_z{k}": f"w/ comm, plain VAE, {k}-d latent" for k in (2, 8, 32)}}
+
+
+def condition_spec(condition: str, domain: str) -> dict | None:
+    """The training arguments of a condition in a domain ({domain}, {n_intents} filled in); None where the
+    condition is another name for one that exists (a plain VAE of the paper's latent size is comm_plain)."""
+    from envs.messages import INTENTS
+
+    if condition == f"comm_plain_z{PAPER_LATENT_DIM[domain]}":
+        return None
+    return {k: v.format(domain=domain, n_intents=len(INTENTS[domain])) for k, v in CONDITIONS[condition].items()}
 
 
 @dataclass
@@ -84,16 +107,29 @@ class Args:
 
 
 def condition_of(run_args: dict) -> str:
-    """A run's condition from its Args: the comm mode, for comm whether the encoder is a plain VAE (a
-    checkpoint named *_plain, like the shipped data/vae/<domain>_plain.pt), and whether the training partner
-    was unreliable (then it is none of the paper's conditions)."""
+    """A run's condition from its Args: the comm mode; for comm, the encoder (a plain VAE is a checkpoint
+    named *_plain, like the shipped data/vae/<domain>_plain.pt, or *_plain_z<K> for other latent sizes; the
+    keyword and SBERT baselines by name; any other checkpoint is intent-aware); and whether the training
+    partner was unreliable (then it is none of the paper's conditions)."""
     deceptive = any(float(x) for x in run_args.get("partner_deception", ()))
     silent = any(float(x) for x in run_args.get("partner_silence", ()))
     if deceptive or silent:
         return "comm_population" if run_args["comm_mode"] == "comm" and not silent else "other_partner"
     if run_args["comm_mode"] != "comm":
         return run_args["comm_mode"]
-    return "comm_plain" if Path(run_args["vae_checkpoint"]).stem.endswith("_plain") else "comm"
+    encoder = str(run_args["vae_checkpoint"])
+    if encoder == "keywords":
+        return "comm_keywords"
+    if encoder == "sbert" or encoder.startswith("sbert:"):
+        return "comm_sbert"
+    stem = Path(encoder).stem
+    if stem.endswith("_plain"):
+        return "comm_plain"
+    size = re.search(r"_plain_z(\d+)$", stem)
+    if size:
+        paper = any(stem == f"{domain}_plain_z{k}" for domain, k in PAPER_LATENT_DIM.items())
+        return "comm_plain" if paper else f"comm_plain_z{size.group(1)}"
+    return "comm"
 
 
 def finished_runs(args, domain, condition):
@@ -115,13 +151,18 @@ def training_commands(args):
         steps = args.total_timesteps or DOMAINS[domain]["total_timesteps"]
         for condition in args.conditions:
             done = finished_runs(args, domain, condition)
-            spec = {k: v.format(domain=domain) for k, v in CONDITIONS[condition].items()}
+            spec = condition_spec(condition, domain)
+            if spec is None:
+                print(f"{domain}: {condition} is comm_plain ({PAPER_LATENT_DIM[domain]}-d), not trained twice", file=sys.stderr)
+                continue
             for seed in range(1, args.seeds + 1):
                 if seed in done:
                     continue
                 argv = [sys.executable, DOMAINS[domain]["script"], "--comm-mode", spec["comm_mode"],
                         "--vae-checkpoint", spec["vae_checkpoint"], "--seed", str(seed),
                         "--total-timesteps", str(steps), "--exp-name", f"{args.exp_prefix[0]}_{condition}"]
+                if "message_dim" in spec:
+                    argv += ["--message-dim", spec["message_dim"]]
                 if "partner_deception" in spec:
                     argv += ["--partner-deception", *spec["partner_deception"].split()]
                 # one thread per run: the envs step in the run's own process unless it has the machine alone

@@ -9,7 +9,7 @@ import numpy as np
 import torch
 
 from envs.adapter import load_adapted_sbert
-from envs.messages import REPO_ROOT, encode_texts, load_sbert, resolve_sbert, sbert_dimension
+from envs.messages import DEFAULT_SBERT, REPO_ROOT, encode_texts, load_sbert, resolve_sbert, sbert_dimension
 from envs.vae import load_checkpoint
 
 VAE_DIR = REPO_ROOT / "data" / "vae"
@@ -23,7 +23,74 @@ def checkpoint_path(name_or_path: str | Path) -> Path:
     return Path(name_or_path)
 
 
-class MessageEncoder:
+class CachedEncoder:
+    """What every message encoder shares: input checks, a cache by exact text, ``encode`` / ``encode_one``.
+
+    A subclass calls ``super().__init__(latent_dim, cache_size)``, sets ``sbert`` if it reads messages with
+    SBERT (long messages then warn that they are truncated), and implements ``_compute(new_messages) ->
+    float32 (n, latent_dim)``. A repeated message costs a dictionary lookup (up to ``cache_size`` distinct
+    messages; the oldest are dropped first).
+    """
+
+    sbert = None
+
+    def __init__(self, latent_dim: int, cache_size: int = 100_000):
+        self.latent_dim = int(latent_dim)
+        self.cache_size = cache_size
+        self._cache: dict[str, np.ndarray] = {}
+
+    @staticmethod
+    def _check(messages) -> list[str]:
+        if isinstance(messages, str):
+            raise TypeError("encode() takes a list of messages, not a single str; use encode_one(message)")
+        if not isinstance(messages, (list, tuple)):
+            raise TypeError(f"encode() takes a list of strings, got {type(messages).__name__}")
+        for i, message in enumerate(messages):
+            if not isinstance(message, str):
+                raise TypeError(f"message {i} is a {type(message).__name__}, not a str: {message!r}")
+            if not message.strip():
+                raise ValueError(f"message {i} is empty or whitespace-only: {message!r}")
+        return list(messages)
+
+    def _compute(self, messages: list[str]) -> np.ndarray:
+        raise NotImplementedError
+
+    def encode(self, messages: list[str]) -> np.ndarray:
+        messages = self._check(messages)
+        cache = self._cache
+        latents = {m: cache[m] for m in messages if m in cache}
+        new = [m for m in dict.fromkeys(messages) if m not in latents]
+        if new:
+            self._warn_if_truncated(new)
+            for message, latent in zip(new, self._compute(new)):
+                latents[message] = latent
+                if len(cache) >= self.cache_size:
+                    cache.pop(next(iter(cache)))  # dicts keep insertion order: drop the oldest
+                cache[message] = latent
+        if not messages:
+            return np.zeros((0, self.latent_dim), dtype=np.float32)
+        return np.stack([latents[m] for m in messages])
+
+    def encode_one(self, message: str) -> np.ndarray:
+        """The latent of one message, float32 ``(latent_dim,)``."""
+        return self.encode([message])[0]
+
+    def _warn_if_truncated(self, messages: list[str]) -> None:
+        if self.sbert is None:
+            return
+        max_tokens = int(self.sbert.max_seq_length)
+        for message in messages:
+            n_tokens = len(self.sbert.tokenizer(message, add_special_tokens=True)["input_ids"])
+            if n_tokens > max_tokens:
+                warnings.warn(
+                    f"message of {n_tokens} word pieces is longer than SBERT's limit of {max_tokens}; "
+                    f"only its beginning is encoded: {message[:60]!r}...",
+                    UserWarning,
+                    stacklevel=3,
+                )
+
+
+class MessageEncoder(CachedEncoder):
     """Maps messages to the latent means of a trained message VAE: SBERT embedding, then the VAE encoder.
 
     If the checkpoint carries a LoRA adapter for SBERT (``vae_train.py --finetune-epochs``, our
@@ -60,7 +127,7 @@ class MessageEncoder:
         self.vae, ckpt = load_checkpoint(self.path)
         self.config = ckpt["config"]
         self.sbert_model = self.config["sbert_model"]
-        self.latent_dim = int(self.config["latent_dim"])
+        super().__init__(self.config["latent_dim"], cache_size)
         self.intents = tuple(self.config.get("intents", ()))
         if sbert_model is not None and resolve_sbert(sbert_model) != resolve_sbert(self.sbert_model):
             raise ValueError(
@@ -84,24 +151,9 @@ class MessageEncoder:
         self.mean = ckpt["embedding_mean"]
         self.std = ckpt["embedding_std"]
         self.batch_size = batch_size
-        self.cache_size = cache_size
-        self._cache: dict[str, np.ndarray] = {}
 
     def __repr__(self) -> str:
         return f"MessageEncoder({str(self.path)!r}, sbert={self.sbert_model!r}, latent_dim={self.latent_dim})"
-
-    @staticmethod
-    def _check(messages) -> list[str]:
-        if isinstance(messages, str):
-            raise TypeError("encode() takes a list of messages, not a single str; use encode_one(message)")
-        if not isinstance(messages, (list, tuple)):
-            raise TypeError(f"encode() takes a list of strings, got {type(messages).__name__}")
-        for i, message in enumerate(messages):
-            if not isinstance(message, str):
-                raise TypeError(f"message {i} is a {type(message).__name__}, not a str: {message!r}")
-            if not message.strip():
-                raise ValueError(f"message {i} is empty or whitespace-only: {message!r}")
-        return list(messages)
 
     @torch.no_grad()
     def encode_embeddings(self, embeddings: np.ndarray) -> np.ndarray:
@@ -110,33 +162,57 @@ class MessageEncoder:
         mu, _ = self.vae.encode(x)
         return mu.numpy().astype(np.float32)
 
-    def encode(self, messages: list[str]) -> np.ndarray:
-        messages = self._check(messages)
-        latents = {m: self._cache[m] for m in messages if m in self._cache}
-        new = [m for m in dict.fromkeys(messages) if m not in latents]
-        if new:
-            self._warn_if_truncated(new)
-            embeddings = encode_texts(self.sbert, new, self.batch_size)
-            for message, latent in zip(new, self.encode_embeddings(embeddings)):
-                latents[message] = latent
-                if len(self._cache) >= self.cache_size:
-                    self._cache.pop(next(iter(self._cache)))  # dicts keep insertion order: drop the oldest
-                self._cache[message] = latent
-        if not messages:
-            return np.zeros((0, self.latent_dim), dtype=np.float32)
-        return np.stack([latents[m] for m in messages])
+    def _compute(self, messages: list[str]) -> np.ndarray:
+        return self.encode_embeddings(encode_texts(self.sbert, messages, self.batch_size))
 
-    def encode_one(self, message: str) -> np.ndarray:
-        """The latent mean of one message, float32 ``(latent_dim,)``."""
-        return self.encode([message])[0]
 
-    def _warn_if_truncated(self, messages: list[str]) -> None:
-        for message in messages:
-            n_tokens = len(self.sbert.tokenizer(message, add_special_tokens=True)["input_ids"])
-            if n_tokens > self.max_tokens:
-                warnings.warn(
-                    f"message of {n_tokens} word pieces is longer than SBERT's limit of {self.max_tokens}; "
-                    f"only its beginning is encoded: {message[:60]!r}...",
-                    UserWarning,
-                    stacklevel=3,
-                )
+
+class SbertEncoder(CachedEncoder):
+    """Frozen Sentence-BERT embeddings as the message vector, no VAE (the encoder ablation of
+    ``robustness.py``): ``SbertEncoder()`` gives the 384-d embeddings of all-MiniLM-L6-v2 (any other SBERT
+    model by name or path). Same ``encode`` / ``encode_one`` and input rules as ``MessageEncoder``.
+
+    The unit-norm embedding is multiplied by sqrt(dim), so a coordinate has a spread of about 1 (0.8-0.9 on
+    our corpora, at most 5 in absolute value), like the VAE latents it is compared with; unscaled, every
+    coordinate would be ~0.05 and the policy network would start out all but blind to the message.
+    """
+
+    def __init__(self, sbert_model: str = DEFAULT_SBERT, *, batch_size: int = 64, cache_size: int = 100_000):
+        self.sbert_model = sbert_model
+        self.sbert = load_sbert(sbert_model)
+        self.batch_size = batch_size
+        super().__init__(sbert_dimension(self.sbert), cache_size)
+
+    def __repr__(self) -> str:
+        return f"SbertEncoder({self.sbert_model!r}, latent_dim={self.latent_dim})"
+
+    def _compute(self, messages: list[str]) -> np.ndarray:
+        return encode_texts(self.sbert, messages, self.batch_size) * np.float32(np.sqrt(self.latent_dim))
+
+
+ENCODER_CHOICES = ("a VAE checkpoint (a shipped name such as 'merge', 'merge_plain', 'merge_plain_z8', or a path), "
+                   "'keywords' (one-hot of the intent found by keyword rules), 'sbert' or 'sbert:<model>' "
+                   "(frozen SBERT embeddings)")
+
+
+def load_encoder(spec: str, domain: str, *, latent_dim: int | None = None) -> CachedEncoder:
+    """The message encoder a script's ``--vae-checkpoint`` names: a VAE checkpoint (``MessageEncoder``),
+    ``"keywords"`` (``envs.keywords.KeywordEncoder``: the templated baseline, a one-hot of the intent its
+    rules find), ``"sbert"`` / ``"sbert:<model>"`` (``SbertEncoder``: frozen SBERT, no VAE).
+
+    ``latent_dim`` (the script's ``--message-dim``) must equal the encoder's vector size; a mismatch is a
+    ``ValueError`` that names the size to pass, never a silently reshaped observation.
+    """
+    spec = str(spec)
+    if spec == "keywords":
+        from envs.keywords import KeywordEncoder
+
+        encoder = KeywordEncoder(domain)
+    elif spec == "sbert" or spec.startswith("sbert:"):
+        encoder = SbertEncoder(spec.partition(":")[2] or DEFAULT_SBERT)
+    else:
+        encoder = MessageEncoder(spec)
+    if latent_dim is not None and latent_dim != encoder.latent_dim:
+        raise ValueError(f"encoder {spec!r} gives {encoder.latent_dim}-d message vectors, but the message slot "
+                         f"has {latent_dim} (pass --message-dim {encoder.latent_dim})")
+    return encoder

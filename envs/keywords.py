@@ -12,6 +12,9 @@ from __future__ import annotations
 
 import re
 
+import numpy as np
+
+from envs.encoder import CachedEncoder
 from envs.messages import INTENTS
 
 # domain -> (default intent, [(intent, keywords)]) in priority order; keywords match whole words
@@ -44,3 +47,20 @@ class KeywordIntentClassifier:
         if isinstance(messages, str):
             raise TypeError("predict takes a list of messages, not a single string")
         return [next((intent for intent, pattern in self.rules if pattern.search(m)), self.default) for m in messages]
+
+
+class KeywordEncoder(CachedEncoder):
+    """The keyword rules as a message encoder for RL (``--vae-checkpoint keywords``): the message vector is
+    the one-hot of the intent ``KeywordIntentClassifier`` finds (``--message-dim`` = the number of intents),
+    so the agent gets the templated interface's reading of the message, right or wrong."""
+
+    def __init__(self, domain: str):
+        self.classifier = KeywordIntentClassifier(domain)
+        super().__init__(len(self.classifier.intents))
+
+    def __repr__(self) -> str:
+        return f"KeywordEncoder({self.classifier.domain!r}, latent_dim={self.latent_dim})"
+
+    def _compute(self, messages: list[str]) -> np.ndarray:
+        one_hot = np.eye(self.latent_dim, dtype=np.float32)
+        return np.stack([one_hot[self.classifier.intents.index(i)] for i in self.classifier.predict(messages)])
