@@ -53,6 +53,10 @@ PARTNERS = {
     "silence": (0.0, 0.5, 1.0),  # probability that a message is dropped (zeros in the slot)
 }
 NOISE_SEED = 7  # the corruption of the test phrasings (the same for every agent and encoder)
+# the agents of the scenario and partner tables; agents trained with other encoders (table1's comm_keywords,
+# comm_sbert, comm_plain_z<K>) are evaluated in the partners section only and tabled with the encoders
+MAIN_CONDITIONS = ("none", "comm_plain", "comm", "oracle", "comm_population")
+ENCODER_CONDITIONS = ("comm_keywords", "comm_sbert", "comm_plain_z2", "comm_plain_z8", "comm_plain_z32")
 
 
 @dataclass
@@ -63,7 +67,7 @@ class Args:
     """the trained agents: <agents_dir>/<domain>/<condition>_seed<k>.pt (python table1.py --ship)"""
     domains: tuple[str, ...] = ("lander", "merge")
     """which domains"""
-    conditions: tuple[str, ...] = ("none", "comm_plain", "comm", "oracle", "comm_population")
+    conditions: tuple[str, ...] = MAIN_CONDITIONS + ENCODER_CONDITIONS
     """which agents; missing ones are reported and skipped"""
     episodes: int = 60
     """evaluation episodes per agent and setting, balanced over intents, the same seeds for every agent"""
@@ -178,7 +182,8 @@ def scenarios_section(args, agents, latents, pool):
     for domain in args.domains:
         test = MessageSource.from_corpus(domain, "test")
         settings = {name: (test, extra, None) for name, extra in SCENARIOS[domain].items()}
-        out[domain] = run_settings(args, domain, settings, agents[domain], latents, pool)
+        main = {c: paths for c, paths in agents[domain].items() if c in MAIN_CONDITIONS}
+        out[domain] = run_settings(args, domain, settings, main, latents, pool)
     return out
 
 
@@ -376,6 +381,26 @@ def train_missing(args):
     table1.ship(sweep)
 
 
+def encoder_rl_rows(result, domain):
+    """[(encoder label, condition, {"clean" / "typos 0.1" / ... / "chatter 1": pooled stats})] of the agents
+    trained with each message encoder, from the partners section (those present; [] unless at least one
+    agent of ENCODER_CONDITIONS is among them)."""
+    curves = result.get("partners", {}).get(domain)
+    if not curves:
+        return []
+    paper = table1.PAPER_LATENT_DIM[domain]
+    rows = [("keyword rules (templated baseline)", "comm_keywords"), ("frozen SBERT, no VAE", "comm_sbert")]
+    rows += [(f"plain VAE, {k}-d" + (" (comm_plain, the paper's)" if k == paper else ""),
+              "comm_plain" if k == paper else f"comm_plain_z{k}") for k in (2, 8, 32)]
+    rows.append(("intent-aware (ours, comm)", "comm"))
+    variants = {("clean" if level == "0" else f"{kind} {level}"): per_condition
+                for kind in ("typos", "chatter") for level, per_condition in curves[kind].items()
+                if not (kind == "chatter" and level == "0")}
+    found = [(label, condition, {v: per_condition[condition] for v, per_condition in variants.items()})
+             for label, condition in rows if condition in variants["clean"]]
+    return found if any(condition in ENCODER_CONDITIONS for _, condition, _ in found) else []
+
+
 def fmt(row, facts=()):
     if row is None:
         return "—"
@@ -398,17 +423,16 @@ def markdown(result) -> str:
             settings = f", {run['episodes']} episodes per agent and setting from seed {run['eval_seed']}" if "episodes" in run else ""
             lines.append(f"- {section} / {domain}: commit {run['commit'][:12]}, {run['date']}{settings}")
     lines.append("")
-    conditions = list(table1.CONDITIONS)
     for domain, block in result.get("scenarios", {}).items():
         facts = table1.DOMAINS[domain]["facts"][:1]
-        present = [c for c in conditions if any(c in row for row in block.values())]
+        present = [c for c in MAIN_CONDITIONS if any(c in row for row in block.values())]
         lines += [f"## Unseen scenarios: {domain}", "", "| scenario | " + " | ".join(present) + " |",
                   "|---|" + "---|" * len(present)]
         for name, row in block.items():
             lines.append(f"| {name} | " + " | ".join(fmt(row.get(c), facts) for c in present) + " |")
         lines.append("")
     for domain, curves in result.get("partners", {}).items():
-        present = [c for c in conditions if any(c in row for level in curves.values() for row in level.values())]
+        present = [c for c in MAIN_CONDITIONS if any(c in row for level in curves.values() for row in level.values())]
         lines += [f"## Unreliable partners: {domain} (unseen wording)", "",
                   "| partner | level | " + " | ".join(present) + " |", "|---|---|" + "---|" * len(present)]
         for kind, levels in curves.items():
@@ -433,6 +457,22 @@ def markdown(result) -> str:
                   "| encoder | " + " | ".join(block["variants"]) + " |", "|---|" + "---|" * len(block["variants"])]
         for name, accuracy in block["encoders"].items():
             lines.append(f"| {name} | " + " | ".join(f"{accuracy[v]:.3f}" for v in block["variants"]) + " |")
+        lines.append("")
+    for domain in result.get("partners", {}):
+        rl_rows = encoder_rl_rows(result, domain)
+        if not rl_rows:
+            continue
+        variants = list(rl_rows[0][2])
+        lines += [f"## Encoders: {domain}, RL evaluation return of agents trained with each encoder (unseen wording)",
+                  "", "From the partners section (same episodes); mean +- SE, pooled over seeds; d and p: clean, "
+                  "against `none`.", "",
+                  "| encoder (condition) | seeds | " + " | ".join(variants) + " | d vs none | p |",
+                  "|---|---|" + "---|" * (len(variants) + 2)]
+        for label, condition, stats in rl_rows:
+            vs = stats["clean"].get("vs_none") or {}
+            lines.append(f"| {label} (`{condition}`) | {stats['clean']['seeds']} | "
+                         + " | ".join(f"{stats[v]['mean']:.2f} +- {stats[v]['se']:.2f}" for v in variants)
+                         + f" | {vs.get('cohens_d', float('nan')):.2f} | {vs.get('p_value', float('nan')):.2g} |")
         lines.append("")
     timing = result.get("timing")
     if timing:
@@ -459,7 +499,7 @@ def plot_partners(result, args, out):
     for ax_row, (domain, curves) in zip(axes, partners.items()):
         for ax, (kind, levels) in zip(ax_row, curves.items()):
             x = [float(level) for level in levels]
-            for condition in table1.CONDITIONS:
+            for condition in MAIN_CONDITIONS:
                 rows = [levels[level].get(condition) for level in levels]
                 if any(r is None for r in rows):
                     continue
@@ -484,7 +524,25 @@ def plot_encoders(result, out):
     import matplotlib.pyplot as plt
 
     blocks = result["encoders"]
-    fig, axes = plt.subplots(1, len(blocks), figsize=(6 * len(blocks), 4), squeeze=False)
+    rl = {domain: rows for domain in blocks if (rows := encoder_rl_rows(result, domain))}
+    fig, axes = plt.subplots(1 + bool(rl), len(blocks), figsize=(6 * len(blocks), 4 * (1 + bool(rl))), squeeze=False)
+    for ax, domain in zip(axes[-1], blocks):
+        if not rl:
+            break
+        if domain not in rl:
+            ax.set_axis_off()
+            continue
+        for label, condition, stats in rl[domain]:
+            variants = [v for v in stats if v == "clean" or v.startswith("typos")]
+            x = [0.0] + [float(v.split()[1]) for v in variants[1:]]
+            mean = np.array([stats[v]["mean"] for v in variants])
+            se = np.array([stats[v]["se"] for v in variants])
+            ax.plot(x, mean, marker="o", label=label)
+            ax.fill_between(x, mean - se, mean + se, alpha=0.2)
+        ax.set_title(f"{domain}: RL return of agents trained with each encoder")
+        ax.set_xlabel("typo rate per letter")
+        ax.set_ylabel("evaluation return")
+        ax.legend(fontsize=7)
     for ax, (domain, block) in zip(axes[0], blocks.items()):
         variants = [v for v in block["variants"] if v == "clean" or v.startswith("typos")]
         x = [0.0] + [float(v.split()[1]) for v in variants[1:]]
@@ -520,7 +578,8 @@ if __name__ == "__main__":
     rl_sections = [s for s in ("scenarios", "partners") if s in args.sections]
     if rl_sections:
         agents = {domain: agent_paths(args, domain) for domain in args.domains}
-        missing = [f"{d}/{c}" for d in args.domains for c in args.conditions if c not in agents[d]]
+        missing = [f"{d}/{c}" for d in args.domains for c in args.conditions
+                   if c not in agents[d] and table1.condition_spec(c, d) is not None]
         if not any(agents.values()):
             raise SystemExit(f"no agents in {args.agents_dir} for {args.domains} x {args.conditions} "
                              "(python table1.py --ship, or --train)")

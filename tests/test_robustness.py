@@ -136,6 +136,64 @@ def test_population_condition_in_table1():
     assert table1.condition_of({**base, "partner_silence": [0.5, 0.5]}) == "other_partner"
 
 
+def test_encoder_conditions_in_table1():
+    # a run with another encoder must never be counted as Table 1's comm or comm_plain
+    import table1
+
+    expected = {"keywords": "comm_keywords", "sbert": "comm_sbert", "sbert:/my/model": "comm_sbert",
+                "merge_plain": "comm_plain", "merge_plain_z32": "comm_plain", "merge_plain_z8": "comm_plain_z8",
+                "lander_plain_z2": "comm_plain", "lander_plain_z32": "comm_plain_z32", "data/vae/merge.pt": "comm",
+                "runs/x/lander_plain_z8.pt": "comm_plain_z8"}
+    for encoder, condition in expected.items():
+        assert table1.condition_of({"comm_mode": "comm", "vae_checkpoint": encoder}) == condition, encoder
+    assert table1.condition_spec("comm_plain_z2", "lander") is None  # the 2-d plain VAE is lander's comm_plain
+    assert table1.condition_spec("comm_plain_z2", "merge")["vae_checkpoint"] == "merge_plain_z2"
+    assert table1.condition_spec("comm_keywords", "lander")["message_dim"] == "4"
+    for condition in ("comm_keywords", "comm_sbert", "comm_plain_z8"):  # the spec trains what condition_of names
+        spec = table1.condition_spec(condition, "merge")
+        assert table1.condition_of(spec) == condition
+
+
+def test_baseline_encoders():
+    from envs.encoder import SbertEncoder, load_encoder
+    from envs.keywords import KeywordEncoder
+    from envs.messages import embed
+
+    messages = ["Danger on the LEFT!", "all clear, come down", "cloud over the pad", "hmm"]
+    keywords = load_encoder("keywords", "lander", latent_dim=4)
+    assert isinstance(keywords, KeywordEncoder) and keywords.latent_dim == 4
+    np.testing.assert_array_equal(keywords.encode(messages), np.eye(4, dtype=np.float32)[[0, 3, 2, 3]])
+    assert keywords.classifier.intents == ["left", "right", "center", "none"]
+    sbert = load_encoder("sbert", "merge")
+    assert isinstance(sbert, SbertEncoder) and sbert.latent_dim == 384
+    vectors = sbert.encode(messages)
+    np.testing.assert_allclose(vectors, embed(messages) * np.sqrt(384), rtol=1e-5, atol=1e-5)
+    assert 0.5 < vectors.std() < 1.5 and np.abs(vectors).max() < 10  # VAE-latent-like spread, inside the slot bound
+    np.testing.assert_array_equal(sbert.encode_one(messages[0]), vectors[0])
+    with pytest.raises(ValueError, match="pass --message-dim 384"):
+        load_encoder("sbert", "merge", latent_dim=32)
+    with pytest.raises(ValueError, match="empty"):
+        keywords.encode(["  "])
+    with pytest.raises(TypeError):
+        sbert.encode("left")
+
+
+def test_scripts_train_with_baseline_encoders(tmp_path):
+    from conftest import find_run
+
+    run_script(REPO / "ppo_comm_merge.py", "--vae-checkpoint", "keywords", "--message-dim", "2",
+               "--total-timesteps", "256", "--num-envs", "2", "--no-async-envs", "--eval-episodes", "2", cwd=tmp_path)
+    run = find_run(tmp_path, "SideMerge-v0__ppo_comm_merge", "comm")
+    saved = torch.load(run / "agent.pt", weights_only=True)
+    assert saved["obs_dim"] == 25 + 2 and saved["args"]["vae_checkpoint"] == "keywords"
+    import table1
+
+    assert table1.condition_of(saved["args"]) == "comm_keywords"
+    bad = run_script(REPO / "ppo_comm_merge.py", "--vae-checkpoint", "keywords", "--total-timesteps", "256",
+                     cwd=tmp_path, check=False)
+    assert bad.returncode != 0 and "pass --message-dim 2" in bad.stderr
+
+
 @pytest.fixture(scope="module")
 def robustness_run(tmp_path_factory):
     root = tmp_path_factory.mktemp("robust")
@@ -145,6 +203,8 @@ def robustness_run(tmp_path_factory):
             make_agent(domain, mode, 1, root / "agents" / domain / f"{condition}_seed1.pt")
         make_agent(domain, "comm", 1, root / "agents" / domain / "comm_population_seed1.pt",
                    partner_deception=(0.0, 0.5))
+    make_agent("merge", "comm", 1, root / "agents" / "merge" / "comm_keywords_seed1.pt", vae_checkpoint="keywords",
+               message_dim=2)
     proc = run_script(REPO / "robustness.py", "--agents-dir", root / "agents", "--out-dir", root / "out",
                       "--episodes", "4", "--jobs", "2", "--phrasings-per-intent", "4", "--timing-repeats", "3")
     return root, proc, json.loads((root / "out" / "robustness.json").read_text())
@@ -176,6 +236,15 @@ def test_robustness_tables_and_plots(robustness_run):
         assert all(0.0 <= acc <= 1.0 for row in encoders.values() for acc in row.values())
         assert result["timing"][domain]["policy only"]["median_ms"] > 0
     assert "not measured" in result["timing"]["llm"]
+    # the keyword-encoder agent: evaluated with the partners, tabled with the encoders, not with the partners
+    markdown = (root / "out" / "robustness.md").read_text()
+    assert "comm_keywords" in result["partners"]["merge"]["typos"]["0.1"]
+    assert "comm_keywords" not in result["scenarios"]["merge"]["early merge (120-180 m)"]
+    assert "## Encoders: merge, RL evaluation return" in markdown
+    assert "## Encoders: lander, RL evaluation return" not in markdown  # no agent of another encoder there
+    assert "keyword rules (templated baseline) (`comm_keywords`) | 1 |" in markdown
+    assert "lander/comm_plain_z2" not in result["runs"]["partners"]["lander"]["missing"]
+    assert "lander/comm_sbert" in result["runs"]["partners"]["lander"]["missing"]
 
 
 def test_robustness_silence_equals_no_message(robustness_run):

@@ -15,12 +15,13 @@ def make_agent(domain, comm_mode, seed, path, **overrides):
     import importlib
 
     script = importlib.import_module(f"ppo_comm_{domain}")
-    base_dim, message_dim = {"lander": (8, 2), "merge": (25, 32)}[domain]
+    base_dim = {"lander": 8, "merge": 25}[domain]
+    message_dim = overrides.get("message_dim", {"lander": 2, "merge": 32}[domain])
     obs_dim = base_dim + ({"lander": 4, "merge": 2}[domain] if comm_mode == "oracle" else message_dim)
     torch.manual_seed(seed)
     agent = script.Agent(obs_dim, 4 if domain == "lander" else 5)
     optimizer = torch.optim.Adam(agent.parameters())
-    args = script.Args(comm_mode=comm_mode, seed=seed, vae_checkpoint=PLAIN[domain], **overrides)
+    args = script.Args(comm_mode=comm_mode, seed=seed, **{"vae_checkpoint": PLAIN[domain], **overrides})
     script.save_agent(path, agent, optimizer, args, 1, 0, obs_dim, 4 if domain == "lander" else 5)
 
 
