@@ -115,8 +115,10 @@ class Args:
     [low, high]; 0 0: never silent"""
 
     # Checkpoints and evaluation
+    runs_dir: str = "runs"
+    """where the run directory <runs_dir>/<run> goes (TensorBoard logs, agent.pt, eval.json)"""
     save_every: int = 100
-    """save runs/<run>/agent.pt every N iterations (and at the end)"""
+    """save <runs_dir>/<run>/agent.pt every N iterations (and at the end)"""
     resume: str = ""
     """continue the run of this checkpoint (its Args are kept; --total-timesteps may be raised)"""
     eval_episodes: int = 100
@@ -285,7 +287,7 @@ if __name__ == "__main__":
     args.num_iterations = args.total_timesteps // args.batch_size
     if saved is None:
         run_name = f"{args.env_id}__{args.exp_name}__{args.comm_mode}__{args.seed}__{int(time.time())}"
-        run_dir = Path("runs") / run_name
+        run_dir = Path(args.runs_dir) / run_name
     writer = SummaryWriter(str(run_dir))
     writer.add_text(
         "hyperparameters",

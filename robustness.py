@@ -1,7 +1,8 @@
 # Beyond the paper: how robust are the shipped agents and encoders? (paper sections 3.1 and 4)
 #   python robustness.py                        # every section, from data/agents -> results/robustness.{md,json} + plots
 #   python robustness.py --sections encoders timing      # no RL: intent accuracy under noise, decision-loop latency
-#   python robustness.py --train                # train what it needs (deception-population agents, latent-size VAEs)
+#   python robustness.py --train                # train what it needs (latent-size VAEs, deception-population agents,
+#                                               # agents with the other encoders), then run
 #   python robustness.py --llm-base-url http://localhost:8000/v1 --llm-model M   # time an LLM call per message too
 # Sections:
 #   scenarios  unseen scenarios (lander zones moved/resized, merge point moved), described by the usual messages
@@ -82,9 +83,16 @@ class Args:
     latent_sizes: tuple[int, ...] = (2, 8, 32)
     """plain-VAE latent sizes of the encoders section (--train trains the missing ones)"""
     train: bool = False
-    """train what is missing (comm_population agents at the paper budgets, latent-size VAEs), then run"""
+    """train what is missing (latent-size VAEs; comm_population and other-encoder agents), then run"""
     seeds: int = 3
     """seeds of the comm_population agents for --train"""
+    encoder_seeds: int = 1
+    """seeds of the agents of each other encoder (comm_keywords, comm_sbert, comm_plain_z<K>) for --train"""
+    encoder_rl_domains: tuple[str, ...] = ("merge",)
+    """domains where --train trains agents with the other encoders (a lander run is ~25 CPU-minutes, a merge
+    run ~11)"""
+    total_timesteps: int = 0
+    """override the paper budgets for --train (0: 5M lander, 200k merge; small values for quick checks)"""
     runs_dir: str = "runs"
     """where --train writes its runs (and reads finished ones)"""
     phrasings_per_intent: int = 0
@@ -359,7 +367,8 @@ def time_llm(args, domain, texts):
 
 
 def train_missing(args):
-    """comm_population agents at the paper budgets (table1's runner and shipping) and latent-size VAEs."""
+    """Latent-size VAEs, then comm_population agents and agents of the other encoders (ENCODER_CONDITIONS, in
+    --encoder-rl-domains) at the paper budgets, in one queue (table1's runner), shipped to --agents-dir."""
     import subprocess
     import sys
 
@@ -374,11 +383,18 @@ def train_missing(args):
     for argv in jobs:
         print("training", " ".join(argv[1:]), flush=True)
         subprocess.run(argv, check=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
-    sweep = tyro.cli(table1.Args, args=["--domains", *args.domains, "--conditions", "comm_population",
-                                        "--seeds", str(args.seeds), "--jobs", str(args.jobs),
-                                        "--runs-dir", args.runs_dir, "--agents-dir", args.agents_dir])
-    table1.train(sweep)
-    table1.ship(sweep)
+    common = ["--jobs", str(args.jobs), "--runs-dir", args.runs_dir, "--agents-dir", args.agents_dir]
+    if args.total_timesteps:
+        common += ["--total-timesteps", str(args.total_timesteps)]
+    sweeps = [tyro.cli(table1.Args, args=["--domains", *args.domains, "--conditions", "comm_population",
+                                          "--seeds", str(args.seeds), *common])]
+    encoder_domains = [d for d in args.domains if d in args.encoder_rl_domains]
+    if encoder_domains and args.encoder_seeds:
+        sweeps.append(tyro.cli(table1.Args, args=["--domains", *encoder_domains, "--conditions", *ENCODER_CONDITIONS,
+                                                  "--seeds", str(args.encoder_seeds), *common]))
+    table1.train(*sweeps)
+    for sweep in sweeps:
+        table1.ship(sweep)
 
 
 def encoder_rl_rows(result, domain):

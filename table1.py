@@ -165,6 +165,8 @@ def training_commands(args):
                     argv += ["--message-dim", spec["message_dim"]]
                 if "partner_deception" in spec:
                     argv += ["--partner-deception", *spec["partner_deception"].split()]
+                if args.runs_dir != "runs":
+                    argv += ["--runs-dir", args.runs_dir]
                 # one thread per run: the envs step in the run's own process unless it has the machine alone
                 argv.append("--async-envs" if domain == "merge" and args.jobs == 1 else "--no-async-envs")
                 todo.append((domain, condition, seed, steps, argv))
@@ -182,16 +184,16 @@ def last_step(log: Path) -> int:
     return 0
 
 
-def train(args):
-    """Run the missing runs, ``--jobs`` at a time, one thread each; overall progress and ETA every 30 s."""
-    todo = training_commands(args)
+def train(args, *more):
+    """Run the missing runs (of ``args`` and of any ``more`` sweeps with other conditions or seeds, in one
+    queue), ``--jobs`` at a time, one thread each; overall progress and ETA every 30 s."""
+    todo = [(sweep, run) for sweep in (args, *more) for run in training_commands(sweep)]
     if not todo:
         print("every run is finished")
         return
-    logs = Path(args.runs_dir) / "logs"
     run_parallel([(f"{domain}/{condition}/seed{seed}", steps, argv,
-                   logs / f"{args.exp_prefix[0]}_{domain}_{condition}_{seed}.log")
-                  for domain, condition, seed, steps, argv in todo], args.jobs)
+                   Path(sweep.runs_dir) / "logs" / f"{sweep.exp_prefix[0]}_{domain}_{condition}_{seed}.log")
+                  for sweep, (domain, condition, seed, steps, argv) in todo], args.jobs)
 
 
 def run_parallel(todo, jobs):

@@ -315,3 +315,19 @@ def test_llm_call_is_timed_against_a_loopback_endpoint(tmp_path):
     assert timing["merge"]["LLM chat completion alone (the intent of the message)"]["repeats"] == 3
     assert "llm" not in timing and len(asked) == 4  # a warm-up call, then 3 timed ones
     assert asked[0]["model"] == "fake" and "Which of left, right" in asked[0]["messages"][0]["content"]
+
+
+def test_robustness_train_trains_and_ships_what_is_missing(tmp_path):
+    proc = run_script(REPO / "robustness.py", "--train", "--domains", "merge", "--total-timesteps", "512",
+                      "--seeds", "1", "--encoder-seeds", "1", "--jobs", "2", "--runs-dir", tmp_path / "runs",
+                      "--agents-dir", tmp_path / "agents", "--out-dir", tmp_path / "out", "--sections", "partners",
+                      "--episodes", "2")
+    shipped = sorted(p.name for p in (tmp_path / "agents" / "merge").glob("*.pt"))
+    assert shipped == ["comm_keywords_seed1.pt", "comm_plain_z2_seed1.pt", "comm_plain_z8_seed1.pt",
+                       "comm_population_seed1.pt", "comm_sbert_seed1.pt"], proc.stdout
+    saved = torch.load(tmp_path / "agents" / "merge" / "comm_sbert_seed1.pt", weights_only=True)
+    assert saved["args"]["message_dim"] == 384 and saved["args"]["total_timesteps"] == 512
+    assert "5 runs to train" in proc.stdout
+    result = json.loads((tmp_path / "out" / "robustness.json").read_text())
+    assert result["partners"]["merge"]["typos"]["0.3"]["comm_sbert"]["episodes"] == 2
+    assert "## Encoders: merge, RL evaluation return" in (tmp_path / "out" / "robustness.md").read_text()
