@@ -153,7 +153,8 @@ def training_commands(args):
             done = finished_runs(args, domain, condition)
             spec = condition_spec(condition, domain)
             if spec is None:
-                print(f"{domain}: {condition} is comm_plain ({PAPER_LATENT_DIM[domain]}-d), not trained twice", file=sys.stderr)
+                print(f"{domain}: {condition} is comm_plain ({PAPER_LATENT_DIM[domain]}-d), not trained twice",
+                      file=sys.stderr)
                 continue
             for seed in range(1, args.seeds + 1):
                 if seed in done:

@@ -166,7 +166,6 @@ class MessageEncoder(CachedEncoder):
         return self.encode_embeddings(encode_texts(self.sbert, messages, self.batch_size))
 
 
-
 class SbertEncoder(CachedEncoder):
     """Frozen Sentence-BERT embeddings as the message vector, no VAE (the encoder ablation of
     ``robustness.py``): ``SbertEncoder()`` gives the 384-d embeddings of all-MiniLM-L6-v2 (any other SBERT
@@ -188,11 +187,6 @@ class SbertEncoder(CachedEncoder):
 
     def _compute(self, messages: list[str]) -> np.ndarray:
         return encode_texts(self.sbert, messages, self.batch_size) * np.float32(np.sqrt(self.latent_dim))
-
-
-ENCODER_CHOICES = ("a VAE checkpoint (a shipped name such as 'merge', 'merge_plain', 'merge_plain_z8', or a path), "
-                   "'keywords' (one-hot of the intent found by keyword rules), 'sbert' or 'sbert:<model>' "
-                   "(frozen SBERT embeddings)")
 
 
 def load_encoder(spec: str, domain: str, *, latent_dim: int | None = None) -> CachedEncoder:
