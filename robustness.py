@@ -406,9 +406,9 @@ def encoder_rl_rows(result, domain):
         return []
     paper = table1.PAPER_LATENT_DIM[domain]
     rows = [("keyword rules (templated baseline)", "comm_keywords"), ("frozen SBERT, no VAE", "comm_sbert")]
-    rows += [(f"plain VAE, {k}-d" + (" (comm_plain, the paper's)" if k == paper else ""),
+    rows += [(f"plain VAE, {k}-d" + (", the paper's" if k == paper else ""),
               "comm_plain" if k == paper else f"comm_plain_z{k}") for k in (2, 8, 32)]
-    rows.append(("intent-aware (ours, comm)", "comm"))
+    rows.append(("intent-aware (ours)", "comm"))
     variants = {("clean" if level == "0" else f"{kind} {level}"): per_condition
                 for kind in ("typos", "chatter") for level, per_condition in curves[kind].items()
                 if not (kind == "chatter" and level == "0")}
@@ -555,6 +555,9 @@ def plot_encoders(result, out):
             se = np.array([stats[v]["se"] for v in variants])
             ax.plot(x, mean, marker="o", label=label)
             ax.fill_between(x, mean - se, mean + se, alpha=0.2)
+        none = result["partners"][domain]["typos"]["0"].get("none")
+        if none:
+            ax.axhline(none["mean"], color="grey", linestyle=":", label="none (no message)")
         ax.set_title(f"{domain}: RL return of agents trained with each encoder")
         ax.set_xlabel("typo rate per letter")
         ax.set_ylabel("evaluation return")

@@ -456,7 +456,8 @@ if __name__ == "__main__":
         args.from_runs = True
     start = time.time()
     evals = collect(args)
-    missing = [f"{d}/{c}" for d in args.domains for c in args.conditions if c not in evals[d]]
+    missing = [f"{d}/{c}" for d in args.domains for c in args.conditions
+               if c not in evals[d] and condition_spec(c, d) is not None]
     if not any(evals.values()):
         source = args.runs_dir if args.from_runs else args.agents_dir
         raise SystemExit(f"no agents found in {source} for {args.domains} x {args.conditions}")

@@ -97,10 +97,11 @@ def test_shipped_agents_reproduce_their_evaluation(tmp_path):
     # the returns recorded at the end of its training (same seeds, greedy policy, unseen wording)
     shipped = sorted((REPO / "data" / "agents").glob("*/*_seed*.pt"))
     assert shipped, "no agents in data/agents (python table1.py --ship)"
-    run_script(REPO / "table1.py", "--episodes", "2", "--out-dir", tmp_path, "--no-plots", "--conditions",
-               "none", "comm_plain", "comm", "oracle", "comm_population")
+    conditions = sorted({path.stem.rsplit("_seed", 1)[0] for path in shipped})  # Table 1's and robustness.py's
+    run_script(REPO / "table1.py", "--episodes", "2", "--out-dir", tmp_path, "--no-plots", "--conditions", *conditions)
     result = json.loads((tmp_path / "table1.json").read_text())
-    assert not [m for m in result["missing"] if not m.endswith("comm_population")], result["missing"]
+    table1_rows = ("none", "comm_plain", "comm", "oracle")
+    assert not [m for m in result["missing"] if m.split("/")[-1] in table1_rows], result["missing"]
     for path in shipped:
         domain = path.parent.name
         saved = torch.load(path, weights_only=True)
