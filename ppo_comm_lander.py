@@ -93,7 +93,7 @@ class Args:
 
     # Communication
     comm_mode: Literal["comm", "none", "oracle"] = "comm"
-    """comm: message latent from the VAE; none: zeros in its place; oracle: one-hot of the true zone"""
+    """comm: the message as --vae-checkpoint encodes it; none: zeros in its place; oracle: one-hot of the true zone"""
     message_dim: int = 2
     """size of the message latent (paper A.1: 2); must match the encoder (--vae-checkpoint)"""
     vae_checkpoint: str = "lander"

@@ -93,7 +93,7 @@ class Args:
 
     # Communication
     comm_mode: Literal["comm", "none", "oracle"] = "comm"
-    """comm: message latent from the VAE; none: zeros in its place; oracle: one-hot of the true side"""
+    """comm: the message as --vae-checkpoint encodes it; none: zeros in its place; oracle: one-hot of the true side"""
     message_dim: int = 32
     """size of the message latent (paper A.2: 32); must match the encoder (--vae-checkpoint)"""
     vae_checkpoint: str = "merge"
