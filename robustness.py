@@ -57,7 +57,7 @@ NOISE_SEED = 7  # the corruption of the test phrasings (the same for every agent
 # the agents of the scenario and partner tables; agents trained with other encoders (table1's comm_keywords,
 # comm_sbert, comm_plain_z<K>) are evaluated in the partners section only and tabled with the encoders
 MAIN_CONDITIONS = ("none", "comm_plain", "comm", "oracle", "comm_population")
-ENCODER_CONDITIONS = ("comm_keywords", "comm_sbert", "comm_plain_z2", "comm_plain_z8", "comm_plain_z32")
+ENCODER_CONDITIONS = ("comm_keywords", "comm_sbert", *(f"comm_plain_z{k}" for k in table1.PLAIN_LATENT_SIZES))
 
 
 @dataclass
@@ -80,7 +80,7 @@ class Args:
     """where robustness.md, robustness.json and the plots go"""
     vae_dir: str = "data/vae"
     """the encoders of the encoders section: <domain>.pt, <domain>_plain.pt, <domain>_plain_z<K>.pt"""
-    latent_sizes: tuple[int, ...] = (2, 8, 32)
+    latent_sizes: tuple[int, ...] = table1.PLAIN_LATENT_SIZES
     """plain-VAE latent sizes of the encoders section (--train trains the missing ones)"""
     train: bool = False
     """train what is missing (latent-size VAEs; comm_population and other-encoder agents), then run"""
@@ -231,15 +231,23 @@ def nearest_centroid_accuracy(train_x, train_y, test_x, test_y):
     return float((NearestCentroid().fit(train_x, train_y).predict(test_x) == np.asarray(test_y)).mean())
 
 
+def plain_vae_path(vae_dir, domain, size):
+    """The plain VAE of ``domain`` with a ``size``-d latent: <domain>_plain.pt if it has that size, else
+    <domain>_plain_z<size>.pt if that has it; None if neither does."""
+    for path in (Path(vae_dir) / f"{domain}_plain.pt", Path(vae_dir) / f"{domain}_plain_z{size}.pt"):
+        if path.exists() and torch.load(path, map_location="cpu", weights_only=True)["config"]["latent_dim"] == size:
+            return path
+    return None
+
+
 def encoder_names(args, domain):
     """The encoders compared: (label, checkpoint path) for every plain VAE latent size present and the
     intent-aware encoder."""
     names = []
     for size in args.latent_sizes:
-        for path in (Path(args.vae_dir) / f"{domain}_plain.pt", Path(args.vae_dir) / f"{domain}_plain_z{size}.pt"):
-            if path.exists() and torch.load(path, map_location="cpu", weights_only=True)["config"]["latent_dim"] == size:
-                names.append((f"plain VAE, {size}-d", str(path)))
-                break
+        path = plain_vae_path(args.vae_dir, domain, size)
+        if path:
+            names.append((f"plain VAE, {size}-d", str(path)))
     intent_aware = Path(args.vae_dir) / f"{domain}.pt"
     if intent_aware.exists():
         size = torch.load(intent_aware, map_location="cpu", weights_only=True)["config"]["latent_dim"]
@@ -376,8 +384,7 @@ def train_missing(args):
     for domain in args.domains:
         for size in args.latent_sizes:
             path = Path(args.vae_dir) / f"{domain}_plain_z{size}.pt"
-            named = Path(args.vae_dir) / f"{domain}_plain.pt"
-            if path.exists() or (named.exists() and torch.load(named, weights_only=True)["config"]["latent_dim"] == size):
+            if path.exists() or plain_vae_path(args.vae_dir, domain, size):  # an existing file is never overwritten
                 continue
             jobs.append([sys.executable, "vae_train.py", "--domain", domain, "--latent-dim", str(size), "--out", str(path)])
     for argv in jobs:
@@ -407,7 +414,7 @@ def encoder_rl_rows(result, domain):
     paper = table1.PAPER_LATENT_DIM[domain]
     rows = [("keyword rules (templated baseline)", "comm_keywords"), ("frozen SBERT, no VAE", "comm_sbert")]
     rows += [(f"plain VAE, {k}-d" + (", the paper's" if k == paper else ""),
-              "comm_plain" if k == paper else f"comm_plain_z{k}") for k in (2, 8, 32)]
+              "comm_plain" if k == paper else f"comm_plain_z{k}") for k in table1.PLAIN_LATENT_SIZES]
     rows.append(("intent-aware (ours)", "comm"))
     variants = {("clean" if level == "0" else f"{kind} {level}"): per_condition
                 for kind in ("typos", "chatter") for level, per_condition in curves[kind].items()

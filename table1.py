@@ -22,7 +22,7 @@ import torch
 import tyro
 
 from envs.evaluation import compare, pool_seeds
-from envs.messages import git_commit, write_json_atomic
+from envs.messages import INTENTS, git_commit, write_json_atomic
 
 DOMAINS = {  # the script and environment of each domain, its paper budget and what an episode is judged by
     "lander": {"script": "ppo_comm_lander.py", "env_id": "DangerZoneLander-v0", "total_timesteps": 5_000_000,
@@ -30,6 +30,7 @@ DOMAINS = {  # the script and environment of each domain, its paper budget and w
     "merge": {"script": "ppo_comm_merge.py", "env_id": "SideMerge-v0", "total_timesteps": 200_000,
               "facts": ("crashed",)},
 }
+PLAIN_LATENT_SIZES = (2, 8, 32)  # the latent-size ablation of the plain VAE (robustness.py)
 # condition -> how the agent's messages are encoded; {domain} is filled in
 CONDITIONS = {
     "none": {"comm_mode": "none", "vae_checkpoint": "{domain}"},
@@ -44,9 +45,8 @@ CONDITIONS = {
     # and merge no comm_plain_z32 (condition_spec returns None for them)
     "comm_keywords": {"comm_mode": "comm", "vae_checkpoint": "keywords", "message_dim": "{n_intents}"},
     "comm_sbert": {"comm_mode": "comm", "vae_checkpoint": "sbert", "message_dim": "384"},
-    "comm_plain_z2": {"comm_mode": "comm", "vae_checkpoint": "{domain}_plain_z2", "message_dim": "2"},
-    "comm_plain_z8": {"comm_mode": "comm", "vae_checkpoint": "{domain}_plain_z8", "message_dim": "8"},
-    "comm_plain_z32": {"comm_mode": "comm", "vae_checkpoint": "{domain}_plain_z32", "message_dim": "32"},
+    **{f"comm_plain_z{k}": {"comm_mode": "comm", "vae_checkpoint": f"{{domain}}_plain_z{k}", "message_dim": str(k)}
+       for k in PLAIN_LATENT_SIZES},
 }
 PAPER_LATENT_DIM = {"lander": 2, "merge": 32}  # paper A.1 / A.2: the size of comm_plain's latent
 LABELS = {"none": "w/o comm (`none`)", "comm_plain": "w/ comm, plain VAE (the paper's method)",
@@ -54,14 +54,12 @@ LABELS = {"none": "w/o comm (`none`)", "comm_plain": "w/ comm, plain VAE (the pa
           "comm_population": "w/ comm, intent-aware, trained with deceptive partners",
           "comm_keywords": "w/ comm, keyword rules (templated baseline)",
           "comm_sbert": "w/ comm, frozen SBERT, no VAE",
-          **{f"comm_plain_z{k}": f"w/ comm, plain VAE, {k}-d latent" for k in (2, 8, 32)}}
+          **{f"comm_plain_z{k}": f"w/ comm, plain VAE, {k}-d latent" for k in PLAIN_LATENT_SIZES}}
 
 
 def condition_spec(condition: str, domain: str) -> dict | None:
     """The training arguments of a condition in a domain ({domain}, {n_intents} filled in); None where the
     condition is another name for one that exists (a plain VAE of the paper's latent size is comm_plain)."""
-    from envs.messages import INTENTS
-
     if condition == f"comm_plain_z{PAPER_LATENT_DIM[domain]}":
         return None
     return {k: v.format(domain=domain, n_intents=len(INTENTS[domain])) for k, v in CONDITIONS[condition].items()}

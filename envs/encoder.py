@@ -34,6 +34,11 @@ class CachedEncoder:
 
     sbert = None
 
+    @property
+    def max_tokens(self) -> int | None:
+        """The word pieces SBERT reads of a message (256 for all-MiniLM-L6-v2); None without SBERT."""
+        return None if self.sbert is None else int(self.sbert.max_seq_length)
+
     def __init__(self, latent_dim: int, cache_size: int = 100_000):
         self.latent_dim = int(latent_dim)
         self.cache_size = cache_size
@@ -78,12 +83,11 @@ class CachedEncoder:
     def _warn_if_truncated(self, messages: list[str]) -> None:
         if self.sbert is None:
             return
-        max_tokens = int(self.sbert.max_seq_length)
         for message in messages:
             n_tokens = len(self.sbert.tokenizer(message, add_special_tokens=True)["input_ids"])
-            if n_tokens > max_tokens:
+            if n_tokens > self.max_tokens:
                 warnings.warn(
-                    f"message of {n_tokens} word pieces is longer than SBERT's limit of {max_tokens}; "
+                    f"message of {n_tokens} word pieces is longer than SBERT's limit of {self.max_tokens}; "
                     f"only its beginning is encoded: {message[:60]!r}...",
                     UserWarning,
                     stacklevel=3,
@@ -147,7 +151,6 @@ class MessageEncoder(CachedEncoder):
                 f"SBERT model {self.sbert_model!r} gives {embedding_dim}-d embeddings, but {self.path} "
                 f"was trained on {self.config['embedding_dim']}-d ones"
             )
-        self.max_tokens = int(self.sbert.max_seq_length)
         self.mean = ckpt["embedding_mean"]
         self.std = ckpt["embedding_std"]
         self.batch_size = batch_size
