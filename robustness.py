@@ -75,7 +75,9 @@ class Args:
     eval_seed: int = 200_000
     """seed of the first evaluation episode (Table 1 uses 100000: these are other episodes)"""
     jobs: int = os.cpu_count() or 1
-    """evaluations at once (processes, one thread each)"""
+    """evaluations at once (processes, one thread each), and the CPUs of the local Ray that --train starts"""
+    ray_address: str | None = None
+    """--train on a running Ray cluster (auto, or ray://host:port) instead of a local Ray (see envs/sweep.py)"""
     out_dir: str = "results"
     """where robustness.md, robustness.json and the plots go"""
     vae_dir: str = "data/vae"
@@ -391,6 +393,8 @@ def train_missing(args):
         print("training", " ".join(argv[1:]), flush=True)
         subprocess.run(argv, check=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
     common = ["--jobs", str(args.jobs), "--runs-dir", args.runs_dir, "--agents-dir", args.agents_dir]
+    if args.ray_address:
+        common += ["--ray-address", args.ray_address]
     if args.total_timesteps:
         common += ["--total-timesteps", str(args.total_timesteps)]
     sweeps = [tyro.cli(table1.Args, args=["--domains", *args.domains, "--conditions", "comm_population",

@@ -11,7 +11,6 @@ import json
 import os
 import re
 import shlex
-import subprocess
 import sys
 import time
 from dataclasses import dataclass
@@ -93,7 +92,10 @@ class Args:
     seeds: int = 5
     """seeds per domain and condition for --train / --print-commands"""
     jobs: int = os.cpu_count() or 1
-    """training runs at once (each gets one thread)"""
+    """training runs at once on the local Ray that --train starts (each run gets one CPU and one thread)"""
+    ray_address: str | None = None
+    """--train on a running Ray cluster (auto, or ray://host:port) instead of a local Ray; every node needs this
+    repository at the same path, and --runs-dir on a shared filesystem (see envs/sweep.py)"""
     total_timesteps: int = 0
     """override the paper budgets for --train (0: 5M lander, 200k merge)"""
     ship: bool = False
@@ -172,64 +174,22 @@ def training_commands(args):
     return todo
 
 
-def last_step(log: Path) -> int:
-    try:
-        lines = log.read_text().splitlines()
-    except OSError:
-        return 0
-    for line in reversed(lines):
-        if line.startswith("iteration ") and " step " in line:
-            return int(line.split(" step ")[1].split()[0])
-    return 0
-
-
-def train(args, *more):
+def train(args, *more, report_every: float = 30.0):
     """Run the missing runs (of ``args`` and of any ``more`` sweeps with other conditions or seeds, in one
-    queue), ``--jobs`` at a time, one thread each; overall progress and ETA every 30 s."""
+    sweep) as Ray tasks, one CPU each, on a local Ray with ``--jobs`` CPUs or the cluster at ``--ray-address``;
+    overall progress and ETA every 30 s. Finished runs are skipped; raises if any run failed, after the rest."""
+    from envs.sweep import Run, run_sweep
+
     todo = [(sweep, run) for sweep in (args, *more) for run in training_commands(sweep)]
     if not todo:
         print("every run is finished")
         return
-    run_parallel([(f"{domain}/{condition}/seed{seed}", steps, argv,
-                   Path(sweep.runs_dir) / "logs" / f"{sweep.exp_prefix[0]}_{domain}_{condition}_{seed}.log")
-                  for sweep, (domain, condition, seed, steps, argv) in todo], args.jobs)
-
-
-def run_parallel(todo, jobs):
-    """``todo``: [(name, env steps, argv, log path)], run ``jobs`` at a time with one thread each; overall
-    progress (from the runs' "iteration ... step N" lines) and ETA every 30 s. Raises if any failed."""
-    Path(todo[0][3]).parent.mkdir(parents=True, exist_ok=True)
-    total = sum(steps for _, steps, _, _ in todo)
-    print(f"{len(todo)} runs to train ({total:,} steps), {jobs} at a time; logs in {Path(todo[0][3]).parent}/",
-          flush=True)
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
-    queue, running, finished_steps, failed, start = list(todo), [], 0, [], time.time()
-    while queue or running:
-        while queue and len(running) < jobs:
-            name, steps, argv, log = queue.pop(0)
-            with open(log, "w") as out:
-                process = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT, env=env)
-            running.append((process, Path(log), steps, name))
-        time.sleep(30 if running else 0)
-        still = []
-        for process, log, steps, name in running:
-            if process.poll() is None:
-                still.append((process, log, steps, name))
-            else:
-                finished_steps += steps
-                if process.returncode != 0:
-                    failed.append(name)
-                    print(f"FAILED {name} (exit {process.returncode}); see {log}", flush=True)
-                else:
-                    print(f"finished {name}", flush=True)
-        running = still
-        done = finished_steps + sum(last_step(log) for _, log, _, _ in running)
-        elapsed = time.time() - start
-        eta = (total - done) / (done / elapsed) if done and total else float("nan")
-        print(f"progress {done:,}/{total:,} steps ({100 * done / max(total, 1):.1f}%), {len(running)} running, "
-              f"{len(queue)} queued, elapsed {elapsed / 60:.1f} min, ETA {eta / 60:.1f} min", flush=True)
+    runs = [Run(f"{domain}/{condition}/seed{seed}", steps, argv,
+                Path(sweep.runs_dir) / "logs" / f"{sweep.exp_prefix[0]}_{domain}_{condition}_{seed}.log")
+            for sweep, (domain, condition, seed, steps, argv) in todo]
+    failed = run_sweep(runs, ray_address=args.ray_address, num_cpus=args.jobs, report_every=report_every)
     if failed:
-        raise SystemExit(f"{len(failed)} runs failed: {failed}")
+        raise SystemExit(f"{len(failed)} of {len(runs)} runs failed: {failed}")
 
 
 _ENCODERS = {}

@@ -1,0 +1,55 @@
+"""Sweeps on Ray (envs/sweep.py): runs as one-CPU tasks on a tiny local Ray, a failing run reported with its log
+while the others finish, progress from the runs' logs."""
+
+import sys
+
+import pytest
+
+from envs.sweep import Run, last_step, run_sweep
+
+# a stand-in for a training script: progress lines as the PPO scripts print them, its thread setting, a marker
+FAKE_RUN = """
+import os, sys, time
+for i in (1, 2):
+    print(f"iteration {i}/2  step {i * 256}  SPS 1000  ETA 0.0 min", flush=True)
+    time.sleep(0.5)
+print("threads", os.environ.get("OMP_NUM_THREADS"))
+open(sys.argv[1], "w").write("done")
+"""
+
+
+@pytest.fixture
+def ray_cleanup():
+    yield
+    import ray
+
+    ray.shutdown()  # run_sweep shuts down the Ray it started; this is for a test that failed half-way
+
+
+def test_sweep_runs_every_task_and_reports_the_failed_one(tmp_path, capsys, ray_cleanup):
+    logs = tmp_path / "logs"
+    runs = [Run("ok/1", 512, [sys.executable, "-c", FAKE_RUN, str(tmp_path / "one.done")], logs / "one.log"),
+            Run("broken", 512, [sys.executable, "-c", "import sys; print('boom'); sys.exit(3)"], logs / "broken.log"),
+            Run("ok/2", 512, [sys.executable, "-c", FAKE_RUN, str(tmp_path / "two.done")], logs / "two.log")]
+    failed = run_sweep(runs, num_cpus=2, report_every=0.5)
+    out = capsys.readouterr().out
+
+    assert failed == ["broken"]
+    assert (tmp_path / "one.done").exists() and (tmp_path / "two.done").exists(), "the others went on"
+    assert f"FAILED broken (exit 3); see {logs / 'broken.log'}" in out
+    assert "boom" in (logs / "broken.log").read_text()
+    assert "threads 1" in (logs / "one.log").read_text(), "one torch thread per run"
+    assert "on a local Ray with 2 CPUs" in out
+    assert "progress 1,536/1,536 steps (100.0%): 2 finished, 1 failed, 0 running, 0 queued" in out
+    assert last_step(logs / "two.log") == 512
+    import ray
+
+    assert not ray.is_initialized(), "the local Ray it started is shut down"
+
+
+def test_table1_train_skips_when_every_run_is_finished(tmp_path, capsys):
+    import table1
+
+    args = table1.Args(domains=("merge",), conditions=("none",), seeds=0, runs_dir=str(tmp_path / "runs"))
+    table1.train(args)  # nothing to do: Ray is not even started
+    assert "every run is finished" in capsys.readouterr().out
