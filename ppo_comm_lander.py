@@ -188,10 +188,11 @@ class Agent(nn.Module):
 
     def act(self, x):
         """Rollout sampling: the same draws as ``get_action_and_value(x)`` (tested) without building a torch
-        ``Categorical``, which at 4 envs on a CPU costs more than the two MLPs; returns (action, logprob, value)."""
+        ``Categorical``, which at 4 envs on a CPU costs more than the MLP; returns (action, logprob). The critic
+        is left out: the training loop evaluates it on the whole rollout at once."""
         log_probs = torch.log_softmax(self.actor(x), dim=-1)
         action = torch.multinomial(log_probs.exp(), 1, True).squeeze(-1)
-        return action, log_probs.gather(-1, action.unsqueeze(-1)).squeeze(-1), self.critic(x)
+        return action, log_probs.gather(-1, action.unsqueeze(-1)).squeeze(-1)
 
 
 def compute_gae(rewards, values, dones, next_value, next_done, gamma, gae_lambda):
@@ -340,7 +341,6 @@ if __name__ == "__main__":
     logprobs = torch.zeros((args.num_steps, args.num_envs)).to(device)
     rewards = torch.zeros((args.num_steps, args.num_envs)).to(device)
     dones = torch.zeros((args.num_steps, args.num_envs)).to(device)
-    values = torch.zeros((args.num_steps, args.num_envs)).to(device)
 
     # TRY NOT TO MODIFY: start the game
     start_time, start_step = time.time(), global_step
@@ -362,8 +362,7 @@ if __name__ == "__main__":
 
             # ALGO LOGIC: action logic (inference mode: no autograd bookkeeping while acting)
             with torch.inference_mode():
-                action, logprob, value = agent.act(next_obs)
-            values[step] = value.flatten()
+                action, logprob = agent.act(next_obs)
             actions[step] = action
             logprobs[step] = logprob
 
@@ -381,8 +380,10 @@ if __name__ == "__main__":
                     for name, value in episode_facts(info_at(final, i)).items():
                         writer.add_scalar(f"charts/{name}", value, global_step)
 
-        # bootstrap value if not done
+        # the critic's values of the rollout in one batch (the networks do not change during a rollout: the same
+        # values as CleanRL's step-by-step calls, up to float rounding), and bootstrap value if not done
         with torch.no_grad():
+            values = agent.get_value(obs.reshape((-1,) + envs.single_observation_space.shape)).reshape(obs.shape[:2])
             next_value = agent.get_value(next_obs).reshape(1, -1)
             advantages, returns = compute_gae(rewards, values, dones, next_value, next_done, args.gamma, args.gae_lambda)
 

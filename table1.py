@@ -91,6 +91,8 @@ class Args:
     """print one training command per line (finished runs skipped) and exit"""
     seeds: int = 5
     """seeds per domain and condition for --train / --print-commands"""
+    skip_shipped: bool = True
+    """--train / --print-commands leave out the seeds that already have an agent in --agents-dir"""
     jobs: int = os.cpu_count() or 1
     """training runs at once on the local Ray that --train starts (each run gets one CPU and one thread)"""
     ray_address: str | None = None
@@ -145,12 +147,16 @@ def finished_runs(args, domain, condition):
 
 
 def training_commands(args):
-    """(domain, condition, seed, total steps, argv) of every run that is not finished yet."""
+    """(domain, condition, seed, total steps, argv) of every run that is not finished yet (in --runs-dir, or
+    shipped in --agents-dir unless --no-skip-shipped)."""
     todo = []
     for domain in args.domains:
         steps = args.total_timesteps or DOMAINS[domain]["total_timesteps"]
         for condition in args.conditions:
-            done = finished_runs(args, domain, condition)
+            done = set(finished_runs(args, domain, condition))
+            if args.skip_shipped:
+                done |= {int(path.stem.rsplit("_seed", 1)[1])
+                         for path in (Path(args.agents_dir) / domain).glob(f"{condition}_seed*.pt")}
             spec = condition_spec(condition, domain)
             if spec is None:
                 print(f"{domain}: {condition} is comm_plain ({PAPER_LATENT_DIM[domain]}-d), not trained twice",
@@ -355,6 +361,7 @@ def plot_latent(out):
     import matplotlib.pyplot as plt
 
     from envs.encoder import MessageEncoder
+    from envs.latent_cache import encode_cached
     from envs.messages import load_corpus
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
@@ -362,7 +369,7 @@ def plot_latent(out):
         encoder = MessageEncoder(name)
         for intent, splits in load_corpus("lander")["intents"].items():
             for split, marker in (("train", "o"), ("test", "x")):
-                z = encoder.encode(splits[split])
+                z = encode_cached(encoder, splits[split])
                 ax.scatter(z[:, 0], z[:, 1], s=6, marker=marker, alpha=0.5, label=f"{intent} ({split})")
         ax.set_title(f"{name}: 2-d message latent")
     axes[1].legend(fontsize=7, markerscale=2)
@@ -412,6 +419,9 @@ if __name__ == "__main__":
     if args.train:
         train(args)
         args.from_runs = True
+        if args.skip_shipped:
+            print(f"the table below has the runs of {args.runs_dir} only; python table1.py --ship, then python table1.py, "
+                  f"tabulates them with the agents already in {args.agents_dir}")
     start = time.time()
     evals = collect(args)
     missing = [f"{d}/{c}" for d in args.domains for c in args.conditions

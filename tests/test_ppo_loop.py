@@ -5,8 +5,9 @@ The rollout runs under ``torch.inference_mode``, the training envs pass on infos
 minibatch update skips ``Categorical``'s argument checks and clips gradients in one ``foreach`` call. None of
 that may change a number: a script run must end with bit-for-bit the weights of the plain loop below (the loop
 as these scripts ran it before, CleanRL's ``ppo.py`` with ``Agent.act`` in the rollout), from the same seed,
-over a few iterations of hundreds of steps. Both use the fused Adam kernel; that it is Adam is tested
-separately (it rounds differently from PyTorch's per-tensor loop, so it cannot be bit-for-bit).
+over a few iterations of hundreds of steps. Two changes do round differently from CleanRL, so both loops make
+them and each is tested on its own: the fused Adam kernel (it is Adam), and the critic's values of a rollout
+computed in one batch after it (they are the step-by-step values, to float rounding).
 """
 
 import random
@@ -59,7 +60,7 @@ def plain_loop(script, args) -> dict:
     num_iterations = args.total_timesteps // batch_size
     obs = torch.zeros((args.num_steps, args.num_envs) + envs.single_observation_space.shape)
     actions = torch.zeros((args.num_steps, args.num_envs) + envs.single_action_space.shape)
-    logprobs, rewards, dones, values = (torch.zeros((args.num_steps, args.num_envs)) for _ in range(4))
+    logprobs, rewards, dones = (torch.zeros((args.num_steps, args.num_envs)) for _ in range(3))
     next_obs, _ = envs.reset(seed=args.seed)
     next_obs = torch.Tensor(next_obs)
     next_done = torch.zeros(args.num_envs)
@@ -69,8 +70,7 @@ def plain_loop(script, args) -> dict:
             obs[step] = next_obs
             dones[step] = next_done
             with torch.no_grad():
-                action, logprob, value = agent.act(next_obs)
-                values[step] = value.flatten()
+                action, logprob = agent.act(next_obs)
             actions[step] = action
             logprobs[step] = logprob
             next_obs, reward, terminations, truncations, infos = envs.step(action.cpu().numpy())
@@ -78,6 +78,7 @@ def plain_loop(script, args) -> dict:
             rewards[step] = torch.tensor(reward).view(-1)
             next_obs, next_done = torch.Tensor(next_obs), torch.Tensor(next_done)
         with torch.no_grad():
+            values = agent.get_value(obs.reshape((-1,) + envs.single_observation_space.shape)).reshape(obs.shape[:2])
             next_value = agent.get_value(next_obs).reshape(1, -1)
             advantages, returns = plain_gae(rewards, values, dones, next_value, next_done, args.gamma, args.gae_lambda)
         b_obs = obs.reshape((-1,) + envs.single_observation_space.shape)
@@ -152,3 +153,34 @@ def test_fused_adam_is_adam():
     moved = max((a - b).abs().max().item() for a, b in zip(nets[0].parameters(), nets[1].parameters()))
     assert moved < 1e-4
     assert ((nets[0](x) - y) ** 2).mean() < 0.9 * (y ** 2).mean()  # and it learned something
+
+
+@pytest.mark.parametrize("script", ["ppo_comm_lander", "ppo_comm_merge"])
+def test_rollout_sampling_matches_the_categorical(script):
+    # Agent.act replaces torch's Categorical in the rollout for speed; it must draw the same actions with the
+    # same log-probabilities, or the PPO ratio would be computed against the wrong policy
+    agent_class = __import__(script).Agent
+    torch.manual_seed(0)
+    agent = agent_class(12, 5)
+    obs = torch.randn(256, 12) * 3
+    for seed in range(10):
+        torch.manual_seed(seed)
+        action, logprob, _, _ = agent.get_action_and_value(obs)
+        torch.manual_seed(seed)
+        fast_action, fast_logprob = agent.act(obs)
+        assert torch.equal(action, fast_action)
+        torch.testing.assert_close(logprob, fast_logprob)
+    assert len(set(action.tolist())) == 5  # every action drawn: the comparison covers the whole distribution
+
+
+@pytest.mark.parametrize("obs_dim", [10, 27, 416])  # lander, merge and merge with frozen SBERT messages
+def test_batched_critic_values_equal_the_step_by_step_ones(obs_dim):
+    # the scripts evaluate the critic on a whole (128 steps x 4 envs) rollout at once, not at every step
+    torch.manual_seed(obs_dim)
+    agent = __import__("ppo_comm_lander").Agent(obs_dim, 4)
+    obs = torch.randn(128, 4, obs_dim) * 2
+    with torch.no_grad():
+        step_by_step = torch.stack([agent.get_value(obs[t]).flatten() for t in range(128)])
+        batched = agent.get_value(obs.reshape(-1, obs_dim)).reshape(128, 4)
+    torch.testing.assert_close(batched, step_by_step, rtol=1e-6, atol=1e-6)
+    assert step_by_step.std() > 0.05  # values that vary: the comparison is not between constants

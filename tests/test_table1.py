@@ -84,12 +84,23 @@ def test_print_commands_skips_finished_runs(tmp_path):
     (run / "eval.json").write_text(json.dumps({"args": {"exp_name": "table1_none", "comm_mode": "none", "seed": 1,
                                                         "vae_checkpoint": "merge"}, "episodes": []}))
     proc = run_script(REPO / "table1.py", "--print-commands", "--runs-dir", tmp_path / "runs", "--seeds", "2",
-                      "--domains", "merge")
+                      "--domains", "merge", "--agents-dir", tmp_path / "no_agents")
     lines = proc.stdout.strip().splitlines()
     assert len(lines) == 4 * 2 - 1, lines
     assert not any("--comm-mode none" in line and "--seed 1 " in line for line in lines)
     assert any("--vae-checkpoint merge_plain" in line for line in lines)
     assert all("--total-timesteps 200000" in line for line in lines)
+    # seeds with a shipped agent are finished too
+    agents = tmp_path / "agents" / "merge"
+    agents.mkdir(parents=True)
+    for name in ("none_seed2", "comm_seed1", "comm_plain_z8_seed2"):  # the last is another condition's
+        (agents / f"{name}.pt").write_bytes(b"")
+    proc = run_script(REPO / "table1.py", "--print-commands", "--runs-dir", tmp_path / "runs", "--seeds", "2",
+                      "--domains", "merge", "--agents-dir", agents.parent)
+    lines = proc.stdout.strip().splitlines()
+    assert len(lines) == 4 * 2 - 3, lines
+    assert not any("--comm-mode none" in line for line in lines)
+    assert sum("--vae-checkpoint merge_plain " in line for line in lines) == 2
 
 
 def test_shipped_agents_reproduce_their_evaluation(tmp_path):
