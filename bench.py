@@ -11,7 +11,11 @@ this machine; `load_average` says how busy the machine was. `ppo`: training thro
 including updates) of `ppo_comm_<domain>.py` in `comm` against `none` mode, two runs side by side with
 one thread each (the communication overhead), and of `none` against stable-baselines3 PPO with matched
 hyperparameters on the same wrapped env, also side by side; then one `comm` run alone with its envs
-stepped in-process (sync) and in worker processes (async).
+stepped in-process (sync) and in worker processes (async). `budget`: the training SPS of every Table 1
+condition (`none`, `comm_plain`, `comm`, `oracle`) in both domains, two runs side by side as a 2-CPU sweep
+runs them, each a whole run (start-up, training, the 100-episode evaluation), and from them the wall time of
+a full retrain (`--budget-seeds` seeds x the 4 conditions x 2 domains at the paper budgets, `--budget-cpus` runs
+at a time).
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ import os
 import platform
 import time
 from dataclasses import dataclass
+from typing import Literal
 
 import torch
 import tyro
@@ -30,7 +35,7 @@ from envs.messages import INTENTS, load_corpus, write_json_atomic
 
 @dataclass
 class Args:
-    sections: tuple[str, ...] = ("encoder", "envs", "ppo")
+    sections: tuple[Literal["encoder", "envs", "ppo", "budget"], ...] = ("encoder", "envs", "ppo", "budget")
     """which benchmarks to run"""
     repeats: int = 200
     """timed calls per latency figure"""
@@ -40,6 +45,12 @@ class Args:
     """random-action steps per env in the env benchmark (split into alternating rounds)"""
     ppo_steps: tuple[int, ...] = (200_000, 20_000)
     """training steps per run in the ppo section: lander, merge"""
+    budget_steps: tuple[int, ...] = (100_000, 20_000)
+    """training steps per run in the budget section: lander, merge (SPS is extrapolated to the paper budgets)"""
+    budget_seeds: int = 5
+    """seeds per condition of the full retrain the budget section prices"""
+    budget_cpus: int = 2
+    """runs at a time in that retrain (one CPU each)"""
     out: str = "results/bench.json"
     """where the results go (merged with what is there)"""
 
@@ -104,11 +115,12 @@ def bench_envs(args: Args) -> dict:
     import numpy as np
     from highway_env.envs.common.observation import KinematicObservation
 
-    from envs.merge import NumpyKinematicObservation
+    from envs.highway_fast import NumpyKinematicObservation
 
     lander = _steps_per_s({"ours": ("DangerZoneLander-v0", {}), "stock": ("LunarLander-v3", {})}, args.env_steps * 10)
     merge = _steps_per_s({"ours": ("SideMerge-v0", {}),
                           "ours_pandas_obs": ("SideMerge-v0", {"config": {"numpy_observation": False}}),
+                          "ours_highway_env_sim": ("SideMerge-v0", {"config": {"fast_simulation": False}}),
                           "stock": ("merge-v0", {})}, args.env_steps)
     # the observation alone, on the same states of stock merge-v0 (its traffic and obstacle)
     env = gym.make("merge-v0").unwrapped
@@ -130,6 +142,7 @@ def bench_envs(args: Args) -> dict:
         "lander": {"ours_steps_per_s": round(lander["ours"]), "stock_LunarLander-v3_steps_per_s": round(lander["stock"]),
                    "ratio": round(lander["ours"] / lander["stock"], 3)},
         "merge": {"ours_steps_per_s": round(merge["ours"]), "ours_with_pandas_obs_steps_per_s": round(merge["ours_pandas_obs"]),
+                  "ours_with_highway_env_simulation_steps_per_s": round(merge["ours_highway_env_sim"]),
                   "stock_merge-v0_steps_per_s": round(merge["stock"]), "ratio": round(merge["ours"] / merge["stock"], 2)},
         "kinematics_observation": {"pandas_us": round(1e6 * pandas_s / n), "numpy_us": round(1e6 * numpy_s / n),
                                    "speedup": round(pandas_s / numpy_s, 1)},
@@ -146,8 +159,8 @@ from envs.comm import MessageSource
 steps = int(sys.argv[1])
 source = MessageSource.resolve("train", script.DOMAIN)
 a = script.Args(comm_mode="none")
-vec = DummyVecEnv([script.make_env(a.env_id, "none", source, None, a.message_every, a.message_dim, script.env_kwargs(a))
-                   for _ in range(a.num_envs)])
+vec = DummyVecEnv([script.make_env(a.env_id, "none", source, None, a.message_every, a.message_dim, script.env_kwargs(a),
+                                   training=True) for _ in range(a.num_envs)])
 model = PPO("MlpPolicy", vec, learning_rate=lambda f: f * a.learning_rate, n_steps=a.num_steps,
             batch_size=a.num_envs * a.num_steps // a.num_minibatches, n_epochs=a.update_epochs, gamma=a.gamma,
             gae_lambda=a.gae_lambda, clip_range=a.clip_coef, ent_coef=a.ent_coef, vf_coef=a.vf_coef,
@@ -159,23 +172,36 @@ print(f"SPS {{int(steps / (time.time() - start))}}")
 """
 
 
-def _side_by_side(commands: dict, cwd) -> dict:
-    """Start every command at once (one thread each) and read the last "SPS N" each prints."""
+def _side_by_side(commands: dict, cwd, walls: dict | None = None) -> dict:
+    """Start every command at once (one thread each) and read the last "SPS N" each prints; ``walls`` (if
+    given) receives each command's wall time in seconds."""
     import re
     import subprocess
     import sys
+    import tempfile
 
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1",
            "PYTHONPATH": os.path.dirname(os.path.abspath(__file__))}
-    processes = {name: subprocess.Popen([sys.executable, *argv], cwd=cwd, env=env, stdout=subprocess.PIPE,
+    outputs = {name: tempfile.TemporaryFile("w+") for name in commands}
+    start = time.time()
+    processes = {name: subprocess.Popen([sys.executable, *argv], cwd=cwd, env=env, stdout=outputs[name],
                                         stderr=subprocess.STDOUT, text=True) for name, argv in commands.items()}
+    ended = {}
+    while len(ended) < len(processes):
+        for name, process in processes.items():
+            if name not in ended and process.poll() is not None:
+                ended[name] = time.time() - start
+        time.sleep(0.05)
     sps = {}
     for name, process in processes.items():
-        out, _ = process.communicate()
+        outputs[name].seek(0)
+        out = outputs[name].read()
         found = re.findall(r"SPS (\d+)", out)
         if process.returncode != 0 or not found:
             raise RuntimeError(f"{name} failed:\n{out[-2000:]}")
         sps[name] = int(found[-1])
+    if walls is not None:
+        walls.update(ended)
     return sps
 
 
@@ -204,12 +230,43 @@ def bench_ppo(args: Args) -> dict:
     return results
 
 
+def bench_budget(args: Args) -> dict:
+    import tempfile
+
+    import table1
+
+    here = os.path.dirname(os.path.abspath(__file__))
+    conditions = ("none", "comm_plain", "comm", "oracle")
+    results, full_retrain_s = {}, 0.0
+    for domain, steps in zip(("lander", "merge"), args.budget_steps):
+        budget = table1.DOMAINS[domain]["total_timesteps"]
+        script = os.path.join(here, table1.DOMAINS[domain]["script"])
+        rows = {}
+        for pair in (conditions[:2], conditions[2:]):  # two at a time, as a 2-CPU sweep runs them
+            commands = {}
+            for condition in pair:
+                spec = table1.condition_spec(condition, domain)
+                commands[condition] = [script, "--comm-mode", spec["comm_mode"], "--vae-checkpoint", spec["vae_checkpoint"],
+                                       "--total-timesteps", str(steps), "--exp-name", "bench", "--no-async-envs"]
+            walls = {}
+            with tempfile.TemporaryDirectory() as tmp:
+                sps = _side_by_side(commands, tmp, walls)
+            for condition in pair:
+                overhead_s = walls[condition] - steps / sps[condition]  # start-up and the 100-episode evaluation
+                run_s = overhead_s + budget / sps[condition]
+                rows[condition] = {"sps": sps[condition], "start_and_eval_s": round(overhead_s, 1),
+                                   "paper_budget_run_min": round(run_s / 60, 1)}
+                full_retrain_s += args.budget_seeds * run_s / args.budget_cpus
+        results[domain] = {"steps": steps, "paper_budget": budget, **rows}
+    results["full_retrain"] = {"seeds": args.budget_seeds, "conditions": list(conditions), "cpus": args.budget_cpus,
+                               "wall_h": round(full_retrain_s / 3600, 2)}
+    results["load_average"] = {"1min": round(os.getloadavg()[0], 2)}
+    return results
+
+
 if __name__ == "__main__":
     args = tyro.cli(Args)
-    sections = {"encoder": bench_encoder, "envs": bench_envs, "ppo": bench_ppo}
-    unknown = set(args.sections) - set(sections)
-    if unknown:
-        raise SystemExit(f"unknown sections {sorted(unknown)}; known: {sorted(sections)}")
+    sections = {"encoder": bench_encoder, "envs": bench_envs, "ppo": bench_ppo, "budget": bench_budget}
     report = json.load(open(args.out)) if os.path.exists(args.out) else {}
     report["machine"] = {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(),
                          "torch_threads": torch.get_num_threads(), "python": platform.python_version()}

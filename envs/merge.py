@@ -7,47 +7,29 @@ two merge lanes flank a three-lane highway and a vehicle rides on each, level wi
 random point one of them (the ``side`` the partner talks about) cuts across into the middle lane and
 brakes, the other carries on. Until that moment both behave identically.
 
-The module also holds ``NumpyKinematicObservation``: highway-env's ``Kinematics`` observation computed
-with numpy instead of pandas (the same numbers, in a fraction of the time; ``tests/test_merge.py``
-compares the two).
+The road, the vehicles' control and the observation use the faster, bit-identical equivalents of
+highway-env's routines in ``envs/highway_fast.py`` (config ``fast_simulation`` and ``numpy_observation``;
+either ``False`` gives highway-env's own, which ``tests/test_merge.py`` compares them with).
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
-from gymnasium import spaces
 from highway_env import utils
 from highway_env.envs.common.abstract import AbstractEnv
-from highway_env.envs.common.observation import KinematicObservation
-from highway_env.road.lane import AbstractLane, LineType, StraightLane
+from highway_env.road.lane import LineType, StraightLane
 from highway_env.road.road import Road, RoadNetwork
 from highway_env.vehicle.controller import ControlledVehicle
-from highway_env.vehicle.kinematics import Vehicle
 
+from envs.highway_fast import (LANE_WIDTH, NumpyKinematicObservation, ParallelLanesMetaAction, ParallelLanesNetwork,
+                               ParallelLanesRoad, ParallelLanesVehicle, clip)
 from envs.messages import INTENTS
 
 SIDES = INTENTS["merge"]  # ("left", "right"): the corpus intents
 
-LANE_WIDTH = StraightLane.DEFAULT_WIDTH  # 4 m
 # Lanes of the single road edge ("a", "b"), left to right (y grows to the right of the driving direction):
 LEFT_MERGE_LANE, MIDDLE_LANE, RIGHT_MERGE_LANE = 0, 2, 4  # 1-3 are the highway; 0 and 4 are merge lanes
 MERGE_LANE = {"left": LEFT_MERGE_LANE, "right": RIGHT_MERGE_LANE}
-
-
-class ParallelLanesNetwork(RoadNetwork):
-    """A road network of one edge of straight, parallel lanes along x, ``LANE_WIDTH`` apart from y = 0.
-
-    ``get_closest_lane_index`` runs for every vehicle at every simulation frame; the generic version
-    measures the distance to every lane (a third of a step's time here). For this layout the closest lane
-    follows from y alone, with the same tie-break (the lower index) as the generic argmin."""
-
-    def get_closest_lane_index(self, position, heading=None):
-        (_from, to_dict), = self.graph.items()
-        (_to, lanes), = to_dict.items()
-        index = math.ceil((position[1] - LANE_WIDTH / 2) / LANE_WIDTH)
-        return _from, _to, min(max(index, 0), len(lanes) - 1)
 
 
 class MergingVehicle(ControlledVehicle):
@@ -73,8 +55,12 @@ class MergingVehicle(ControlledVehicle):
                 self.target_speed = max(self.ego.speed - self.brake, 10.0)
         if not self.released:
             station = self.ego.position[0] + self.gap - self.position[0]
-            self.target_speed = float(np.clip(self.ego.speed + self.STATION_GAIN * station, 10.0, 40.0))
+            self.target_speed = float(clip(self.ego.speed + self.STATION_GAIN * station, 10.0, 40.0))
         super().act(None)
+
+
+class ParallelLanesMergingVehicle(MergingVehicle, ParallelLanesVehicle):
+    """``MergingVehicle`` over ``ParallelLanesVehicle``'s control (config ``fast_simulation``)."""
 
 
 class SideMergeEnv(AbstractEnv):
@@ -150,16 +136,19 @@ class SideMergeEnv(AbstractEnv):
             "merge_brake": 8.0,  # the merging vehicle's target speed drop [m/s]
             "end_x": 450.0,
             "numpy_observation": True,  # False: highway-env's pandas KinematicObservation
+            "fast_simulation": True,  # False: highway-env's RoadNetwork, Road and vehicle control (envs/highway_fast.py)
         })
         return cfg
 
     def define_spaces(self) -> None:
         super().define_spaces()
-        obs_config = self.config["observation"]
+        obs_config, action_config = self.config["observation"], self.config["action"]
         if self.config["numpy_observation"] and obs_config["type"] == "Kinematics":
             self.observation_type = NumpyKinematicObservation(
                 self, **{k: v for k, v in obs_config.items() if k != "type"})
             self.observation_space = self.observation_type.space()
+        if self.config["fast_simulation"] and action_config["type"] == "DiscreteMetaAction":
+            self.action_type = ParallelLanesMetaAction(self, **{k: v for k, v in action_config.items() if k != "type"})
 
     def reset(self, *, seed=None, options=None):
         options = dict(options or {})
@@ -181,7 +170,8 @@ class SideMergeEnv(AbstractEnv):
 
     def _make_road(self) -> None:
         """One straight edge ("a", "b") of five lanes: merge lane, three highway lanes, merge lane."""
-        net = ParallelLanesNetwork()
+        fast = self.config["fast_simulation"]
+        net = ParallelLanesNetwork() if fast else RoadNetwork()
         c, s, n = LineType.CONTINUOUS_LINE, LineType.STRIPED, LineType.NONE
         line_types = [[c, s], [n, s], [n, s], [n, s], [n, c]]
         for lane in range(5):
@@ -189,7 +179,8 @@ class SideMergeEnv(AbstractEnv):
             net.add_lane("a", "b", StraightLane([0.0, y], [self.config["road_length"], y], line_types=line_types[lane],
                                                 forbidden=lane in (LEFT_MERGE_LANE, RIGHT_MERGE_LANE),
                                                 speed_limit=40))
-        self.road = Road(network=net, np_random=self.np_random, record_history=self.config["show_trajectories"])
+        self.road = (ParallelLanesRoad if fast else Road)(network=net, np_random=self.np_random,
+                                                          record_history=self.config["show_trajectories"])
 
     def _make_vehicles(self) -> None:
         road = self.road
@@ -200,12 +191,13 @@ class SideMergeEnv(AbstractEnv):
         road.vehicles.append(ego)
         self.vehicle = ego
         self.candidates = {}
+        merging_class = ParallelLanesMergingVehicle if self.config["fast_simulation"] else MergingVehicle
         for side in SIDES:
             gap = float(self.np_random.uniform(*self.config["gap_range"]))
             lane = road.network.get_lane(("a", "b", MERGE_LANE[side]))
-            vehicle = MergingVehicle(road, lane.position(self.config["ego_start_x"] + gap, 0.0), ego, gap,
-                                     self.merge_x, merges=side == self.side, brake=self.config["merge_brake"],
-                                     speed=self.config["ego_speed"])
+            vehicle = merging_class(road, lane.position(self.config["ego_start_x"] + gap, 0.0), ego, gap, self.merge_x,
+                                    merges=side == self.side, brake=self.config["merge_brake"],
+                                    speed=self.config["ego_speed"])
             road.vehicles.append(vehicle)
             self.candidates[side] = vehicle
 
@@ -213,7 +205,7 @@ class SideMergeEnv(AbstractEnv):
         scaled_speed = utils.lmap(self.vehicle.speed, self.config["reward_speed_range"], [0, 1])
         return {
             "collision_reward": float(self.vehicle.crashed),
-            "high_speed_reward": float(np.clip(scaled_speed, 0, 1)),
+            "high_speed_reward": float(clip(scaled_speed, 0.0, 1.0)),
             "lane_change_reward": float(self._lane_changed),
         }
 
@@ -248,71 +240,6 @@ class SideMergeEnv(AbstractEnv):
 
     def _is_truncated(self) -> bool:
         return False
-
-
-class NumpyKinematicObservation(KinematicObservation):
-    """highway-env's ``KinematicObservation`` without pandas: the same vehicles (``Road.close_objects_to``),
-    features, normalisation (``utils.lmap`` to [-1, 1] over the same ranges), clipping, zero padding and
-    ordering, computed on a numpy array. Features beyond presence/x/y/vx/vy/heading/cos_h/sin_h fall back
-    to ``Vehicle.to_dict``."""
-
-    FAST_FEATURES = ("presence", "x", "y", "vx", "vy", "heading", "cos_h", "sin_h")
-    DEFAULT_RANGED = ("x", "y", "vx", "vy")  # normalised with default ranges when features_range is not given
-
-    def space(self):
-        """highway-env declares the table unbounded; normalised and clipped it lies in [-1, 1], and a
-        bounded space lets the env checkers and agents rely on that."""
-        ranged = set(self.features_range or self.DEFAULT_RANGED) | {"presence", "cos_h", "sin_h"}
-        if self.normalize and self.clip and set(self.features) <= ranged:
-            return spaces.Box(low=-1.0, high=1.0, shape=(self.vehicles_count, len(self.features)), dtype=np.float32)
-        return super().space()
-
-    def _row(self, vehicle, origin=None) -> list[float]:
-        if not all(f in self.FAST_FEATURES for f in self.features) or not isinstance(vehicle, Vehicle):
-            d = vehicle.to_dict(origin, observe_intentions=self.observe_intentions)
-            return [d.get(f, np.nan) for f in self.features]
-        x, y = vehicle.position
-        vx, vy = vehicle.velocity
-        heading = vehicle.heading
-        if origin is not None:
-            ox, oy = origin.position
-            ovx, ovy = origin.velocity
-            x, y, vx, vy = x - ox, y - oy, vx - ovx, vy - ovy
-        values = {"presence": 1.0, "x": x, "y": y, "vx": vx, "vy": vy, "heading": heading,
-                  "cos_h": np.cos(heading), "sin_h": np.sin(heading)}
-        return [values[f] for f in self.features]
-
-    def observe(self) -> np.ndarray:
-        if not self.env.road:
-            return np.zeros(self.space().shape)
-        ego = self.observer_vehicle
-        rows = [self._row(ego)]
-        close = self.env.road.close_objects_to(ego, self.env.PERCEPTION_DISTANCE, count=self.vehicles_count - 1,
-                                               see_behind=self.see_behind, sort=self.order == "sorted",
-                                               vehicles_only=not self.include_obstacles)
-        origin = ego if not self.absolute else None
-        rows += [self._row(v, origin) for v in close[-self.vehicles_count + 1:]]
-        obs = np.array(rows, dtype=np.float64)
-        if self.normalize:
-            if not self.features_range:  # as KinematicObservation.normalize_obs: fixed at the first observation
-                side_lanes = self.env.road.network.all_side_lanes(ego.lane_index)
-                self.features_range = {
-                    "x": [-5.0 * Vehicle.MAX_SPEED, 5.0 * Vehicle.MAX_SPEED],
-                    "y": [-AbstractLane.DEFAULT_WIDTH * len(side_lanes), AbstractLane.DEFAULT_WIDTH * len(side_lanes)],
-                    "vx": [-2 * Vehicle.MAX_SPEED, 2 * Vehicle.MAX_SPEED],
-                    "vy": [-2 * Vehicle.MAX_SPEED, 2 * Vehicle.MAX_SPEED],
-                }
-            for feature, f_range in self.features_range.items():
-                if feature in self.features:
-                    column = self.features.index(feature)
-                    obs[:, column] = utils.lmap(obs[:, column], [f_range[0], f_range[1]], [-1, 1])
-                    if self.clip:
-                        obs[:, column] = np.clip(obs[:, column], -1, 1)
-        if obs.shape[0] < self.vehicles_count:
-            obs = np.vstack([obs, np.zeros((self.vehicles_count - obs.shape[0], len(self.features)))])
-        if self.order == "shuffled":
-            self.env.np_random.shuffle(obs[1:])
-        return obs.astype(self.space().dtype)
 
 
 def drive_to(env: SideMergeEnv, lane: int):

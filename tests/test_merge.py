@@ -1,4 +1,5 @@
-"""The side-merge highway env, its numpy Kinematics observation, and ppo_comm_merge.py end to end."""
+"""The side-merge highway env, its fast highway-env equivalents (envs/highway_fast.py), and ppo_comm_merge.py end
+to end."""
 
 import json
 
@@ -8,11 +9,17 @@ import pytest
 import torch
 from conftest import REPO, find_run, run_script
 from highway_env.envs.common.observation import KinematicObservation
-from highway_env.road.road import RoadNetwork
+from highway_env.road.lane import SineLane, StraightLane
+from highway_env.road.road import Road, RoadNetwork
+from highway_env.vehicle.controller import ControlledVehicle, MDPVehicle
+from highway_env.vehicle.kinematics import Vehicle
+from highway_env.vehicle.objects import Obstacle, RoadObject
 
 import envs  # noqa: F401
 from envs.comm import CommWrapper, MessageSource, PrecomputedLatents
-from envs.merge import MIDDLE_LANE, SIDES, NumpyKinematicObservation, SideMergeEnv, drive_to
+from envs.highway_fast import (NumpyKinematicObservation, ParallelLanesMDPVehicle, ParallelLanesNetwork,
+                               ParallelLanesRoad, ParallelLanesVehicle, clip)
+from envs.merge import MIDDLE_LANE, SIDES, MergingVehicle, ParallelLanesMergingVehicle, SideMergeEnv, drive_to
 
 LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER = range(5)
 PLAIN_VAE = REPO / "data" / "vae" / "merge_plain.pt"
@@ -137,11 +144,189 @@ def test_parallel_lanes_network_matches_the_generic_closest_lane():
     env = SideMergeEnv()
     env.reset(seed=0)
     network, rng = env.road.network, np.random.default_rng(1)
-    for _ in range(3000):
-        y = rng.choice([rng.uniform(-10, 26), rng.integers(-3, 10) * 2.0])  # lane centres and exact midpoints too
-        position, heading = np.array([rng.uniform(-50, 800), y]), rng.uniform(-1, 1)
+    assert isinstance(network, ParallelLanesNetwork)
+    for _ in range(6000):
+        line = rng.integers(-3, 10) * 2.0  # lane centres and the lines between lanes, exactly and within a hair
+        y = rng.choice([rng.uniform(-10, 26), line, np.nextafter(line, 30), np.nextafter(line, -30), line + 1e-14])
+        position = np.array([rng.choice([rng.uniform(-50, 800), rng.uniform(0, 700)]), y])
+        heading = rng.choice([None, 0.0, rng.uniform(-1, 1), rng.uniform(-4, 4)])
         assert network.get_closest_lane_index(position, heading) == RoadNetwork.get_closest_lane_index(
             network, position, heading)
+
+
+def test_parallel_lanes_network_refuses_other_layouts():
+    network = ParallelLanesNetwork()
+    network.add_lane("a", "b", StraightLane([0.0, 0.0], [100.0, 0.0]))
+    for lane in (StraightLane([0.0, 8.0], [100.0, 8.0]), StraightLane([1.0, 4.0], [100.0, 4.0]),
+                 StraightLane([0.0, 4.0], [100.0, 5.0]), StraightLane([0.0, 4.0], [90.0, 4.0]),
+                 StraightLane([0.0, 4.0], [100.0, 4.0], width=3.5), SineLane([0.0, 4.0], [100.0, 4.0], 1.0, 0.1, 0.0)):
+        with pytest.raises(ValueError, match="must be a StraightLane"):
+            network.add_lane("a", "b", lane)
+    with pytest.raises(ValueError, match="single edge"):
+        network.add_lane("b", "c", StraightLane([0.0, 0.0], [100.0, 0.0]))
+    network.add_lane("a", "b", StraightLane([0.0, 4.0], [100.0, 4.0]))
+
+
+STOCK = {"fast_simulation": False, "numpy_observation": False}  # highway-env's own classes throughout
+
+
+def vehicle_state(vehicle) -> tuple:
+    """Everything a vehicle carries from frame to frame, with types (repr tells 0.0 from -0.0, int from np.int64)."""
+    return (vehicle.position.tobytes(), repr(vehicle.heading), repr(vehicle.speed), repr(vehicle.lane_index),
+            repr(getattr(vehicle, "target_lane_index", None)), repr(getattr(vehicle, "target_speed", None)),
+            vehicle.crashed, repr(vehicle.impact))
+
+
+def assert_same(ours, stock):
+    """Equal bit for bit: arrays in dtype, shape and bytes, everything else in type and repr."""
+    if isinstance(stock, np.ndarray):
+        assert ours.dtype == stock.dtype and ours.shape == stock.shape and ours.tobytes() == stock.tobytes()
+    else:
+        assert type(ours) is type(stock) and repr(ours) == repr(stock)
+
+
+@pytest.mark.parametrize("numpy_observation", [True, False])
+def test_fast_simulation_reproduces_highway_env_bit_for_bit(numpy_observation):
+    """Whole episodes, seeded random actions: envs/highway_fast.py's road, vehicles and observation against
+    highway-env's RoadNetwork, Road, MDPVehicle, ControlledVehicle and pandas KinematicObservation."""
+    fast, stock = SideMergeEnv({"numpy_observation": numpy_observation}), SideMergeEnv(STOCK)
+    stock.reset(seed=0)
+    assert type(stock.road) is Road and type(stock.road.network) is RoadNetwork
+    assert type(stock.vehicle) is MDPVehicle and type(stock.road.vehicles[1]) is MergingVehicle
+    assert type(stock.observation_type) is KinematicObservation
+    steps, crashes, lane_changes, polygon_tests = 0, 0, 0, 0
+    for seed in range(30):
+        rng = np.random.default_rng(seed)
+        (obs, info), (stock_obs, stock_info) = (env.reset(seed=seed, options={"side": SIDES[seed % 2]})
+                                                for env in (fast, stock))
+        assert_same(obs, stock_obs)
+        assert_same({**info, "action": None}, {**stock_info, "action": None})  # reset's "action" is a random sample
+        done = False
+        while not done:
+            action = int(rng.integers(5))
+            ours, theirs = fast.step(action), stock.step(action)
+            for value, stock_value in zip(ours, theirs):
+                assert_same(value, stock_value)
+            assert [vehicle_state(v) for v in fast.road.vehicles] == [vehicle_state(v) for v in stock.road.vehicles]
+            steps, done = steps + 1, ours[2] or ours[3]
+            lane_changes += ours[4]["rewards"]["lane_change_reward"]
+        crashes += ours[4]["crashed"]
+    assert steps > 300 and 10 <= crashes <= 25 and lane_changes > 50  # crashes (impacts) and finishes, lane changes
+
+
+def random_vehicle_pair(rng, stock_class, fast_class, roads):
+    """The same random state (position on and off the lanes, any heading, speeds near 0 and beyond the
+    limits, target lane, crashed, a pending impact) in a stock and a fast vehicle."""
+    position = [rng.uniform(-10, 710), rng.choice([rng.uniform(-3, 19), rng.integers(5) * 4.0])]
+    heading = rng.choice([0, 0.0, rng.normal(0, 0.05), rng.uniform(-3.5, 3.5)])
+    speed = rng.choice([25.0, rng.uniform(-45, 45), rng.uniform(-0.02, 0.02)])
+    target = ("a", "b", int(rng.integers(5)))
+    crashed, impact = rng.random() < 0.1, rng.normal(size=2) if rng.random() < 0.1 else None
+    pair = []
+    for cls, road in zip((stock_class, fast_class), roads):
+        vehicle = cls(road, position, heading, speed, target_lane_index=target)
+        vehicle.crashed, vehicle.impact = crashed, None if impact is None else impact.copy()
+        pair.append(vehicle)
+    return pair
+
+
+@pytest.fixture(scope="module")
+def paired_roads():
+    roads = []
+    for config in (STOCK, {}):
+        env = SideMergeEnv(config)
+        env.reset(seed=0)
+        roads.append(env.road)
+    assert [type(road) for road in roads] == [Road, ParallelLanesRoad]
+    return roads
+
+
+@pytest.mark.parametrize("stock_class, fast_class", [(MDPVehicle, ParallelLanesMDPVehicle),
+                                                     (ControlledVehicle, ParallelLanesVehicle)])
+def test_parallel_lanes_vehicle_acts_and_steps_as_highway_env(stock_class, fast_class, paired_roads):
+    """act (meta-action, controllers) and step (kinematics, impact) from random states, three frames each."""
+    rng = np.random.default_rng(2)
+    actions = [None, "IDLE", "FASTER", "SLOWER", "LANE_LEFT", "LANE_RIGHT"]
+    for _ in range(1500):
+        stock, fast = random_vehicle_pair(rng, stock_class, fast_class, paired_roads)
+        assert vehicle_state(fast) == vehicle_state(stock)
+        for frame in range(3):
+            action = actions[rng.integers(len(actions))] if frame == 0 else None
+            stock.act(action)
+            fast.act(action)
+            assert {k: repr(float(v)) for k, v in fast.action.items()} == {k: repr(float(v)) for k, v in stock.action.items()}
+            stock.step(1 / 15)
+            fast.step(1 / 15)
+            assert vehicle_state(fast) == vehicle_state(stock)
+
+
+def test_merging_vehicle_acts_as_on_highway_env():
+    fast, stock = SideMergeEnv(), SideMergeEnv(STOCK)
+    for env in (fast, stock):
+        env.reset(seed=5, options={"side": "left"})
+    assert type(fast.candidates["left"]) is ParallelLanesMergingVehicle
+    for _ in range(15 * 12):  # frames through the release and the cut-in
+        for env in (fast, stock):
+            env.road.act()
+            env.road.step(1 / 15)
+        assert [vehicle_state(v) for v in fast.road.vehicles] == [vehicle_state(v) for v in stock.road.vehicles]
+    assert fast.candidates["left"].merging
+
+
+def test_collision_shortcuts_agree_with_highway_env(paired_roads):
+    """handle_collisions on random pairs, far, side by side and overlapping: the same impacts and crashes."""
+    rng = np.random.default_rng(3)
+    outcomes = {"far": 0, "apart": 0, "touching": 0, "crashed": 0, "impact": 0}
+    for _ in range(6000):
+        stock_a, fast_a = random_vehicle_pair(rng, ControlledVehicle, ParallelLanesVehicle, paired_roads)
+        offset = np.array([rng.choice([rng.uniform(-12, 12), rng.uniform(-6, 6)]),
+                           rng.choice([rng.uniform(-10, 10), rng.choice([-4.0, 4.0]) + rng.normal(0, 0.3)])])
+        stock_b, fast_b = random_vehicle_pair(rng, ControlledVehicle, ParallelLanesVehicle, paired_roads)
+        for vehicle, other in ((stock_b, stock_a), (fast_b, fast_a)):
+            vehicle.position, vehicle.crashed, vehicle.impact = other.position + offset, False, None
+        for pair in ((stock_a, stock_b), (fast_a, fast_b)):
+            pair[0].crashed, pair[0].impact = False, None
+        dt = rng.choice([1 / 15, 0.0, 0.5])
+        intersecting, will_intersect, _ = RoadObject._is_colliding(stock_a, stock_b, dt)
+        stock_a.handle_collisions(stock_b, dt)
+        fast_a.handle_collisions(fast_b, dt)
+        assert [vehicle_state(v) for v in (fast_a, fast_b)] == [vehicle_state(v) for v in (stock_a, stock_b)]
+        pre_check_far = np.linalg.norm(offset) > stock_a.diagonal + stock_a.speed * dt
+        outcomes["far" if pre_check_far else "touching" if intersecting or will_intersect else "apart"] += 1
+        outcomes["crashed"] += stock_a.crashed
+        outcomes["impact"] += stock_a.impact is not None
+    assert min(outcomes.values()) > 100, outcomes
+
+
+def test_close_objects_to_agrees_with_highway_env():
+    """The observation's vehicle query, around the perception distance too, with obstacles and every option."""
+    env = SideMergeEnv()
+    env.reset(seed=0)
+    road, distance = env.road, env.PERCEPTION_DISTANCE
+    rng = np.random.default_rng(4)
+    for _ in range(1000):
+        observer = Vehicle(road, [rng.uniform(-10, 710), rng.uniform(-2, 18)], 0.0, 20.0)
+        others = []
+        for _ in range(int(rng.integers(0, 6))):
+            angle = rng.uniform(0, 2 * np.pi)
+            radius = rng.choice([rng.uniform(0, 250), distance * (1 + rng.normal(0, 1e-12)), distance])
+            position = observer.position + radius * np.array([np.cos(angle), np.sin(angle)])
+            others.append((Obstacle if rng.random() < 0.2 else Vehicle)(road, position, 0.0, 20.0))
+        road.vehicles = [observer] + [o for o in others if isinstance(o, Vehicle)]
+        road.objects = [o for o in others if isinstance(o, Obstacle)]
+        options = dict(count=int(rng.integers(0, 5)) or None, see_behind=bool(rng.random() < 0.5),
+                       sort=bool(rng.random() < 0.8), vehicles_only=bool(rng.random() < 0.3))
+        expected = Road.close_objects_to(road, observer, distance, **options)
+        assert road.close_objects_to(observer, distance, **options) == expected  # same objects, same order
+
+
+@pytest.mark.parametrize("low, high", [(-1.0, 1.0), (0.0, 1.0), (-0.0, 0.0), (10.0, 40.0), (-np.pi / 3, np.pi / 3)])
+def test_clip_is_np_clip(low, high):
+    rng = np.random.default_rng(5)
+    values = [0.0, -0.0, low, high, -low, -high, np.nextafter(low, -9), np.nextafter(high, 99), np.inf, -np.inf,
+              np.nan, *rng.normal(0, 2, 200), *rng.uniform(-50, 50, 200)]
+    for x in values:
+        assert np.float64(clip(x, low, high)).tobytes() == np.clip(x, low, high).tobytes(), x
 
 
 def test_render_rgb_array():
