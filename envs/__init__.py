@@ -2,8 +2,10 @@
 environments and the communication wrapper.
 
 Import what you need from the submodules (``envs.messages``, ``envs.vae``, ``envs.encoder``,
-``envs.lander``, ``envs.merge``, ``envs.comm``); ``MessageEncoder`` is re-exported here lazily so that importing
-``envs`` stays cheap. Importing ``envs`` registers the environments with Gymnasium.
+``envs.lander``, ``envs.merge`` and its fast highway-env pieces ``envs.highway_fast``, ``envs.comm``,
+``envs.wrappers``, ``envs.sweep`` for training sweeps on Ray); ``MessageEncoder`` is re-exported here lazily so
+that importing ``envs`` stays cheap. Importing ``envs`` (or any submodule) registers the environments with
+Gymnasium.
 """
 
 from gymnasium.envs.registration import register, registry
