@@ -25,7 +25,7 @@ import tyro
 import table1
 from envs.comm import MessageSource, PrecomputedLatents
 from envs.evaluation import compare, evaluate_policy, pool_seeds
-from envs.messages import INTENTS, git_commit, load_corpus, write_json_atomic
+from envs.messages import INTENTS, git_commit, write_json_atomic
 from envs.partners import UnreliablePartner, noisy_source
 
 # Scenarios never seen in training, as env arguments on top of the training env (the first entry is the
@@ -98,7 +98,7 @@ class Args:
     runs_dir: str = "runs"
     """where --train writes its runs (and reads finished ones)"""
     phrasings_per_intent: int = 0
-    """encoders section: only the first N train and test phrasings of each intent (0: all; for quick checks)"""
+    """only the first N train and test phrasings of each intent, in every section (0: all; for quick checks)"""
     timing_repeats: int = 200
     """measurements per timing figure"""
     llm_base_url: str = ""
@@ -136,7 +136,8 @@ def evaluate_setting(task):
 
 
 class Latents:
-    """The latent tables of (encoder, message source) pairs, each computed once in the main process."""
+    """The latent tables of (encoder, message source) pairs, each computed once in the main process (or read
+    from the disk cache, ``envs.latent_cache``)."""
 
     def __init__(self):
         self.encoders, self.tables = {}, {}
@@ -187,19 +188,27 @@ def run_settings(args, domain, settings, agents, latents, pool):
     return table
 
 
+def corpus_source(domain, split, per_intent=0):
+    """A corpus split as a message source; only the first ``per_intent`` phrasings of each intent if > 0."""
+    source = MessageSource.from_corpus(domain, split)
+    if per_intent:
+        source = MessageSource(domain, {i: texts[:per_intent] for i, texts in source.phrasings.items()}, source.name)
+    return source
+
+
 def scenarios_section(args, agents, latents, pool):
     out = {}
     for domain in args.domains:
-        test = MessageSource.from_corpus(domain, "test")
+        test = corpus_source(domain, "test", args.phrasings_per_intent)
         settings = {name: (test, extra, None) for name, extra in SCENARIOS[domain].items()}
         main = {c: paths for c, paths in agents[domain].items() if c in MAIN_CONDITIONS}
         out[domain] = run_settings(args, domain, settings, main, latents, pool)
     return out
 
 
-def partner_settings(domain):
-    """{(kind, level): (message source, env kwargs, partner)} with level 0 shared by all kinds."""
-    test = MessageSource.from_corpus(domain, "test")
+def partner_settings(test):
+    """{(kind, level): (message source, env kwargs, partner)} around the ``test`` phrasings, with level 0 shared
+    by all kinds."""
     settings = {("clean", 0.0): (test, {}, None)}
     for kind, levels in PARTNERS.items():
         for level in levels[1:]:
@@ -217,7 +226,7 @@ def partner_settings(domain):
 def partners_section(args, agents, latents, pool):
     out = {}
     for domain in args.domains:
-        settings = partner_settings(domain)
+        settings = partner_settings(corpus_source(domain, "test", args.phrasings_per_intent))
         table = run_settings(args, domain, {f"{k}@{v:g}": s for (k, v), s in settings.items()}, agents[domain],
                              latents, pool)
         curves = {}
@@ -266,10 +275,8 @@ def encoders_section(args):
 
     out = {}
     for domain in args.domains:
-        corpus = load_corpus(domain)["intents"]
-        keep = slice(args.phrasings_per_intent or None)
-        train = MessageSource(domain, {i: s["train"][keep] for i, s in corpus.items()}, "corpus:train")
-        test = MessageSource(domain, {i: s["test"][keep] for i, s in corpus.items()}, "corpus:test")
+        train = corpus_source(domain, "train", args.phrasings_per_intent)
+        test = corpus_source(domain, "test", args.phrasings_per_intent)
         variants = {"clean": test}
         for level in PARTNERS["typos"][1:]:
             variants[f"typos {level:g}"] = noisy_source(test, typo_rate=level, seed=NOISE_SEED)
@@ -448,6 +455,8 @@ def markdown(result) -> str:
     for section, per_domain in result.get("runs", {}).items():
         for domain, run in per_domain.items():
             settings = f", {run['episodes']} episodes per agent and setting from seed {run['eval_seed']}" if "episodes" in run else ""
+            if run.get("phrasings_per_intent"):
+                settings += f", the first {run['phrasings_per_intent']} phrasings of each intent only"
             lines.append(f"- {section} / {domain}: commit {run['commit'][:12]}, {run['date']}{settings}")
     lines.append("")
     for domain, block in result.get("scenarios", {}).items():
@@ -604,6 +613,8 @@ if __name__ == "__main__":
     result = json.loads(previous.read_text()) if args.keep_previous and previous.exists() else {}
     result.update({"scenarios_defined": SCENARIOS, "partner_levels": PARTNERS})
     run = {"commit": git_commit(), "date": time.strftime("%Y-%m-%d %H:%M")}
+    if args.phrasings_per_intent:
+        run["phrasings_per_intent"] = args.phrasings_per_intent
     new = {}
     rl_sections = [s for s in ("scenarios", "partners") if s in args.sections]
     if rl_sections:

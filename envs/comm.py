@@ -5,7 +5,8 @@ training, ``test`` for evaluation on unseen wording, or a user file). ``CommWrap
 speak at reset and every ``message_every`` steps and appends what the agent hears to the observation:
 
 - ``comm``: the latent mean of the message (``MessageEncoder``); latents of the whole source are
-  computed once up front, so communication costs no SBERT call per step;
+  computed once up front (read from the disk cache, ``envs.latent_cache``, when they were computed
+  before), so communication costs no SBERT call per step;
 - ``none``: zeros in the same slot (identical network and hyperparameters, only the information differs);
 - ``oracle``: a one-hot of the true intent (the upper bound).
 """
@@ -18,6 +19,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
+from envs.latent_cache import encode_cached
 from envs.messages import INTENTS, load_corpus, validate_message
 
 COMM_MODES = ("comm", "none", "oracle")
@@ -64,14 +66,14 @@ class MessageSource:
 
 
 class PrecomputedLatents:
-    """The latents of every phrasing of a source, computed once by a ``MessageEncoder``; it stands in for
-    the encoder in ``CommWrapper`` (same ``encode`` and ``latent_dim``), so environments in worker
-    processes carry a small table instead of SBERT."""
+    """The latents of every phrasing of a source, computed once by a ``MessageEncoder`` (or read from the
+    disk cache); it stands in for the encoder in ``CommWrapper`` (same ``encode`` and ``latent_dim``), so
+    environments in worker processes carry a small table instead of SBERT."""
 
     def __init__(self, encoder, source: MessageSource):
         texts = [text for phrasings in source.phrasings.values() for text in phrasings]
         self.latent_dim = encoder.latent_dim
-        self.table = dict(zip(texts, encoder.encode(texts)))
+        self.table = dict(zip(texts, encode_cached(encoder, texts)))
 
     def encode(self, texts: list[str]) -> np.ndarray:
         missing = [t for t in texts if t not in self.table]
@@ -112,8 +114,9 @@ class CommWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self.message_dim = int(encoder.latent_dim if encoder is not None else message_dim)
             if encoder is not None and message_dim is not None and message_dim != encoder.latent_dim:
                 raise ValueError(f"message_dim {message_dim} != the encoder's latent size {encoder.latent_dim}")
-        # every phrasing of the source encoded once, up front
-        self.latents = {i: encoder.encode(source.phrasings[i]) for i in self.intents} if mode == "comm" else None
+        # every phrasing of the source encoded once, up front, one intent at a time
+        self.latents = ({i: encode_cached(encoder, source.phrasings[i]) for i in self.intents} if mode == "comm"
+                        else None)
         base = env.observation_space
         if not isinstance(base, gym.spaces.Box) or len(base.shape) != 1:
             raise TypeError("CommWrapper needs a 1-d Box observation space")

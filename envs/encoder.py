@@ -9,7 +9,17 @@ import numpy as np
 import torch
 
 from envs.adapter import load_adapted_sbert
-from envs.messages import DEFAULT_SBERT, REPO_ROOT, encode_texts, load_sbert, resolve_sbert, sbert_dimension
+from envs.latent_cache import encode_cached
+from envs.messages import (
+    DEFAULT_SBERT,
+    REPO_ROOT,
+    encode_texts,
+    load_sbert,
+    resolve_sbert,
+    sbert_dimension,
+    sbert_dimension_from_files,
+    sbert_identity,
+)
 from envs.vae import load_checkpoint
 
 VAE_DIR = REPO_ROOT / "data" / "vae"
@@ -26,13 +36,27 @@ def checkpoint_path(name_or_path: str | Path) -> Path:
 class CachedEncoder:
     """What every message encoder shares: input checks, a cache by exact text, ``encode`` / ``encode_one``.
 
-    A subclass calls ``super().__init__(latent_dim, cache_size)``, sets ``sbert`` if it reads messages with
-    SBERT (long messages then warn that they are truncated), and implements ``_compute(new_messages) ->
-    float32 (n, latent_dim)``. A repeated message costs a dictionary lookup (up to ``cache_size`` distinct
-    messages; the oldest are dropped first).
+    A subclass calls ``super().__init__(latent_dim, cache_size)`` and implements ``_compute(new_messages)
+    -> float32 (n, latent_dim)``. One that reads messages with SBERT sets ``sbert_model`` and implements
+    ``_load_sbert()``: ``sbert`` is then loaded on first use (long messages warn that they are truncated),
+    and ``cache_identity()`` names what its latents depend on, so that ``envs.latent_cache`` can keep the
+    latents of whole message sources on disk. A repeated message costs a dictionary lookup (up to
+    ``cache_size`` distinct messages; the oldest are dropped first).
     """
 
-    sbert = None
+    sbert_model: str | None = None
+    _sbert = None
+
+    @property
+    def sbert(self):
+        """The SBERT model that reads the messages (None for an encoder without one), loaded on first use:
+        a run whose latents all come from the disk cache never loads it."""
+        if self._sbert is None and self.sbert_model is not None:
+            self._sbert = self._load_sbert()
+        return self._sbert
+
+    def _load_sbert(self):
+        raise NotImplementedError
 
     @property
     def max_tokens(self) -> int | None:
@@ -44,8 +68,32 @@ class CachedEncoder:
         self.cache_size = cache_size
         self._cache: dict[str, np.ndarray] = {}
 
+    def cache_identity(self) -> dict | None:
+        """What the latents depend on besides the message, for ``envs.latent_cache`` keys; None: not cached."""
+        return None
+
+    def compute_latents(self, messages: list[str]) -> np.ndarray:
+        """``encode(messages)``, for a message source missing from the disk cache; an encoder that reads frozen
+        SBERT overrides it to take SBERT's embeddings from the disk cache too (``SbertEmbeddings``)."""
+        return self.encode(messages)
+
+    def _new(self, messages: list[str]) -> list[str]:
+        return [m for m in dict.fromkeys(messages) if m not in self._cache]
+
+    def remember(self, messages: list[str], latents: np.ndarray) -> None:
+        """Take latents computed earlier (``envs.latent_cache``) into the cache by text; known ones are kept."""
+        for message, latent in zip(messages, latents):
+            if message not in self._cache:
+                self._store(message, latent)
+
+    def _store(self, message: str, latent: np.ndarray) -> None:
+        if len(self._cache) >= self.cache_size:
+            self._cache.pop(next(iter(self._cache)))  # dicts keep insertion order: drop the oldest
+        self._cache[message] = latent
+
     @staticmethod
-    def _check(messages) -> list[str]:
+    def check_messages(messages) -> list[str]:
+        """``messages`` as a list, or the ``TypeError`` / ``ValueError`` of ``encode``'s input rules."""
         if isinstance(messages, str):
             raise TypeError("encode() takes a list of messages, not a single str; use encode_one(message)")
         if not isinstance(messages, (list, tuple)):
@@ -61,17 +109,14 @@ class CachedEncoder:
         raise NotImplementedError
 
     def encode(self, messages: list[str]) -> np.ndarray:
-        messages = self._check(messages)
-        cache = self._cache
-        latents = {m: cache[m] for m in messages if m in cache}
+        messages = self.check_messages(messages)
+        latents = {m: self._cache[m] for m in messages if m in self._cache}
         new = [m for m in dict.fromkeys(messages) if m not in latents]
         if new:
             self._warn_if_truncated(new)
             for message, latent in zip(new, self._compute(new)):
                 latents[message] = latent
-                if len(cache) >= self.cache_size:
-                    cache.pop(next(iter(cache)))  # dicts keep insertion order: drop the oldest
-                cache[message] = latent
+                self._store(message, latent)
         if not messages:
             return np.zeros((0, self.latent_dim), dtype=np.float32)
         return np.stack([latents[m] for m in messages])
@@ -81,7 +126,7 @@ class CachedEncoder:
         return self.encode([message])[0]
 
     def _warn_if_truncated(self, messages: list[str]) -> None:
-        if self.sbert is None:
+        if self.sbert_model is None:
             return
         for message in messages:
             n_tokens = len(self.sbert.tokenizer(message, add_special_tokens=True)["input_ids"])
@@ -115,7 +160,13 @@ class MessageEncoder(CachedEncoder):
 
     Any Unicode text works. Sentence-BERT reads at most ``max_tokens`` word pieces (256 for
     all-MiniLM-L6-v2): the rest of a longer message is ignored, so the latent reflects only its
-    beginning. A ``UserWarning`` says so the first time such a message is encoded.
+    beginning. A ``UserWarning`` says so the first time such a message is encoded (not again when its
+    latent comes from the disk cache, ``envs.latent_cache``).
+
+    SBERT is loaded on the first message that must be embedded, so an encoder whose messages come from the
+    disk cache never loads it. The checks above still run at construction: the embedding size is read from
+    the SBERT model's files (the model is loaded there only if they do not say it), and checked again
+    against the model when it is loaded.
     """
 
     def __init__(
@@ -140,23 +191,43 @@ class MessageEncoder(CachedEncoder):
             )
         if latent_dim is not None and latent_dim != self.latent_dim:
             raise ValueError(f"{self.path} has a {self.latent_dim}-d latent, but {latent_dim} was asked for")
-        adapter = ckpt.get("sbert_adapter")
-        if adapter:  # intent-aware extension: a private copy of SBERT with the checkpoint's LoRA update merged in
-            self.sbert = load_adapted_sbert(self.sbert_model, adapter)
-        else:
-            self.sbert = load_sbert(self.sbert_model)
-        embedding_dim = sbert_dimension(self.sbert)
-        if embedding_dim != self.config["embedding_dim"]:
-            raise ValueError(
-                f"SBERT model {self.sbert_model!r} gives {embedding_dim}-d embeddings, but {self.path} "
-                f"was trained on {self.config['embedding_dim']}-d ones"
-            )
+        self.adapter = ckpt.get("sbert_adapter")
+        self.checkpoint_sha256 = ckpt["file_sha256"]
+        self._check_embedding_dim(sbert_dimension_from_files(self.sbert_model) or sbert_dimension(self.sbert))
         self.mean = ckpt["embedding_mean"]
         self.std = ckpt["embedding_std"]
         self.batch_size = batch_size
 
     def __repr__(self) -> str:
         return f"MessageEncoder({str(self.path)!r}, sbert={self.sbert_model!r}, latent_dim={self.latent_dim})"
+
+    def _check_embedding_dim(self, embedding_dim: int) -> None:
+        if embedding_dim != self.config["embedding_dim"]:
+            raise ValueError(
+                f"SBERT model {self.sbert_model!r} gives {embedding_dim}-d embeddings, but {self.path} "
+                f"was trained on {self.config['embedding_dim']}-d ones"
+            )
+
+    def _load_sbert(self):
+        if self.adapter:  # intent-aware extension: a private copy of SBERT with the checkpoint's LoRA update merged in
+            sbert = load_adapted_sbert(self.sbert_model, self.adapter)
+        else:
+            sbert = load_sbert(self.sbert_model)
+        self._check_embedding_dim(sbert_dimension(sbert))
+        return sbert
+
+    def cache_identity(self) -> dict:
+        """The checkpoint's bytes (weights, standardisation, LoRA adapter, config), the SBERT model and its
+        batch size (batches change the last bits of an embedding)."""
+        return {"encoder": "vae", "checkpoint_sha256": self.checkpoint_sha256, "sbert": sbert_identity(self.sbert_model),
+                "batch_size": self.batch_size}
+
+    def compute_latents(self, messages: list[str]) -> np.ndarray:
+        new = self._new(messages)
+        if new and not self.adapter:  # frozen SBERT: the plain VAEs and SbertEncoder share its embeddings
+            self.remember(new, self.encode_embeddings(encode_cached(SbertEmbeddings(self.sbert_model,
+                                                                                    batch_size=self.batch_size), new)))
+        return self.encode(messages)
 
     @torch.no_grad()
     def encode_embeddings(self, embeddings: np.ndarray) -> np.ndarray:
@@ -181,15 +252,51 @@ class SbertEncoder(CachedEncoder):
 
     def __init__(self, sbert_model: str = DEFAULT_SBERT, *, batch_size: int = 64, cache_size: int = 100_000):
         self.sbert_model = sbert_model
-        self.sbert = load_sbert(sbert_model)
         self.batch_size = batch_size
-        super().__init__(sbert_dimension(self.sbert), cache_size)
+        super().__init__(sbert_dimension_from_files(sbert_model) or sbert_dimension(self.sbert), cache_size)
 
     def __repr__(self) -> str:
         return f"SbertEncoder({self.sbert_model!r}, latent_dim={self.latent_dim})"
 
+    def _load_sbert(self):
+        sbert = load_sbert(self.sbert_model)
+        # no latent_dim yet while __init__ loads the model to learn its size (files that do not say it)
+        if hasattr(self, "latent_dim") and sbert_dimension(sbert) != self.latent_dim:
+            raise ValueError(f"SBERT model {self.sbert_model!r} gives {sbert_dimension(sbert)}-d embeddings, but "
+                             f"its files say {self.latent_dim}")
+        return sbert
+
+    def cache_identity(self) -> dict:
+        return {"encoder": "sbert", "sbert": sbert_identity(self.sbert_model), "batch_size": self.batch_size,
+                "scale": "sqrt(dim)"}
+
+    def compute_latents(self, messages: list[str]) -> np.ndarray:
+        new = self._new(messages)
+        if new:
+            embeddings = encode_cached(SbertEmbeddings(self.sbert_model, batch_size=self.batch_size), new)
+            self.remember(new, embeddings * np.float32(np.sqrt(self.latent_dim)))
+        return self.encode(messages)
+
     def _compute(self, messages: list[str]) -> np.ndarray:
         return encode_texts(self.sbert, messages, self.batch_size) * np.float32(np.sqrt(self.latent_dim))
+
+
+class SbertEmbeddings(SbertEncoder):
+    """The unit-norm embeddings of a frozen SBERT model, unscaled: what ``SbertEncoder`` scales and a plain VAE
+    reads. Those encoders take them from the disk cache (``envs.latent_cache``), so a message source is passed
+    through SBERT once for all of them."""
+
+    def __repr__(self) -> str:
+        return f"SbertEmbeddings({self.sbert_model!r}, dim={self.latent_dim})"
+
+    def cache_identity(self) -> dict:
+        return {"encoder": "sbert-embeddings", "sbert": sbert_identity(self.sbert_model), "batch_size": self.batch_size}
+
+    def compute_latents(self, messages: list[str]) -> np.ndarray:
+        return self.encode(messages)
+
+    def _compute(self, messages: list[str]) -> np.ndarray:
+        return encode_texts(self.sbert, messages, self.batch_size)
 
 
 def load_encoder(spec: str, domain: str, *, latent_dim: int | None = None) -> CachedEncoder:

@@ -14,6 +14,8 @@ plain dict of tensors, numbers and strings so it loads with ``torch.load(weights
 
 from __future__ import annotations
 
+import hashlib
+import io
 from pathlib import Path
 
 import torch
@@ -70,13 +72,17 @@ def save_checkpoint(
 
 
 def load_checkpoint(path: Path | str) -> tuple[MessageVAE, dict]:
-    """The VAE in eval mode, and the checkpoint dict. Refuses anything but our plain-data format."""
+    """The VAE in eval mode, and the checkpoint dict, with ``"file_sha256"`` added: the hash of the bytes
+    loaded (what caches of the encoder's output are keyed by; not stored in the file). Refuses anything but
+    our plain-data format."""
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"no VAE checkpoint at {path}: train one with `python vae_train.py --domain <domain>`")
-    checkpoint = torch.load(path, map_location="cpu", weights_only=True)
+    data = path.read_bytes()  # read once: the hash is of exactly the weights loaded, even if the file is replaced
+    checkpoint = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
     if not isinstance(checkpoint, dict) or checkpoint.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"{path} is not a message-VAE checkpoint of format {CHECKPOINT_FORMAT}")
+    checkpoint["file_sha256"] = hashlib.sha256(data).hexdigest()
     config = checkpoint["config"]
     model = MessageVAE(config["embedding_dim"], config["latent_dim"], tuple(config["hidden_sizes"]))
     model.load_state_dict(checkpoint["state_dict"])

@@ -57,6 +57,21 @@ def find_run(root, run_prefix, mode):
     return runs[-1]
 
 
+@pytest.fixture(scope="session", autouse=True)
+def latent_cache_dir(tmp_path_factory):
+    """One fresh latent cache (envs.latent_cache) for the session, shared by the scripts the tests start (they
+    inherit the environment): what one test encodes, the next reads, and nothing is written into the repo."""
+    from envs.latent_cache import CACHE_DIR_ENV
+
+    previous = os.environ.get(CACHE_DIR_ENV)
+    os.environ[CACHE_DIR_ENV] = str(tmp_path_factory.mktemp("cache"))
+    yield Path(os.environ[CACHE_DIR_ENV]) / "latents"
+    if previous is None:
+        del os.environ[CACHE_DIR_ENV]
+    else:
+        os.environ[CACHE_DIR_ENV] = previous
+
+
 @pytest.fixture(scope="session")
 def tiny_workspace(tmp_path_factory):
     """A workspace with the tiny lander corpus, its embeddings, and a tiny intent-aware VAE trained on them."""
@@ -73,3 +88,26 @@ def train_tiny_vae(workspace, out, *extra):
     return run_script(REPO / "vae_train.py", "--domain", "lander", "--messages-dir", workspace["messages"],
                       "--embeddings-dir", workspace["embeddings"], "--out", out, "--epochs", "30",
                       "--log-every", "10", *extra, cwd=workspace["root"])
+
+
+@pytest.fixture(scope="session")
+def tiny_vae(tiny_workspace):
+    """A tiny plain VAE (seed 3) trained on the tiny corpus, and its training run: (checkpoint, process)."""
+    out = tiny_workspace["root"] / "vae" / "a.pt"
+    return out, train_tiny_vae(tiny_workspace, out, "--seed", "3")
+
+
+@pytest.fixture(scope="session")
+def session_encoder():
+    """``session_encoder(checkpoint)``: one ``MessageEncoder`` per checkpoint for the whole session, so that
+    in-process tests load its SBERT once and share what it has encoded."""
+    from envs.encoder import MessageEncoder
+
+    encoders = {}
+
+    def get(checkpoint):
+        if str(checkpoint) not in encoders:
+            encoders[str(checkpoint)] = MessageEncoder(checkpoint)
+        return encoders[str(checkpoint)]
+
+    return get

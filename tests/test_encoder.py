@@ -6,18 +6,18 @@ import warnings
 import numpy as np
 import pytest
 import torch
-from conftest import REPO, train_tiny_vae
+from conftest import REPO
 
+from envs.comm import MessageSource, PrecomputedLatents
 from envs.encoder import MessageEncoder, checkpoint_path
+from envs.latent_cache import encode_cached
 from envs.messages import INTENTS, load_corpus
 from envs.vae import save_checkpoint
 
 
 @pytest.fixture(scope="module")
-def tiny_checkpoint(tiny_workspace):
-    out = tiny_workspace["root"] / "vae" / "enc.pt"
-    train_tiny_vae(tiny_workspace, out)
-    return out
+def tiny_checkpoint(tiny_vae):
+    return tiny_vae[0]
 
 
 @pytest.fixture(scope="module")
@@ -87,7 +87,7 @@ def test_non_ascii_and_very_long_messages(encoder):
         encoder.encode_one(long_message)  # cached: no second warning
 
 
-def test_mismatched_checkpoints_are_refused(tiny_checkpoint, tmp_path):
+def test_mismatched_checkpoints_are_refused(tiny_checkpoint, tmp_path, monkeypatch):
     with pytest.raises(ValueError, match="trained on embeddings of SBERT model"):
         MessageEncoder(tiny_checkpoint, sbert_model="some-other-model")
     with pytest.raises(ValueError, match="has a 2-d latent, but 32"):
@@ -100,7 +100,12 @@ def test_mismatched_checkpoints_are_refused(tiny_checkpoint, tmp_path):
     wrong = tmp_path / "wrong_dim.pt"
     save_checkpoint(wrong, model, torch.zeros(768), torch.ones(768), config)
     with pytest.raises(ValueError, match="gives 384-d embeddings"):
-        MessageEncoder(wrong)
+        MessageEncoder(wrong)  # read from SBERT's files, without loading it
+    import envs.encoder
+
+    monkeypatch.setattr(envs.encoder, "sbert_dimension_from_files", lambda *args: None)  # files that do not say
+    with pytest.raises(ValueError, match="gives 384-d embeddings"):
+        MessageEncoder(wrong)  # then SBERT is loaded to ask it
     with pytest.raises(FileNotFoundError, match="vae_train.py"):
         MessageEncoder(tmp_path / "missing.pt")
     torch.save({"something": "else"}, tmp_path / "foreign.pt")
@@ -108,13 +113,18 @@ def test_mismatched_checkpoints_are_refused(tiny_checkpoint, tmp_path):
         MessageEncoder(tmp_path / "foreign.pt")
 
 
-def nearest_centroid_accuracy(encoder, corpus):
-    """Held-out accuracy recomputed through the public API: centroids of train latents, test phrasings."""
+def nearest_centroid_accuracy(encoder, domain):
+    """Held-out accuracy recomputed through the public API: centroids of train latents, test phrasings. The
+    phrasings are encoded as the PPO scripts encode them (the train split in one table, the test split intent
+    by intent), so the scripts that tests start later find them in the session's latent cache (which starts
+    empty: the latents are computed here)."""
+    corpus = load_corpus(domain)
     intents = list(corpus["intents"])
-    centroids = np.stack([encoder.encode(corpus["intents"][i]["train"]).mean(0) for i in intents])
+    train = PrecomputedLatents(encoder, MessageSource.from_corpus(domain, "train")).table
+    centroids = np.stack([np.stack([train[t] for t in corpus["intents"][i]["train"]]).mean(0) for i in intents])
     correct = total = 0
     for k, intent in enumerate(intents):
-        latents = encoder.encode(corpus["intents"][intent]["test"])
+        latents = encode_cached(encoder, corpus["intents"][intent]["test"])
         predicted = np.argmin(((latents[:, None, :] - centroids[None]) ** 2).sum(-1), axis=1)
         correct += int((predicted == k).sum())
         total += len(latents)
@@ -122,19 +132,19 @@ def nearest_centroid_accuracy(encoder, corpus):
 
 
 @pytest.mark.parametrize("domain", sorted(INTENTS))
-def test_shipped_encoder_understands_unseen_wording(domain):
-    encoder = MessageEncoder(domain)
+def test_shipped_encoder_understands_unseen_wording(domain, session_encoder):
+    encoder = session_encoder(domain)
     assert encoder.latent_dim == {"lander": 2, "merge": 32}[domain]
-    accuracy = nearest_centroid_accuracy(encoder, load_corpus(domain))
+    accuracy = nearest_centroid_accuracy(encoder, domain)
     assert accuracy >= 0.95
     metrics = json.loads(checkpoint_path(domain).with_name(f"{domain}_metrics.json").read_text())
     assert abs(metrics["held_out_intent_accuracy_centroid"] - accuracy) < 0.01, "metrics file is stale"
 
 
 @pytest.mark.parametrize("domain", sorted(INTENTS))
-def test_shipped_plain_vae_metrics_are_what_it_measures(domain):
+def test_shipped_plain_vae_metrics_are_what_it_measures(domain, session_encoder):
     path = REPO / "data" / "vae" / f"{domain}_plain.pt"
-    encoder = MessageEncoder(path)
+    encoder = session_encoder(path)
     assert encoder.config["variant"] == "plain" and encoder.config["intent_weight"] == 0
     metrics = json.loads(path.with_name(f"{domain}_plain_metrics.json").read_text())
-    assert abs(metrics["held_out_intent_accuracy_centroid"] - nearest_centroid_accuracy(encoder, load_corpus(domain))) < 0.01
+    assert abs(metrics["held_out_intent_accuracy_centroid"] - nearest_centroid_accuracy(encoder, domain)) < 0.01

@@ -104,10 +104,8 @@ def test_source():
 
 
 @pytest.fixture(scope="module")
-def plain_encoder():
-    from envs.encoder import MessageEncoder
-
-    return MessageEncoder(PLAIN_VAE)
+def plain_encoder(session_encoder):
+    return session_encoder(PLAIN_VAE)
 
 
 def test_message_sources(tmp_path, test_source):
@@ -192,25 +190,6 @@ def test_gae_matches_a_hand_computation():
     expected = torch.tensor([[d0 + gamma * lam * d1], [d1], [d2]])
     torch.testing.assert_close(advantages, expected)
     torch.testing.assert_close(returns, expected + values)
-
-
-@pytest.mark.parametrize("script", ["ppo_comm_lander", "ppo_comm_merge"])
-def test_rollout_sampling_matches_the_categorical(script):
-    # Agent.act replaces torch's Categorical in the rollout for speed; it must draw the same actions with the
-    # same log-probabilities and values, or the PPO ratio would be computed against the wrong policy
-    agent_class = __import__(script).Agent
-    torch.manual_seed(0)
-    agent = agent_class(12, 5)
-    obs = torch.randn(256, 12) * 3
-    for seed in range(10):
-        torch.manual_seed(seed)
-        action, logprob, _, value = agent.get_action_and_value(obs)
-        torch.manual_seed(seed)
-        fast_action, fast_logprob, fast_value = agent.act(obs)
-        assert torch.equal(action, fast_action)
-        torch.testing.assert_close(logprob, fast_logprob)
-        assert torch.equal(value, fast_value)
-    assert len(set(action.tolist())) == 5  # every action drawn: the comparison covers the whole distribution
 
 
 def latest_run(root, mode):

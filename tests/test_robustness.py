@@ -255,7 +255,7 @@ def test_robustness_silence_equals_no_message(robustness_run):
 
     root, _, result = robustness_run
     path = str(root / "agents" / "merge" / "comm_plain_seed1.pt")
-    test = MessageSource.from_corpus("merge", "test")
+    test = robustness.corpus_source("merge", "test", 4)  # the phrasings of robustness_run: its latents are cached
     latents = PrecomputedLatents(MessageEncoder(torch.load(path, weights_only=True)["args"]["vae_checkpoint"]), test)
     silent = robustness.evaluate_setting(("merge", path, test, latents, {}, UnreliablePartner(silence=1.0), 4,
                                           200_000))
@@ -321,7 +321,7 @@ def test_robustness_train_trains_and_ships_what_is_missing(tmp_path):
     proc = run_script(REPO / "robustness.py", "--train", "--domains", "merge", "--total-timesteps", "512",
                       "--seeds", "1", "--encoder-seeds", "1", "--jobs", "2", "--runs-dir", tmp_path / "runs",
                       "--agents-dir", tmp_path / "agents", "--out-dir", tmp_path / "out", "--sections", "partners",
-                      "--episodes", "2")
+                      "--episodes", "2", "--phrasings-per-intent", "4")
     shipped = sorted(p.name for p in (tmp_path / "agents" / "merge").glob("*.pt"))
     assert shipped == ["comm_keywords_seed1.pt", "comm_plain_z2_seed1.pt", "comm_plain_z8_seed1.pt",
                        "comm_population_seed1.pt", "comm_sbert_seed1.pt"], proc.stdout

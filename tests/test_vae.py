@@ -3,19 +3,11 @@
 import json
 
 import numpy as np
-import pytest
 import torch
 from conftest import REPO, run_script, tiny_corpus, train_tiny_vae
 
 from envs.messages import load_embeddings
 from envs.vae import MessageVAE, load_checkpoint
-
-
-@pytest.fixture(scope="module")
-def tiny_vae(tiny_workspace):
-    out = tiny_workspace["root"] / "vae" / "a.pt"
-    proc = train_tiny_vae(tiny_workspace, out, "--seed", "3")
-    return out, proc
 
 
 def test_tiny_run_lowers_loss_and_writes_artifacts(tiny_vae):
