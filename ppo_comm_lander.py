@@ -53,8 +53,9 @@ class Args:
     # Algorithm specific arguments
     env_id: str = "DangerZoneLander-v0"
     """the id of the environment"""
-    zone_penalty: float = 1.0
-    """reward lost per step inside the danger zone (envs/lander.py)"""
+    zone_penalty: float = 8.0
+    """reward lost per step inside the danger zone (envs/lander.py: at 8 the message is worth ~90 to a scripted
+    lander; the agents shipped before were trained at 1.0, which their checkpoints record)"""
     total_timesteps: int = 5_000_000
     """total timesteps of the experiments (paper A.1)"""
     learning_rate: float = 2.5e-4
@@ -127,6 +128,8 @@ class Args:
     """phrasings the partner uses in evaluation: test (unseen wording), train, or a JSON file"""
     eval_seed: int = 100_000
     """seed of the first evaluation episode (episode k uses eval_seed + k)"""
+    eval_actions: Literal["greedy", "sampled"] = "greedy"
+    """evaluation actions: greedy (argmax) or sampled from the policy (a generator seeded per episode)"""
     eval_only: bool = False
     """only evaluate --checkpoint (no training)"""
     checkpoint: str = ""
@@ -243,13 +246,15 @@ def load_message_encoder(args):
 
 
 def run_evaluation(args, agent, encoder, out_path, device):
-    """Greedy episodes on the evaluation phrasings (default: unseen wording) -> ``out_path`` (JSON)."""
+    """Episodes (--eval-actions: greedy or sampled) on the evaluation phrasings (default: unseen wording) ->
+    ``out_path`` (JSON)."""
     source = MessageSource.resolve(args.eval_messages, DOMAIN)
     env = make_env(args.env_id, args.comm_mode, source, encoder, args.message_every, args.message_dim,
                    env_kwargs(args), render_mode="rgb_array" if args.capture_video else None)()
     start = time.time()
     episodes, frames = evaluate_policy(env, agent, list(INTENTS[DOMAIN]), args.eval_episodes, args.eval_seed,
-                                       INTENT_OPTION, episode_facts, device, record_first=args.capture_video)
+                                       INTENT_OPTION, episode_facts, device, record_first=args.capture_video,
+                                       actions=args.eval_actions)
     facts = [key for key in episodes[0] if key not in ("episode", "seed", "intent", "return", "length", "message")]
     summary = summarise(episodes, facts)
     write_eval(out_path, episodes, summary, {"comm_mode": args.comm_mode, "eval_messages": source.name,

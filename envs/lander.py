@@ -50,7 +50,7 @@ class DangerZoneLander(LunarLander):
     velocity, left leg contact, right leg contact. The zone is never part of it.
 
     ## Rewards
-    The `LunarLander-v3` reward, minus `zone_penalty` (default 1.0) for every step that ends with the
+    The `LunarLander-v3` reward, minus `zone_penalty` (default 8.0) for every step that ends with the
     lander's centre inside the zone. Zone geometry, in observation units (x across, y above the pad):
 
     | zone | x range | y range |
@@ -65,6 +65,29 @@ class DangerZoneLander(LunarLander):
     all of them below y = 0.3. Every x in (-1, 1) lies in some zone at those altitudes, so no single
     path avoids every configuration.
 
+    The penalty is set so that the partner's message is worth having. `python -m envs.lander_scripted`
+    (about 4 minutes on one core) flies Gymnasium's `heuristic` through waypoints (hold altitude above the
+    zones to a descent point, come down there, fly low to the pad, land): 43 landing plans and 8 hovers,
+    chosen on seeds 0-49 and scored on seeds 1000-1199 in every configuration. A blind lander flies its one
+    best plan, an informed one the best plan for the configuration it is told. Mean return, +- one SE over
+    seeds:
+
+    | penalty per step | straight heuristic | best blind plan | informed | value of the message | informed landing - hover |
+    |---|---|---|---|---|---|
+    | 1 | 215.6 | 215.6 | 242.2 | +26.5 +- 5.3 | +175.6 +- 3.1 |
+    | 5 | 123.5 | 179.1 | 238.2 | +59.1 +- 4.0 | +172.3 +- 3.4 |
+    | 6 | 100.4 | 168.4 | 238.9 | +70.5 +- 3.9 | +173.1 +- 3.1 |
+    | **8** | 54.3 | 147.0 | 238.4 | **+91.4 +- 3.9** | +172.9 +- 3.2 |
+    | 10 | 8.2 | 125.6 | 237.9 | +112.3 +- 3.9 | +172.7 +- 3.2 |
+
+    At 8 the message is worth well over 60. At 6, the smallest whole penalty that clears 60 + SE, it does so
+    by under 2 SE, and the scripted landers take about 45 steps to cross a zone: a learner that crosses
+    faster loses less without the message. The best blind plan comes down at x = -0.35 (it crosses only
+    `left`); the informed plans come down at x = +0.25 (`left`), -0.25 (`right`), -0.40 (`center`) or
+    straight (`none`). Hovering doesn't pay. An informed lander that hovers low over the pad, clear of the
+    zone, until the cap gets 65.5, and the best blind hover gets -22.5 against the blind landing's 147.0.
+    `tests/test_lander_scripted.py` asserts this on a smaller version.
+
     ## Episode Termination
     As `LunarLander-v3`: crash, flying off screen (|x| >= 1) or coming to rest; truncated after 600
     steps (registration's `max_episode_steps`).
@@ -74,7 +97,7 @@ class DangerZoneLander(LunarLander):
     `landed_on_pad` (at rest between the flags), `rewards` (named terms: `lander`, `zone`).
 
     ## Arguments
-    - `zone_penalty=1.0`: reward lost per step inside the zone.
+    - `zone_penalty=8.0`: reward lost per step inside the zone (see Rewards for why 8).
     - `zones=ZONE_CONFIGS`: the configurations sampled at reset (uniformly);
       `reset(options={"zone": "left"})` fixes one for that episode.
     - `zone_geometry=None`: `{"left": (x_min, x_max, y_min, y_max), ...}` replaces the rectangles of the
@@ -83,7 +106,7 @@ class DangerZoneLander(LunarLander):
     - `render_mode`: `"rgb_array"` frames show the zone as a translucent red rectangle.
     """
 
-    def __init__(self, render_mode: str | None = None, zone_penalty: float = 1.0, zones=ZONE_CONFIGS,
+    def __init__(self, render_mode: str | None = None, zone_penalty: float = 8.0, zones=ZONE_CONFIGS,
                  zone_geometry: dict | None = None, **kwargs):
         super().__init__(render_mode=render_mode, continuous=False, **kwargs)
         unknown = set(zones) - set(ZONE_CONFIGS)
