@@ -127,6 +127,8 @@ class Args:
     """phrasings the partner uses in evaluation: test (unseen wording), train, or a JSON file"""
     eval_seed: int = 100_000
     """seed of the first evaluation episode (episode k uses eval_seed + k)"""
+    eval_actions: Literal["greedy", "sampled"] = "greedy"
+    """evaluation actions: greedy (argmax) or sampled from the policy (a generator seeded per episode)"""
     eval_only: bool = False
     """only evaluate --checkpoint (no training)"""
     checkpoint: str = ""
@@ -244,13 +246,15 @@ def load_message_encoder(args):
 
 
 def run_evaluation(args, agent, encoder, out_path, device):
-    """Greedy episodes on the evaluation phrasings (default: unseen wording) -> ``out_path`` (JSON)."""
+    """Episodes (--eval-actions: greedy or sampled) on the evaluation phrasings (default: unseen wording) ->
+    ``out_path`` (JSON)."""
     source = MessageSource.resolve(args.eval_messages, DOMAIN)
     env = make_env(args.env_id, args.comm_mode, source, encoder, args.message_every, args.message_dim,
                    env_kwargs(args), render_mode="rgb_array" if args.capture_video else None)()
     start = time.time()
     episodes, frames = evaluate_policy(env, agent, list(INTENTS[DOMAIN]), args.eval_episodes, args.eval_seed,
-                                       INTENT_OPTION, episode_facts, device, record_first=args.capture_video)
+                                       INTENT_OPTION, episode_facts, device, record_first=args.capture_video,
+                                       actions=args.eval_actions)
     facts = [key for key in episodes[0] if key not in ("episode", "seed", "intent", "return", "length", "message")]
     summary = summarise(episodes, facts)
     write_eval(out_path, episodes, summary, {"comm_mode": args.comm_mode, "eval_messages": source.name,

@@ -5,6 +5,12 @@
 #   python table1.py --print-commands         # one training command per line, for your scheduler
 #   python table1.py --from-runs --runs-dir runs   # aggregate finished runs (their end-of-training eval.json)
 #   python table1.py --ship                   # copy finished runs into data/agents/ (weights, Args, curves)
+#   python table1.py --eval-actions greedy    # only argmax actions (default: greedy, the headline, and sampled)
+# Besides the paper's mean +- SE, Cohen's d and Welch's p against `none`, each row has the interquartile mean
+# with a 95% stratified bootstrap CI over seeds and the probability of improvement over `none` (rliable's
+# definitions, envs/rl_statistics.py), and, for the conditions that hear a message, the same episodes with the
+# message of a wrong intent (envs.partners.WrongIntentPartner): does the agent read the message? Greedy is the
+# headline (the recorded evaluations of the shipped agents are greedy); a second table has sampled actions.
 import glob
 import importlib
 import json
@@ -15,13 +21,17 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import torch
 import tyro
 
-from envs.evaluation import compare, pool_seeds
+from envs.comm import MessageSource
+from envs.evaluation import compare, evaluate_policy, pool_seeds, returns_by_intent, summarise, write_eval
 from envs.messages import INTENTS, git_commit, write_json_atomic
+from envs.partners import WrongIntentPartner, derangement
+from envs.rl_statistics import interval_estimate, pooled_iqm, probability_of_improvement
 
 DOMAINS = {  # the script and environment of each domain, its paper budget and what an episode is judged by
     "lander": {"script": "ppo_comm_lander.py", "env_id": "DangerZoneLander-v0", "total_timesteps": 5_000_000,
@@ -76,6 +86,9 @@ class Args:
     """phrasings the partner uses: test (unseen wording: Table 1), train, or a JSON file {intent: [...]}"""
     episodes: int = 100
     """evaluation episodes per agent, balanced over intents, the same seeds for every agent"""
+    eval_actions: tuple[Literal["greedy", "sampled"], ...] = ("greedy", "sampled")
+    """how the agents act: greedy (argmax) and/or sampled from the policy (a generator seeded per episode);
+    the first is the headline table, the others a compact table each"""
     out_dir: str = "results"
     """where table1.md, table1.json, the per-agent evaluations and the plots go"""
     from_runs: bool = False
@@ -214,79 +227,182 @@ def load_agent(domain, checkpoint):
     return script, args, agent
 
 
-def evaluate_agent(domain, checkpoint, messages, episodes, out_path):
-    """Evaluate one saved agent in-process with the domain script's own evaluation; returns the eval JSON."""
+def hears_message(condition: str) -> bool:
+    """Whether the agents of a condition are given the partner's message (comm or oracle), so that a wrong
+    one can be put to them."""
+    return CONDITIONS[condition]["comm_mode"] != "none"
+
+
+def evaluate_agent(domain, checkpoint, messages, episodes, out_path, actions="greedy", wrong_message=False):
+    """Evaluate one saved agent in-process; returns the eval JSON. With the truthful partner it is the domain
+    script's own evaluation (``run_evaluation`` with ``--eval-actions``); with ``wrong_message``, the same
+    episodes (seeds, intents, phrasing draws) with ``WrongIntentPartner``, which names a wrong intent."""
     script, args, agent = load_agent(domain, checkpoint)
     args.eval_messages, args.eval_episodes, args.capture_video = messages, episodes, False
+    args.eval_actions = actions
     key = (args.comm_mode == "comm", args.vae_checkpoint)
     if key not in _ENCODERS:
         _ENCODERS[key] = script.load_message_encoder(args)
-    script.run_evaluation(args, agent, _ENCODERS[key], out_path, torch.device("cpu"))
+    if not wrong_message:
+        script.run_evaluation(args, agent, _ENCODERS[key], out_path, torch.device("cpu"))
+        return json.loads(Path(out_path).read_text())
+    source, partner = MessageSource.resolve(messages, domain), WrongIntentPartner()
+    env = script.make_env(args.env_id, args.comm_mode, source, _ENCODERS[key], args.message_every, args.message_dim,
+                          script.env_kwargs(args), partner=partner)()
+    rows, _ = evaluate_policy(env, agent, list(INTENTS[domain]), episodes, args.eval_seed, script.INTENT_OPTION,
+                              script.episode_facts, actions=actions)
+    env.close()
+    facts = [field for field in rows[0] if field not in ("episode", "seed", "intent", "return", "length", "message")]
+    summary = summarise(rows, facts)
+    write_eval(out_path, rows, summary, {"comm_mode": args.comm_mode, "eval_messages": source.name, "partner": repr(partner),
+                                         "vae_checkpoint": args.vae_checkpoint, "checkpoint": args.checkpoint,
+                                         "args": vars(args)})
+    print(f"eval on {source.name}, wrong message ({episodes} episodes, {actions}): return {summary['mean_return']:.2f} "
+          f"+- {summary['se_return']:.2f} (SE) -> {out_path}")
     return json.loads(Path(out_path).read_text())
 
 
 def collect(args):
-    """{domain: {condition: [eval JSON per seed]}} from the shipped agents or from finished runs."""
+    """{domain: {condition: {setting: [eval JSON per seed]}}} from the shipped agents or from finished runs. The
+    settings are the action modes of --eval-actions (greedy, sampled) and, for the conditions that hear a
+    message, each of them with the wrong message (greedy_wrong, sampled_wrong). A finished run's own eval.json
+    stands for its setting when it has the test wording; the other settings re-evaluate its agent on as many
+    episodes as that has."""
     evals = {}
     for domain in args.domains:
         evals[domain] = {}
         for condition in args.conditions:
             if args.from_runs:
-                found = finished_runs(args, domain, condition)
-                if args.messages == "test":
-                    results = [json.loads((run / "eval.json").read_text()) for run in found.values()]
-                else:  # re-evaluate the run's agent with other phrasings
-                    results = [evaluate_agent(domain, run / "agent.pt", args.messages, args.episodes,
-                                              Path(args.out_dir) / "evals" / f"{domain}_{condition}_seed{s}.json")
-                               for s, run in found.items()]
+                runs = finished_runs(args, domain, condition)
+                agents = {f"{domain}_{condition}_seed{s}": run / "agent.pt" for s, run in runs.items()}
+                recorded = ({f"{domain}_{condition}_seed{s}": json.loads((run / "eval.json").read_text())
+                             for s, run in runs.items()} if args.messages == "test" else {})
             else:
                 checkpoints = sorted(glob.glob(str(Path(args.agents_dir) / domain / f"{condition}_seed*.pt")))
-                results = [evaluate_agent(domain, path, args.messages, args.episodes,
-                                          Path(args.out_dir) / "evals" / f"{domain}_{Path(path).stem}.json")
-                           for path in checkpoints]
-            if results:
-                evals[domain][condition] = results
+                agents, recorded = {f"{domain}_{Path(path).stem}": path for path in checkpoints}, {}
+            if not agents:
+                continue
+            settings = {}
+            for actions in args.eval_actions:
+                for wrong in (False, True) if hears_message(condition) else (False,):
+                    setting = f"{actions}_wrong" if wrong else actions
+                    settings[setting] = []
+                    for name, path in agents.items():
+                        own = recorded.get(name)
+                        if own and not wrong and own["args"].get("eval_actions", "greedy") == actions:
+                            settings[setting].append(own)
+                            continue
+                        episodes = len(own["episodes"]) if own else args.episodes
+                        out_path = Path(args.out_dir) / "evals" / (f"{name}.json" if setting == "greedy"
+                                                                   else f"{name}_{setting}.json")
+                        settings[setting].append(evaluate_agent(domain, path, args.messages, episodes, out_path,
+                                                                actions, wrong))
+            evals[domain][condition] = settings
     return evals
 
 
-def tabulate(evals, paper, messages):
-    """Pool the episodes of all seeds per condition: mean, SE, flags, and comm-vs-none statistics."""
+def condition_rows(domain, conditions, actions):
+    """One row per condition for one action mode: the episodes of all seeds pooled (mean, SE, facts), the IQM
+    with its stratified bootstrap CI; against `none`, Cohen's d, Welch's p and the probability of improvement
+    with its CI; for a condition that hears a message, the wrong-message episodes pooled and true vs wrong."""
+    facts = DOMAINS[domain]["facts"]
+    rows, returns, scores = {}, {}, {}
+    for condition, settings in conditions.items():
+        results = settings[actions]
+        episodes_per_seed = [r["episodes"] for r in results]
+        rows[condition], returns[condition] = pool_seeds(episodes_per_seed, facts)
+        scores[condition] = returns_by_intent(episodes_per_seed)
+        rows[condition].update({"messages": sorted({r["eval_messages"] for r in results}),
+                                "total_timesteps": sorted({r["args"]["total_timesteps"] for r in results}),
+                                "iqm": interval_estimate(pooled_iqm, scores[condition])})
+        if f"{actions}_wrong" in settings:
+            wrong, wrong_returns = pool_seeds([r["episodes"] for r in settings[f"{actions}_wrong"]], facts)
+            rows[condition].update({"wrong_message": wrong, "true_vs_wrong": compare(returns[condition], wrong_returns)})
+    for condition in conditions:
+        if condition != "none" and "none" in conditions:
+            improvement = interval_estimate(probability_of_improvement, scores[condition], scores["none"])
+            rows[condition]["vs_none"] = compare(returns[condition], returns["none"])
+            rows[condition]["vs_none"]["probability_of_improvement"] = improvement
+    return rows
+
+
+def tabulate(evals, paper, messages, eval_actions=("greedy",)):
+    """Per domain: ``rows`` for the headline action mode (the first of ``eval_actions``), ``rows_<mode>`` for
+    each other one (see ``condition_rows``), and the paper's figures."""
     table = {}
     for domain, conditions in evals.items():
-        rows, returns = {}, {}
-        for condition, results in conditions.items():
-            rows[condition], returns[condition] = pool_seeds([r["episodes"] for r in results], DOMAINS[domain]["facts"])
-            rows[condition].update({"messages": sorted({r["eval_messages"] for r in results}),
-                                    "total_timesteps": sorted({r["args"]["total_timesteps"] for r in results})})
-        for condition in conditions:
-            if condition != "none" and "none" in conditions:
-                rows[condition]["vs_none"] = compare(returns[condition], returns["none"])
-        table[domain] = {"rows": rows, "paper": paper["table1"][domain]}
-    return {"messages": messages, "domains": table}
+        block = {"rows": condition_rows(domain, conditions, eval_actions[0])}
+        block.update({f"rows_{actions}": condition_rows(domain, conditions, actions) for actions in eval_actions[1:]})
+        table[domain] = {**block, "paper": paper["table1"][domain]}
+    wrong = {domain: derangement(INTENTS[domain]) for domain in evals}
+    return {"messages": messages, "headline_actions": eval_actions[0], "eval_actions": list(eval_actions),
+            "wrong_intent": wrong, "domains": table}
+
+
+def estimate(interval, digits=2) -> str:
+    """A value with its CI, or with the reason it has none (a sample of a single seed)."""
+    ci = interval["ci"]
+    return (f"{interval['value']:.{digits}f} [{ci[0]:.{digits}f}, {ci[1]:.{digits}f}]" if ci
+            else f"{interval['value']:.{digits}f} (1 seed, no CI)")
+
+
+def cells(row, facts) -> dict[str, str]:
+    """The markdown cells of one row, by column name (the wrong message is shown by its first fact)."""
+    vs, wrong, lied = row.get("vs_none"), row.get("wrong_message"), row.get("true_vs_wrong")
+    budget = "/".join(f"{t / 1e6:g}M" if t >= 1e6 else f"{t / 1e3:g}k" for t in row["total_timesteps"])
+    return {"steps": budget, "seeds x episodes": f"{row['seeds']} x {row['episodes'] // max(row['seeds'], 1)}",
+            "return": f"{row['mean']:.2f} +- {row['se']:.2f}", "IQM [95% CI]": estimate(row["iqm"]),
+            "per-seed means": ", ".join(f"{m:.1f}" for m in row["seed_means"]),
+            **{fact: f"{row[fact]:.2f}" for fact in facts},
+            "d vs none": f"{vs['cohens_d']:.3f}" if vs else "", "p vs none": f"{vs['p_value']:.2g}" if vs else "",
+            "P(> none) [95% CI]": estimate(vs["probability_of_improvement"]) if vs else "",
+            "wrong msg: return": f"{wrong['mean']:.2f} +- {wrong['se']:.2f}" if wrong else "n/a",
+            f"wrong msg: {facts[0]}": f"{wrong[facts[0]]:.2f}" if wrong else "n/a",
+            "true vs wrong: d (p)": f"{lied['cohens_d']:.3f} ({lied['p_value']:.2g})" if lied else "n/a"}
+
+
+def table_lines(rows, columns, facts) -> list[str]:
+    lines = ["| condition | " + " | ".join(columns) + " |", "|---|" + "---|" * len(columns)]
+    for condition, row in rows.items():
+        row_cells = cells(row, facts)
+        lines.append(f"| {LABELS[condition]} | " + " | ".join(row_cells[c] for c in columns) + " |")
+    return lines
 
 
 def markdown(result) -> str:
+    headline, others = result["headline_actions"], result["eval_actions"][1:]
+    cycles = "; ".join(f"{domain} " + (" <-> ".join(wrong) if len(wrong) == 2 else " -> ".join([*wrong, next(iter(wrong))]))
+                       for domain, wrong in result["wrong_intent"].items())
+    why = " (argmax, as in the shipped agents' recorded evaluations; the paper does not say which it used)"
     lines = [f"# Table 1, reproduced (messages: {result['messages']})", "",
              "Evaluation return, mean +- standard error over all episodes of all seeds; Cohen's d (pooled SD) "
              "and Welch's t-test p-value against `none`. Our reward scales differ from the paper's (its zone "
              "geometry, penalty and merge road are not published): compare the sign and size of the effect "
-             "and its significance, not the absolute returns.", ""]
+             "and its significance, not the absolute returns.", "",
+             "As deep-RL papers now report them (rliable): IQM, the interquartile mean of all episodes, with a 95% "
+             "stratified bootstrap CI (seeds resampled within each intent, 2000 replicates; none for a single "
+             "seed); P(> none), the probability of improvement over `none` (per intent, the chance that a seed's "
+             "mean return beats a `none` seed's, ties half, averaged over intents), with the same CI. Seeds, not "
+             "episodes, are the unit of both: with 1-2 seeds the intervals are wide and P takes few values.", "",
+             f"Wrong msg: the same episodes with a partner that names a wrong intent every episode ({cycles}); "
+             "true vs wrong: Cohen's d and Welch's p of the true-message return against it. An agent that reads "
+             "the message does clearly worse when lied to (d > 0); `none` hears no message (n/a).", "",
+             f"Headline: {headline} actions{why if headline == 'greedy' else ''}"
+             + "".join(f"; {mode} actions (drawn from the policy, seeded per episode) in the second table of each "
+                       f"domain" for mode in others) + ".", ""]
     for domain, block in result["domains"].items():
         facts = DOMAINS[domain]["facts"]
         paper = block["paper"]
-        lines += [f"## {domain}", "",
-                  "| condition | steps | seeds x episodes | return | per-seed means | " + " | ".join(facts)
-                  + " | d vs none | p vs none |", "|---|---|---|---|---|" + "---|" * len(facts) + "---|---|"]
-        for condition, row in block["rows"].items():
-            vs = row.get("vs_none")
-            budget = "/".join(f"{t / 1e6:g}M" if t >= 1e6 else f"{t / 1e3:g}k" for t in row["total_timesteps"])
-            lines.append(f"| {LABELS[condition]} | {budget} | {row['seeds']} x {row['episodes'] // max(row['seeds'], 1)} | "
-                         f"{row['mean']:.2f} +- {row['se']:.2f} | " + ", ".join(f"{m:.1f}" for m in row["seed_means"])
-                         + " | " + " | ".join(f"{row[f]:.2f}" for f in facts)
-                         + (f" | {vs['cohens_d']:.3f} | {vs['p_value']:.2g} |" if vs else " | | |"))
-        lines += ["", f"Paper: w/ comm {paper['comm']['mean']} +- {paper['comm']['se']}, w/o comm "
-                      f"{paper['none']['mean']} +- {paper['none']['se']}, Cohen's d {paper['cohens_d']}, "
-                      f"p < {paper['p_below']}.", ""]
+        main = ["steps", "seeds x episodes", "return", "IQM [95% CI]", "per-seed means", *facts, "d vs none",
+                "p vs none", "P(> none) [95% CI]", "wrong msg: return", f"wrong msg: {facts[0]}", "true vs wrong: d (p)"]
+        compact = ["return", "IQM [95% CI]", *facts, "d vs none", "p vs none", "P(> none) [95% CI]",
+                   "wrong msg: return", "true vs wrong: d (p)"]
+        lines += [f"## {domain}", "", *table_lines(block["rows"], main, facts), "",
+                  f"Paper: w/ comm {paper['comm']['mean']} +- {paper['comm']['se']}, w/o comm "
+                  f"{paper['none']['mean']} +- {paper['none']['se']}, Cohen's d {paper['cohens_d']}, "
+                  f"p < {paper['p_below']}.", ""]
+        for mode in others:
+            lines += [f"### {domain}, {mode} actions", "", *table_lines(block[f"rows_{mode}"], compact, facts), ""]
     return "\n".join(lines)
 
 
@@ -409,6 +525,8 @@ if __name__ == "__main__":
     unknown = set(args.domains) - set(DOMAINS) or set(args.conditions) - set(CONDITIONS)
     if unknown:
         raise SystemExit(f"unknown domains/conditions {sorted(unknown)}; known: {sorted(DOMAINS)}, {sorted(CONDITIONS)}")
+    if not args.eval_actions or len(set(args.eval_actions)) < len(args.eval_actions):
+        raise SystemExit(f"--eval-actions needs greedy and/or sampled, each once; got {list(args.eval_actions)}")
     if args.print_commands:
         for *_, argv in training_commands(args):
             print(shlex.join(["OMP_NUM_THREADS=1", "python"] + argv[1:]))
@@ -430,7 +548,7 @@ if __name__ == "__main__":
         source = args.runs_dir if args.from_runs else args.agents_dir
         raise SystemExit(f"no agents found in {source} for {args.domains} x {args.conditions}")
     paper = json.loads(Path("seeds/paper.json").read_text())
-    result = tabulate(evals, paper, args.messages)
+    result = tabulate(evals, paper, args.messages, args.eval_actions)
     result.update({"source": args.runs_dir if args.from_runs else args.agents_dir, "missing": missing,
                    "episodes_per_agent": args.episodes, "commit": git_commit(),
                    "wall_time_s": round(time.time() - start, 1)})

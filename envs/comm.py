@@ -88,7 +88,8 @@ class CommWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     The wrapped env must report its true intent in ``info[intent_key]`` at reset (``zone`` for the
     lander, ``side`` for merge). ``info["message"]`` and ``info["intent"]`` say what was said (the
     intent the partner named; both ``""`` while it is silent). ``partner`` (``envs.partners.
-    UnreliablePartner``) makes the partner deceptive or silent; ``None`` is the truthful partner.
+    UnreliablePartner``) makes the partner deceptive or silent, ``envs.partners.WrongIntentPartner`` makes
+    it name a wrong intent every episode; ``None`` is the truthful partner.
     """
 
     def __init__(self, env: gym.Env, mode: str, source: MessageSource, encoder=None, message_every: int = 0,

@@ -4,30 +4,43 @@ the agent, and import nothing from the scripts)."""
 from __future__ import annotations
 
 import math
+from typing import Literal
 
 import numpy as np
 import torch
 
 from envs.messages import atomic_path, write_json_atomic
 
+ACTIONS = ("greedy", "sampled")  # how evaluate_policy picks an action from the actor's logits
+
 
 @torch.no_grad()
 def evaluate_policy(env, agent, intents, n_episodes: int, seed: int, intent_option: str, episode_facts=None,
-                    device="cpu", record_first: bool = False):
-    """Run ``n_episodes`` greedy episodes, balanced over ``intents`` (episode k has intent k mod n and
-    seed ``seed + k``), on one (Comm-wrapped) env. ``episode_facts(final_info) -> dict`` adds what else an
-    episode is judged by (zone entered, crashed, ...). Returns one dict per episode and, if asked, the
-    first episode's frames with the message the agent heard at each."""
+                    device="cpu", record_first: bool = False, actions: Literal["greedy", "sampled"] = "greedy"):
+    """Run ``n_episodes`` episodes, balanced over ``intents`` (episode k has intent k mod n and seed
+    ``seed + k``), on one (Comm-wrapped) env. ``actions``: ``greedy`` takes the actor's argmax; ``sampled``
+    draws from its softmax (as CleanRL's ``ppo_eval.py``) with a ``torch.Generator`` seeded with the
+    episode's seed, so an agent's episode k is the same whatever else is evaluated before it or how many
+    episodes there are. ``episode_facts(final_info) -> dict`` adds what else an episode is judged by (zone
+    entered, crashed, ...). Returns one dict per episode and, if asked, the first episode's frames with the
+    message the agent heard at each."""
+    if actions not in ACTIONS:
+        raise ValueError(f"actions must be one of {ACTIONS}, got {actions!r}")
     episodes, frames = [], []
     for k in range(n_episodes):
         intent = intents[k % len(intents)]
         obs, info = env.reset(seed=seed + k, options={intent_option: intent})
+        generator = torch.Generator(device=device).manual_seed(seed + k) if actions == "sampled" else None
         total, length, done = 0.0, 0, False
         while not done:
             if record_first and k == 0:
                 frames.append((env.render(), info.get("message", "")))
             logits = agent.actor(torch.as_tensor(obs, dtype=torch.float32, device=device)[None])
-            obs, reward, terminated, truncated, info = env.step(int(logits.argmax(1).item()))
+            if generator is None:
+                action = logits.argmax(1)
+            else:
+                action = torch.multinomial(torch.softmax(logits, dim=1), 1, generator=generator)
+            obs, reward, terminated, truncated, info = env.step(int(action.item()))
             total += float(reward)
             length += 1
             done = terminated or truncated
@@ -77,6 +90,14 @@ def pool_seeds(episodes_per_seed, facts=()) -> tuple[dict, np.ndarray]:
         pooled[fact] = float(np.mean([float(e[fact]) for episodes in episodes_per_seed for e in episodes]))
     return pooled, returns
 
+
+
+def returns_by_intent(episodes_per_seed) -> dict[str, list[np.ndarray]]:
+    """``{intent: [the returns of that intent's episodes, one array per seed]}``: the layout of
+    ``envs.rl_statistics``, where intents are the strata (rliable's tasks) and seeds the runs."""
+    intents = dict.fromkeys(e["intent"] for episodes in episodes_per_seed for e in episodes)
+    return {intent: [np.array([e["return"] for e in episodes if e["intent"] == intent], dtype=np.float64)
+                     for episodes in episodes_per_seed] for intent in intents}
 
 def compare(a, b) -> dict:
     """``a`` against ``b`` (e.g. returns with and without communication): Welch's t-test (scipy) and

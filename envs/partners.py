@@ -13,6 +13,9 @@ Two kinds of unreliability, applied at two places:
   ``(low, high)`` range drawn once per episode: a range is a population of partners whose reliability
   varies per episode (Strouse et al. 2021), used by the scripts' ``--partner-deception`` /
   ``--partner-silence``.
+- *Always the wrong intent* (``WrongIntentPartner``, given to ``CommWrapper`` the same way): every episode
+  the partner names the image of the true intent under a fixed derangement (``derangement``), the
+  counterfactual of ``table1.py``'s wrong-message columns: does the agent read the message at all?
 """
 
 from __future__ import annotations
@@ -136,3 +139,31 @@ class UnreliablePartner:
 
     def __repr__(self):
         return f"UnreliablePartner(deception={self.deception}, silence={self.silence})"
+
+
+def derangement(intents) -> dict[str, str]:
+    """Each intent to the next one of ``intents``, the last to the first: a fixed permutation without fixed
+    points (lander left -> right -> center -> none -> left; merge left <-> right), so every intent is named
+    wrongly and every wrong name is used once."""
+    intents = list(intents)
+    if len(intents) < 2:
+        raise ValueError(f"a derangement needs at least two intents, got {intents}")
+    return {intent: intents[(k + 1) % len(intents)] for k, intent in enumerate(intents)}
+
+
+class WrongIntentPartner:
+    """A partner that, every episode, names ``derangement(intents)[true intent]`` and never falls silent;
+    deterministic (it draws no random number, so the phrasing drawn for the wrong intent sits at the
+    same position of the source as the truthful partner's would). Speaks otherwise as the truthful one."""
+
+    truthful = False
+
+    def episode_intent(self, intent: str, intents: list[str], rng: np.random.Generator) -> str:
+        """At reset: the intent the partner will name this episode."""
+        return derangement(intents)[intent]
+
+    def stays_silent(self, rng: np.random.Generator) -> bool:
+        return False
+
+    def __repr__(self):
+        return "WrongIntentPartner()"

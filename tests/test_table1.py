@@ -7,6 +7,8 @@ import pytest
 import torch
 from conftest import REPO, run_script
 
+from envs.messages import INTENTS
+
 PLAIN = {"lander": str(REPO / "data" / "vae" / "lander_plain.pt"), "merge": str(REPO / "data" / "vae" / "merge_plain.pt")}
 
 
@@ -36,10 +38,17 @@ def fixture_agents(tmp_path_factory):
     return root
 
 
-def test_table1_on_fixture_agents(fixture_agents, tmp_path):
-    out = tmp_path / "results"
+@pytest.fixture(scope="module")
+def fixture_table(fixture_agents, tmp_path_factory):
+    """``python table1.py`` (greedy and sampled actions) on the fixture agents: (its process, its out dir)."""
+    out = tmp_path_factory.mktemp("table1") / "results"
     proc = run_script(REPO / "table1.py", "--agents-dir", fixture_agents, "--episodes", "4", "--out-dir", out,
                       "--no-plots")
+    return proc, out
+
+
+def test_table1_on_fixture_agents(fixture_table):
+    proc, out = fixture_table
     result = json.loads((out / "table1.json").read_text())
     assert "# Table 1" in proc.stdout and (out / "table1.md").read_text().startswith("# Table 1")
     for domain in ("lander", "merge"):
@@ -64,19 +73,107 @@ def test_table1_on_fixture_agents(fixture_agents, tmp_path):
     assert "Paper: w/ comm -3.36" in (out / "table1.md").read_text()
 
 
+def episodes_of(out, domain, condition, setting=""):
+    return [json.loads((out / "evals" / f"{domain}_{condition}_seed{s}{setting}.json").read_text())["episodes"]
+            for s in (1, 2)]
+
+
+def test_table1_new_columns_on_fixture_agents(fixture_table):
+    from envs.comm import MessageSource
+    from envs.evaluation import compare, returns_by_intent
+    from envs.partners import derangement
+    from envs.rl_statistics import iqm, probability_of_improvement
+
+    _, out = fixture_table
+    result = json.loads((out / "table1.json").read_text())
+    text = (out / "table1.md").read_text()
+    assert result["headline_actions"] == "greedy" and result["eval_actions"] == ["greedy", "sampled"]
+    for domain, fact in (("lander", "entered_zone"), ("merge", "crashed")):
+        block = result["domains"][domain]
+        wrong_intent = derangement(INTENTS[domain])
+        test = MessageSource.from_corpus(domain, "test")
+        for rows, mode in ((block["rows"], ""), (block["rows_sampled"], "_sampled")):
+            none = episodes_of(out, domain, "none", mode)
+            for condition, row in rows.items():
+                true = episodes_of(out, domain, condition, mode)
+                returns = [e["return"] for seed in true for e in seed]
+                assert row["mean"] == pytest.approx(np.mean(returns))
+                assert row["iqm"]["value"] == pytest.approx(iqm(returns))
+                low, high = row["iqm"]["ci"]
+                assert min(returns) <= low <= high <= max(returns)
+                if condition == "none":
+                    assert "wrong_message" not in row and "vs_none" not in row
+                    continue
+                improvement = row["vs_none"]["probability_of_improvement"]
+                assert improvement["value"] == pytest.approx(
+                    probability_of_improvement(returns_by_intent(true), returns_by_intent(none)))
+                assert 0 <= improvement["ci"][0] <= improvement["ci"][1] <= 1
+                # the wrong message: the same episodes, every one of them with a phrasing of the deranged intent
+                wrong = episodes_of(out, domain, condition, f"{mode or '_greedy'}_wrong")
+                for seed_true, seed_wrong in zip(true, wrong):
+                    assert [(e["seed"], e["intent"]) for e in seed_wrong] == [(e["seed"], e["intent"]) for e in seed_true]
+                    assert all(e["message"] in test.phrasings[wrong_intent[e["intent"]]] for e in seed_wrong)
+                wrong_returns = [e["return"] for seed in wrong for e in seed]
+                assert row["wrong_message"]["seeds"] == 2 and row["wrong_message"]["episodes"] == 8
+                assert row["wrong_message"]["mean"] == pytest.approx(np.mean(wrong_returns))
+                assert row["wrong_message"][fact] == pytest.approx(np.mean([e[fact] for seed in wrong for e in seed]))
+                assert row["true_vs_wrong"]["mean_difference"] == pytest.approx(np.mean(returns) - np.mean(wrong_returns))
+                expected = compare(returns, wrong_returns)["p_value"]
+                assert row["true_vs_wrong"]["p_value"] == pytest.approx(expected, nan_ok=True)
+        sampled = [json.loads((out / "evals" / f"{domain}_oracle_seed{s}_sampled.json").read_text()) for s in (1, 2)]
+        assert all(r["args"]["eval_actions"] == "sampled" for r in sampled)
+        greedy = episodes_of(out, domain, "oracle")
+        assert [e["return"] for seed in greedy for e in seed] != [e["return"] for r in sampled for e in r["episodes"]]
+        assert f"## {domain}" in text and f"### {domain}, sampled actions" in text and f"| wrong msg: {fact} |" in text
+    assert "| w/o comm (`none`) |" in text and "| n/a |" in text and "IQM [95% CI]" in text
+    assert "lander left -> right -> center -> none -> left; merge left <-> right" in text
+
+
 def test_my_messages_and_bad_input(fixture_agents, tmp_path):
     mine = tmp_path / "mine.json"
     mine.write_text(json.dumps({"left": ["car from the left"], "right": ["car from the right"]}))
     out = tmp_path / "results"
     run_script(REPO / "table1.py", "--agents-dir", fixture_agents, "--domains", "merge", "--conditions",
-               "comm_plain", "--messages", mine, "--episodes", "2", "--out-dir", out, "--no-plots")
+               "comm_plain", "--messages", mine, "--episodes", "2", "--out-dir", out, "--no-plots", "--eval-actions",
+               "greedy")
     evals = json.loads((out / "evals" / "merge_comm_plain_seed1.json").read_text())
     assert {e["message"] for e in evals["episodes"]} == {"car from the left", "car from the right"}
+    wrong = json.loads((out / "evals" / "merge_comm_plain_seed1_greedy_wrong.json").read_text())
+    assert [e["message"] for e in wrong["episodes"]] == ["car from the right", "car from the left"]
+    assert "rows_sampled" not in json.loads((out / "table1.json").read_text())["domains"]["merge"]
+    assert not list((out / "evals").glob("*sampled*"))
+    proc = run_script(REPO / "table1.py", "--eval-actions", "greedy", "greedy", "--out-dir", out, check=False)
+    assert proc.returncode != 0 and "each once" in proc.stderr
     proc = run_script(REPO / "table1.py", "--agents-dir", tmp_path / "nothing", "--out-dir", out, check=False)
     assert proc.returncode != 0 and "no agents found" in proc.stderr
     proc = run_script(REPO / "table1.py", "--domains", "atari", check=False)
     assert proc.returncode != 0 and "unknown" in proc.stderr
 
+
+
+def test_from_runs_reuses_the_recorded_evaluation(tmp_path):
+    # a finished run whose end-of-training evaluation sampled its actions (the scripts' --eval-actions)
+    run = tmp_path / "runs" / "SideMerge-v0__table1_oracle__oracle__1__100"
+    run.mkdir(parents=True)
+    make_agent("merge", "oracle", 1, run / "agent.pt", exp_name="table1_oracle")
+    run_script(REPO / "ppo_comm_merge.py", "--eval-only", "--checkpoint", run / "agent.pt", "--eval-episodes", "3",
+               "--eval-actions", "sampled", "--exp-name", "table1_oracle")  # --eval-only records its own Args
+    (run / "eval_test.json").rename(run / "eval.json")
+    recorded = json.loads((run / "eval.json").read_text())
+    assert recorded["args"]["eval_actions"] == "sampled"
+    out = tmp_path / "results"
+    run_script(REPO / "table1.py", "--from-runs", "--runs-dir", tmp_path / "runs", "--domains", "merge", "--conditions",
+               "oracle", "--episodes", "5", "--out-dir", out, "--no-plots")
+    rows = json.loads((out / "table1.json").read_text())["domains"]["merge"]
+    assert rows["rows_sampled"]["oracle"]["mean"] == pytest.approx(np.mean([e["return"] for e in recorded["episodes"]]))
+    assert not (out / "evals" / "merge_oracle_seed1_sampled.json").exists(), "the recorded evaluation is reused"
+    greedy = json.loads((out / "evals" / "merge_oracle_seed1.json").read_text())
+    wrong = json.loads((out / "evals" / "merge_oracle_seed1_sampled_wrong.json").read_text())
+    assert greedy["args"]["eval_actions"] == "greedy" and wrong["args"]["eval_actions"] == "sampled"
+    # the other settings are the recorded episodes: as many, the same seeds, not --episodes
+    assert [e["seed"] for e in greedy["episodes"]] == [e["seed"] for e in wrong["episodes"]] == [
+        e["seed"] for e in recorded["episodes"]]
+    assert rows["rows"]["oracle"]["episodes"] == rows["rows"]["oracle"]["wrong_message"]["episodes"] == 3
 
 def test_print_commands_skips_finished_runs(tmp_path):
     run = tmp_path / "runs" / "SideMerge-v0__table1_none__none__1__100"
@@ -109,7 +206,8 @@ def test_shipped_agents_reproduce_their_evaluation(tmp_path):
     shipped = sorted((REPO / "data" / "agents").glob("*/*_seed*.pt"))
     assert shipped, "no agents in data/agents (python table1.py --ship)"
     conditions = sorted({path.stem.rsplit("_seed", 1)[0] for path in shipped})  # Table 1's and robustness.py's
-    run_script(REPO / "table1.py", "--episodes", "2", "--out-dir", tmp_path, "--no-plots", "--conditions", *conditions)
+    run_script(REPO / "table1.py", "--episodes", "2", "--out-dir", tmp_path, "--no-plots", "--conditions", *conditions,
+               "--eval-actions", "greedy")
     result = json.loads((tmp_path / "table1.json").read_text())
     table1_rows = ("none", "comm_plain", "comm", "oracle")
     assert not [m for m in result["missing"] if m.split("/")[-1] in table1_rows], result["missing"]
