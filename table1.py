@@ -107,7 +107,8 @@ class Args:
     skip_shipped: bool = True
     """--train / --print-commands leave out the seeds that already have an agent in --agents-dir"""
     jobs: int = os.cpu_count() or 1
-    """training runs at once on the local Ray that --train starts (each run gets one CPU and one thread)"""
+    """evaluations at once (processes, one thread each), and training runs at once on the local Ray that --train
+    starts (each run gets one CPU and one thread)"""
     ray_address: str | None = None
     """--train on a running Ray cluster (auto, or ray://host:port) instead of a local Ray; every node needs this
     repository at the same path, and --runs-dir on a shared filesystem (see envs/sweep.py)"""
@@ -295,10 +296,26 @@ def collect(args):
                         episodes = len(own["episodes"]) if own else args.episodes
                         out_path = Path(args.out_dir) / "evals" / (f"{name}.json" if setting == "greedy"
                                                                    else f"{name}_{setting}.json")
-                        settings[setting].append(evaluate_agent(domain, path, args.messages, episodes, out_path,
-                                                                actions, wrong))
+                        settings[setting].append((domain, path, args.messages, episodes, out_path, actions, wrong))
             evals[domain][condition] = settings
+    # every evaluation still to do, --jobs at a time (one process and one thread each), results in place
+    todo = [(seeds, k) for conditions in evals.values() for settings in conditions.values()
+            for seeds in settings.values() for k, item in enumerate(seeds) if isinstance(item, tuple)]
+    tasks = [seeds[k] for seeds, k in todo]
+    if args.jobs > 1 and len(tasks) > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=args.jobs, initializer=torch.set_num_threads, initargs=(1,)) as pool:
+            done = list(pool.map(_evaluate_task, tasks))
+    else:
+        done = [_evaluate_task(task) for task in tasks]
+    for (seeds, k), result in zip(todo, done):
+        seeds[k] = result
     return evals
+
+
+def _evaluate_task(task):
+    return evaluate_agent(*task)
 
 
 def condition_rows(domain, conditions, actions):
