@@ -245,22 +245,24 @@ def load_message_encoder(args):
     return load_encoder(args.vae_checkpoint, DOMAIN, latent_dim=args.message_dim)
 
 
-def run_evaluation(args, agent, encoder, out_path, device):
+def run_evaluation(args, agent, encoder, out_path, device, partner=None):
     """Episodes (--eval-actions: greedy or sampled) on the evaluation phrasings (default: unseen wording) ->
-    ``out_path`` (JSON)."""
+    ``out_path`` (JSON); ``partner`` (envs.partners) replaces the truthful partner, e.g. table1.py's liar."""
     source = MessageSource.resolve(args.eval_messages, DOMAIN)
     env = make_env(args.env_id, args.comm_mode, source, encoder, args.message_every, args.message_dim,
-                   env_kwargs(args), render_mode="rgb_array" if args.capture_video else None)()
+                   env_kwargs(args), render_mode="rgb_array" if args.capture_video else None, partner=partner)()
     start = time.time()
     episodes, frames = evaluate_policy(env, agent, list(INTENTS[DOMAIN]), args.eval_episodes, args.eval_seed,
                                        INTENT_OPTION, episode_facts, device, record_first=args.capture_video,
                                        actions=args.eval_actions)
     facts = [key for key in episodes[0] if key not in ("episode", "seed", "intent", "return", "length", "message")]
     summary = summarise(episodes, facts)
-    write_eval(out_path, episodes, summary, {"comm_mode": args.comm_mode, "eval_messages": source.name,
+    partner_info = {"partner": repr(partner)} if partner is not None else {}
+    write_eval(out_path, episodes, summary, {"comm_mode": args.comm_mode, "eval_messages": source.name, **partner_info,
                                              "vae_checkpoint": args.vae_checkpoint, "checkpoint": args.checkpoint,
                                              "args": vars(args)})
-    print(f"eval on {source.name} ({args.eval_episodes} episodes, {time.time() - start:.0f}s): "
+    told = f", partner {partner!r}" if partner is not None else ""
+    print(f"eval on {source.name}{told} ({args.eval_episodes} episodes, {time.time() - start:.0f}s): "
           f"return {summary['mean_return']:.2f} +- {summary['se_return']:.2f} (SE), "
           + ", ".join(f"{key} {summary['mean_' + key]:.2f}" for key in facts) + f" -> {out_path}")
     if frames:

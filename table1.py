@@ -27,8 +27,7 @@ import numpy as np
 import torch
 import tyro
 
-from envs.comm import MessageSource
-from envs.evaluation import compare, evaluate_policy, pool_seeds, returns_by_intent, summarise, write_eval
+from envs.evaluation import compare, pool_seeds, returns_by_intent
 from envs.messages import INTENTS, git_commit, write_json_atomic
 from envs.partners import WrongIntentPartner, derangement
 from envs.rl_statistics import interval_estimate, pooled_iqm, probability_of_improvement
@@ -244,22 +243,8 @@ def evaluate_agent(domain, checkpoint, messages, episodes, out_path, actions="gr
     key = (args.comm_mode == "comm", args.vae_checkpoint)
     if key not in _ENCODERS:
         _ENCODERS[key] = script.load_message_encoder(args)
-    if not wrong_message:
-        script.run_evaluation(args, agent, _ENCODERS[key], out_path, torch.device("cpu"))
-        return json.loads(Path(out_path).read_text())
-    source, partner = MessageSource.resolve(messages, domain), WrongIntentPartner()
-    env = script.make_env(args.env_id, args.comm_mode, source, _ENCODERS[key], args.message_every, args.message_dim,
-                          script.env_kwargs(args), partner=partner)()
-    rows, _ = evaluate_policy(env, agent, list(INTENTS[domain]), episodes, args.eval_seed, script.INTENT_OPTION,
-                              script.episode_facts, actions=actions)
-    env.close()
-    facts = [field for field in rows[0] if field not in ("episode", "seed", "intent", "return", "length", "message")]
-    summary = summarise(rows, facts)
-    write_eval(out_path, rows, summary, {"comm_mode": args.comm_mode, "eval_messages": source.name, "partner": repr(partner),
-                                         "vae_checkpoint": args.vae_checkpoint, "checkpoint": args.checkpoint,
-                                         "args": vars(args)})
-    print(f"eval on {source.name}, wrong message ({episodes} episodes, {actions}): return {summary['mean_return']:.2f} "
-          f"+- {summary['se_return']:.2f} (SE) -> {out_path}")
+    partner = WrongIntentPartner() if wrong_message else None
+    script.run_evaluation(args, agent, _ENCODERS[key], out_path, torch.device("cpu"), partner=partner)
     return json.loads(Path(out_path).read_text())
 
 
@@ -269,7 +254,7 @@ def collect(args):
     message, each of them with the wrong message (greedy_wrong, sampled_wrong). A finished run's own eval.json
     stands for its setting when it has the test wording; the other settings re-evaluate its agent on as many
     episodes as that has."""
-    evals = {}
+    evals, todo, tasks = {}, [], []  # todo: (the list of a setting, the position of a task's result in it)
     for domain in args.domains:
         evals[domain] = {}
         for condition in args.conditions:
@@ -296,12 +281,11 @@ def collect(args):
                         episodes = len(own["episodes"]) if own else args.episodes
                         out_path = Path(args.out_dir) / "evals" / (f"{name}.json" if setting == "greedy"
                                                                    else f"{name}_{setting}.json")
-                        settings[setting].append((domain, path, args.messages, episodes, out_path, actions, wrong))
+                        todo.append((settings[setting], len(settings[setting])))  # filled in below
+                        settings[setting].append(None)
+                        tasks.append((domain, path, args.messages, episodes, out_path, actions, wrong))
             evals[domain][condition] = settings
     # every evaluation still to do, --jobs at a time (one process and one thread each), results in place
-    todo = [(seeds, k) for conditions in evals.values() for settings in conditions.values()
-            for seeds in settings.values() for k, item in enumerate(seeds) if isinstance(item, tuple)]
-    tasks = [seeds[k] for seeds, k in todo]
     if args.jobs > 1 and len(tasks) > 1:
         from concurrent.futures import ProcessPoolExecutor
 

@@ -91,13 +91,13 @@ def pool_seeds(episodes_per_seed, facts=()) -> tuple[dict, np.ndarray]:
     return pooled, returns
 
 
-
 def returns_by_intent(episodes_per_seed) -> dict[str, list[np.ndarray]]:
     """``{intent: [the returns of that intent's episodes, one array per seed]}``: the layout of
     ``envs.rl_statistics``, where intents are the strata (rliable's tasks) and seeds the runs."""
     intents = dict.fromkeys(e["intent"] for episodes in episodes_per_seed for e in episodes)
     return {intent: [np.array([e["return"] for e in episodes if e["intent"] == intent], dtype=np.float64)
                      for episodes in episodes_per_seed] for intent in intents}
+
 
 def compare(a, b) -> dict:
     """``a`` against ``b`` (e.g. returns with and without communication): Welch's t-test (scipy) and
