@@ -38,6 +38,18 @@ DOMAINS = {  # the script and environment of each domain, its paper budget and w
     "merge": {"script": "ppo_comm_merge.py", "env_id": "SideMerge-v0", "total_timesteps": 200_000,
               "facts": ("crashed",)},
 }
+# Training hyperparameters on top of the scripts' defaults (CleanRL's PPO, which the paper used) and budgets.
+# rlzoo: RL Baselines3 Zoo's tuned PPO for LunarLander (hyperparams/ppo.yml: 16 envs x 1024 steps, minibatch 64,
+# 4 epochs, gamma 0.999, GAE lambda 0.98, entropy 0.01; SB3's constant learning rate 3e-4, no value clipping),
+# lander only: with the paper's settings `none` seldom learns to land (results/lander_pilot/). Its budget, 3M,
+# is three times RL Zoo's 1M for the zone-free lander.
+PRESETS = {
+    "paper": {"hyperparameters": {}, "total_timesteps": {d: spec["total_timesteps"] for d, spec in DOMAINS.items()}},
+    "rlzoo": {"hyperparameters": {"num_envs": 16, "num_steps": 1024, "num_minibatches": 256, "update_epochs": 4,
+                                  "gamma": 0.999, "gae_lambda": 0.98, "ent_coef": 0.01, "learning_rate": 3e-4,
+                                  "anneal_lr": False, "clip_vloss": False},
+              "total_timesteps": {"lander": 3_000_000}},
+}
 PLAIN_LATENT_SIZES = (2, 8, 32)  # the latent-size ablation of the plain VAE (robustness.py)
 # condition -> how the agent's messages are encoded; {domain} is filled in
 CONDITIONS = {
@@ -73,12 +85,48 @@ def condition_spec(condition: str, domain: str) -> dict | None:
     return {k: v.format(domain=domain, n_intents=len(INTENTS[domain])) for k, v in CONDITIONS[condition].items()}
 
 
+def sections(args) -> list[tuple[str, str, str]]:
+    """(name, domain, preset) of each block of the table: every domain with every preset that has a budget for
+    it. A paper-preset block is named by its domain, the others <domain>_<preset> (lander_rlzoo)."""
+    return [(domain if preset == "paper" else f"{domain}_{preset}", domain, preset)
+            for domain in args.domains for preset in args.presets if domain in PRESETS[preset]["total_timesteps"]]
+
+
+def agents_path(args, domain: str, preset: str) -> Path:
+    """Where the shipped agents of a domain and preset are: <agents_dir>/<domain>/, or its <preset>/ subfolder."""
+    return Path(args.agents_dir) / domain / ("" if preset == "paper" else preset)
+
+
+def preset_of(run_args: dict) -> str:
+    """The preset a run was trained with, from its Args (a field they lack has its default): the one whose
+    hyperparameters it has; paper if it has the scripts' defaults for all of them; other if neither."""
+    fields = importlib.import_module("ppo_comm_lander").Args.__dataclass_fields__  # merge's PPO defaults are the same
+    keys = {k for preset in PRESETS.values() for k in preset["hyperparameters"]}
+    values = {k: run_args.get(k, fields[k].default) for k in keys}
+    for name, preset in PRESETS.items():
+        if preset["hyperparameters"] and all(values[k] == v for k, v in preset["hyperparameters"].items()):
+            return name
+    return "paper" if all(values[k] == fields[k].default for k in keys) else "other"
+
+
+def preset_flags(preset: str) -> list[str]:
+    """A preset's hyperparameters as the scripts' command-line flags."""
+    flags = []
+    for key, value in PRESETS[preset]["hyperparameters"].items():
+        flag = key.replace("_", "-")
+        flags += [f"--{flag}" if value else f"--no-{flag}"] if isinstance(value, bool) else [f"--{flag}", str(value)]
+    return flags
+
+
 @dataclass
 class Args:
     agents_dir: str = "data/agents"
     """the trained agents: <agents_dir>/<domain>/<condition>_seed<k>.pt"""
     domains: tuple[str, ...] = ("lander", "merge")
     """which domains to tabulate"""
+    presets: tuple[str, ...] = ("paper", "rlzoo")
+    """training hyperparameter sets (PRESETS), each in the domains it has a budget for: paper (the scripts'
+    CleanRL defaults; agents in <agents_dir>/<domain>/) and rlzoo (lander only; <agents_dir>/<domain>/rlzoo/)"""
     conditions: tuple[str, ...] = ("none", "comm_plain", "comm", "oracle")
     """which conditions (rows); missing agents are reported, not invented"""
     messages: str = "test"
@@ -147,40 +195,44 @@ def condition_of(run_args: dict) -> str:
     return "comm"
 
 
-def finished_runs(args, domain, condition):
-    """Run directories of ``condition`` with an end-of-training eval.json (the last thing a run writes), by
-    seed; the latest finished run of a seed wins."""
+def finished_runs(args, domain, condition, preset="paper"):
+    """Run directories of ``condition`` trained with ``preset`` that have an end-of-training eval.json (the last
+    thing a run writes), by seed; the latest finished run of a seed wins."""
     runs = {}
     for path in sorted(glob.glob(str(Path(args.runs_dir) / f"{DOMAINS[domain]['env_id']}__*" / "eval.json")),
                        key=lambda p: int(Path(p).parent.name.rsplit("__", 1)[-1])):
         run_args = json.loads(Path(path).read_text())["args"]
-        if run_args["exp_name"].startswith(tuple(args.exp_prefix)) and condition_of(run_args) == condition:
+        if (run_args["exp_name"].startswith(tuple(args.exp_prefix)) and condition_of(run_args) == condition
+                and preset_of(run_args) == preset):
             runs[int(run_args["seed"])] = Path(path).parent
     return dict(sorted(runs.items()))
 
 
 def training_commands(args):
-    """(domain, condition, seed, total steps, argv) of every run that is not finished yet (in --runs-dir, or
-    shipped in --agents-dir unless --no-skip-shipped)."""
+    """(section name, domain, condition, seed, total steps, argv) of every run that is not finished yet (in
+    --runs-dir, or shipped in --agents-dir unless --no-skip-shipped), seed by seed: a sweep cut short leaves
+    whole seeds."""
     todo = []
-    for domain in args.domains:
-        steps = args.total_timesteps or DOMAINS[domain]["total_timesteps"]
+    for name, domain, preset in sections(args):
+        steps = args.total_timesteps or PRESETS[preset]["total_timesteps"][domain]
+        done, specs = {}, {}
         for condition in args.conditions:
-            done = set(finished_runs(args, domain, condition))
-            if args.skip_shipped:
-                done |= {int(path.stem.rsplit("_seed", 1)[1])
-                         for path in (Path(args.agents_dir) / domain).glob(f"{condition}_seed*.pt")}
-            spec = condition_spec(condition, domain)
-            if spec is None:
+            specs[condition] = condition_spec(condition, domain)
+            if specs[condition] is None:
                 print(f"{domain}: {condition} is comm_plain ({PAPER_LATENT_DIM[domain]}-d), not trained twice",
                       file=sys.stderr)
-                continue
-            for seed in range(1, args.seeds + 1):
-                if seed in done:
+            done[condition] = set(finished_runs(args, domain, condition, preset))
+            if args.skip_shipped:
+                done[condition] |= {int(path.stem.rsplit("_seed", 1)[1])
+                                    for path in agents_path(args, domain, preset).glob(f"{condition}_seed*.pt")}
+        prefix = args.exp_prefix[0] if preset == "paper" else f"{args.exp_prefix[0]}-{preset}"
+        for seed in range(1, args.seeds + 1):
+            for condition, spec in specs.items():
+                if spec is None or seed in done[condition]:
                     continue
                 argv = [sys.executable, DOMAINS[domain]["script"], "--comm-mode", spec["comm_mode"],
                         "--vae-checkpoint", spec["vae_checkpoint"], "--seed", str(seed),
-                        "--total-timesteps", str(steps), "--exp-name", f"{args.exp_prefix[0]}_{condition}"]
+                        "--total-timesteps", str(steps), "--exp-name", f"{prefix}_{condition}", *preset_flags(preset)]
                 if "message_dim" in spec:
                     argv += ["--message-dim", spec["message_dim"]]
                 if "partner_deception" in spec:
@@ -189,7 +241,7 @@ def training_commands(args):
                     argv += ["--runs-dir", args.runs_dir]
                 # one thread per run: the envs step in the run's own process unless it has the machine alone
                 argv.append("--async-envs" if domain == "merge" and args.jobs == 1 else "--no-async-envs")
-                todo.append((domain, condition, seed, steps, argv))
+                todo.append((name, domain, condition, seed, steps, argv))
     return todo
 
 
@@ -203,9 +255,9 @@ def train(args, *more, report_every: float = 30.0):
     if not todo:
         print("every run is finished")
         return
-    runs = [Run(f"{domain}/{condition}/seed{seed}", steps, argv,
-                Path(sweep.runs_dir) / "logs" / f"{sweep.exp_prefix[0]}_{domain}_{condition}_{seed}.log")
-            for sweep, (domain, condition, seed, steps, argv) in todo]
+    runs = [Run(f"{name}/{condition}/seed{seed}", steps, argv,
+                Path(sweep.runs_dir) / "logs" / f"{sweep.exp_prefix[0]}_{name}_{condition}_{seed}.log")
+            for sweep, (name, domain, condition, seed, steps, argv) in todo]
     failed = run_sweep(runs, ray_address=args.ray_address, num_cpus=args.jobs, report_every=report_every)
     if failed:
         raise SystemExit(f"{len(failed)} of {len(runs)} runs failed: {failed}")
