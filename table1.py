@@ -34,9 +34,11 @@ from envs.rl_statistics import interval_estimate, pooled_iqm, probability_of_imp
 
 DOMAINS = {  # the script and environment of each domain, its paper budget and what an episode is judged by
     "lander": {"script": "ppo_comm_lander.py", "env_id": "DangerZoneLander-v0", "total_timesteps": 5_000_000,
-               "facts": ("entered_zone", "landed")},
+               "facts": ("entered_zone", "landed"), "scripted": "results/scripted_lander.json",
+               # a zone can be entered only where there is one: its rate is over those episodes
+               "fact_intents": {"entered_zone": ("left", "right", "center")}},
     "merge": {"script": "ppo_comm_merge.py", "env_id": "SideMerge-v0", "total_timesteps": 200_000,
-              "facts": ("crashed",)},
+              "facts": ("crashed",), "scripted": "results/scripted_merge.json"},
 }
 # Training hyperparameters on top of the scripts' defaults (CleanRL's PPO, which the paper used) and budgets.
 # rlzoo: RL Baselines3 Zoo's tuned PPO for LunarLander (hyperparams/ppo.yml: 16 envs x 1024 steps, minibatch 64,
@@ -44,8 +46,8 @@ DOMAINS = {  # the script and environment of each domain, its paper budget and w
 # lander only: with the paper's settings `none` seldom learns to land (results/lander_pilot/). Its budget, 3M,
 # is three times RL Zoo's 1M for the zone-free lander.
 PRESETS = {
-    "paper": {"hyperparameters": {}, "total_timesteps": {d: spec["total_timesteps"] for d, spec in DOMAINS.items()}},
-    "rlzoo": {"hyperparameters": {"num_envs": 16, "num_steps": 1024, "num_minibatches": 256, "update_epochs": 4,
+    "paper": {"title": "the paper's PPO settings (CleanRL's defaults)", "hyperparameters": {}, "total_timesteps": {d: spec["total_timesteps"] for d, spec in DOMAINS.items()}},
+    "rlzoo": {"title": "RL Zoo's tuned LunarLander PPO", "hyperparameters": {"num_envs": 16, "num_steps": 1024, "num_minibatches": 256, "update_epochs": 4,
                                   "gamma": 0.999, "gae_lambda": 0.98, "ent_coef": 0.01, "learning_rate": 3e-4,
                                   "anneal_lr": False, "clip_vloss": False},
               "total_timesteps": {"lander": 3_000_000}},
@@ -301,23 +303,24 @@ def evaluate_agent(domain, checkpoint, messages, episodes, out_path, actions="gr
 
 
 def collect(args):
-    """{domain: {condition: {setting: [eval JSON per seed]}}} from the shipped agents or from finished runs. The
+    """{section: {condition: {setting: [eval JSON per seed]}}} (sections: ``sections``) from the shipped agents
+    or from finished runs. The
     settings are the action modes of --eval-actions (greedy, sampled) and, for the conditions that hear a
     message, each of them with the wrong message (greedy_wrong, sampled_wrong). A finished run's own eval.json
     stands for its setting when it has the test wording; the other settings re-evaluate its agent on as many
     episodes as that has."""
     evals, todo, tasks = {}, [], []  # todo: (the list of a setting, the position of a task's result in it)
-    for domain in args.domains:
-        evals[domain] = {}
+    for section, domain, preset in sections(args):
+        evals[section] = {}
         for condition in args.conditions:
             if args.from_runs:
-                runs = finished_runs(args, domain, condition)
-                agents = {f"{domain}_{condition}_seed{s}": run / "agent.pt" for s, run in runs.items()}
-                recorded = ({f"{domain}_{condition}_seed{s}": json.loads((run / "eval.json").read_text())
+                runs = finished_runs(args, domain, condition, preset)
+                agents = {f"{section}_{condition}_seed{s}": run / "agent.pt" for s, run in runs.items()}
+                recorded = ({f"{section}_{condition}_seed{s}": json.loads((run / "eval.json").read_text())
                              for s, run in runs.items()} if args.messages == "test" else {})
             else:
-                checkpoints = sorted(glob.glob(str(Path(args.agents_dir) / domain / f"{condition}_seed*.pt")))
-                agents, recorded = {f"{domain}_{Path(path).stem}": path for path in checkpoints}, {}
+                checkpoints = sorted(agents_path(args, domain, preset).glob(f"{condition}_seed*.pt"))
+                agents, recorded = {f"{section}_{path.stem}": path for path in checkpoints}, {}
             if not agents:
                 continue
             settings = {}
@@ -336,7 +339,7 @@ def collect(args):
                         todo.append((settings[setting], len(settings[setting])))  # filled in below
                         settings[setting].append(None)
                         tasks.append((domain, path, args.messages, episodes, out_path, actions, wrong))
-            evals[domain][condition] = settings
+            evals[section][condition] = settings
     # every evaluation still to do, --jobs at a time (one process and one thread each), results in place
     if args.jobs > 1 and len(tasks) > 1:
         from concurrent.futures import ProcessPoolExecutor
@@ -354,40 +357,80 @@ def _evaluate_task(task):
     return evaluate_agent(*task)
 
 
+def pool(domain, episodes_per_seed):
+    """``pool_seeds`` with the domain's facts, each over the episodes it applies to (``fact_intents``)."""
+    row, returns = pool_seeds(episodes_per_seed, DOMAINS[domain]["facts"])
+    for fact, intents in DOMAINS[domain].get("fact_intents", {}).items():
+        row[fact] = float(np.mean([float(e[fact]) for episodes in episodes_per_seed for e in episodes
+                                   if e["intent"] in intents]))
+    return row, returns
+
+
+def scripted_references(domain, results) -> dict | None:
+    """The scripted best-blind and informed strategies of a domain as its shipped analysis
+    (``DOMAINS[domain]["scripted"]``) scored them, for the setting of the agents' evaluations ``results``
+    (lander: their zone penalty): {"source", "command", "commit", "best_blind" / "informed": {"name", "mean",
+    "se", facts}}; None if the file is not there or has no row for that setting."""
+    path = Path(DOMAINS[domain]["scripted"])
+    if not path.exists():
+        return None
+    data = json.loads(path.read_text())
+    meta = {"source": str(path), "command": data["command"], "commit": data["commit"]}
+    if domain == "merge":
+        strategies = data["strategies"]
+        return meta | {role: {"name": data[role], "mean": strategies[data[role]]["mean_return"],
+                              "se": strategies[data[role]]["se_return"], "crashed": strategies[data[role]]["crash_rate"]}
+                       for role in ("best_blind", "informed")}
+    penalties = {r["args"].get("zone_penalty", 1.0) for r in results}
+    row = next((r for r in data["rows"] if len(penalties) == 1 and r["penalty"] == next(iter(penalties))), None)
+    if row is None:
+        return None
+    return meta | {"penalty": row["penalty"],
+                   "best_blind": {"name": row["blind_plan"], "mean": row["blind"], "se": row["blind_se"],
+                                  "entered_zone": row["blind_entered"], "landed": row["blind_landed"]},
+                   "informed": {"name": "the best plan for each zone", "mean": row["informed"], "se": row["informed_se"],
+                                "entered_zone": row["informed_entered"], "landed": row["informed_landed"]}}
+
+
 def condition_rows(domain, conditions, actions):
     """One row per condition for one action mode: the episodes of all seeds pooled (mean, SE, facts), the IQM
     with its stratified bootstrap CI; against `none`, Cohen's d, Welch's p and the probability of improvement
     with its CI; for a condition that hears a message, the wrong-message episodes pooled and true vs wrong."""
-    facts = DOMAINS[domain]["facts"]
     rows, returns, scores = {}, {}, {}
     for condition, settings in conditions.items():
         results = settings[actions]
         episodes_per_seed = [r["episodes"] for r in results]
-        rows[condition], returns[condition] = pool_seeds(episodes_per_seed, facts)
+        rows[condition], returns[condition] = pool(domain, episodes_per_seed)
         scores[condition] = returns_by_intent(episodes_per_seed)
         rows[condition].update({"messages": sorted({r["eval_messages"] for r in results}),
                                 "total_timesteps": sorted({r["args"]["total_timesteps"] for r in results}),
                                 "iqm": interval_estimate(pooled_iqm, scores[condition])})
         if f"{actions}_wrong" in settings:
-            wrong, wrong_returns = pool_seeds([r["episodes"] for r in settings[f"{actions}_wrong"]], facts)
+            wrong, wrong_returns = pool(domain, [r["episodes"] for r in settings[f"{actions}_wrong"]])
             rows[condition].update({"wrong_message": wrong, "true_vs_wrong": compare(returns[condition], wrong_returns)})
     for condition in conditions:
         if condition != "none" and "none" in conditions:
             improvement = interval_estimate(probability_of_improvement, scores[condition], scores["none"])
             rows[condition]["vs_none"] = compare(returns[condition], returns["none"])
             rows[condition]["vs_none"]["probability_of_improvement"] = improvement
+            if "oracle" in conditions and condition != "oracle":  # how far from none towards the oracle
+                gap = rows["oracle"]["mean"] - rows["none"]["mean"]
+                rows[condition]["gap_closed"] = (rows[condition]["mean"] - rows["none"]["mean"]) / gap if gap > 0 else None
     return rows
 
 
-def tabulate(evals, paper, messages, eval_actions=("greedy",)):
-    """Per domain: ``rows`` for the headline action mode (the first of ``eval_actions``), ``rows_<mode>`` for
-    each other one (see ``condition_rows``), and the paper's figures."""
+def tabulate(evals, blocks, paper, messages, eval_actions=("greedy",)):
+    """Per section of ``blocks`` ((name, domain, preset), as ``sections`` gives them): its domain and preset,
+    ``rows`` for the headline action mode (the first of ``eval_actions``), ``rows_<mode>`` for each other one
+    (see ``condition_rows``), and the paper's figures."""
     table = {}
-    for domain, conditions in evals.items():
-        block = {"rows": condition_rows(domain, conditions, eval_actions[0])}
+    for section, domain, preset in blocks:
+        conditions = evals[section]
+        block = {"domain": domain, "preset": preset, "rows": condition_rows(domain, conditions, eval_actions[0]),
+                 "scripted": scripted_references(domain, [r for s in conditions.values() for r in s[eval_actions[0]]])}
         block.update({f"rows_{actions}": condition_rows(domain, conditions, actions) for actions in eval_actions[1:]})
-        table[domain] = {**block, "paper": paper["table1"][domain]}
-    wrong = {domain: derangement(INTENTS[domain]) for domain in evals}
+        table[section] = {**block, "paper": paper["table1"][domain]}
+    wrong = {domain: derangement(INTENTS[domain]) for _, domain, _ in blocks}
     return {"messages": messages, "headline_actions": eval_actions[0], "eval_actions": list(eval_actions),
             "wrong_intent": wrong, "domains": table}
 
@@ -409,6 +452,8 @@ def cells(row, facts) -> dict[str, str]:
             **{fact: f"{row[fact]:.2f}" for fact in facts},
             "d vs none": f"{vs['cohens_d']:.3f}" if vs else "", "p vs none": f"{vs['p_value']:.2g}" if vs else "",
             "P(> none) [95% CI]": estimate(vs["probability_of_improvement"]) if vs else "",
+            "gap closed": ("" if "gap_closed" not in row else "n/a (oracle <= none)" if row["gap_closed"] is None
+                           else f"{row['gap_closed']:.0%}"),
             "wrong msg: return": f"{wrong['mean']:.2f} +- {wrong['se']:.2f}" if wrong else "n/a",
             f"wrong msg: {facts[0]}": f"{wrong[facts[0]]:.2f}" if wrong else "n/a",
             "true vs wrong: d (p)": f"{lied['cohens_d']:.3f} ({lied['p_value']:.2g})" if lied else "n/a"}
@@ -420,6 +465,23 @@ def table_lines(rows, columns, facts) -> list[str]:
         row_cells = cells(row, facts)
         lines.append(f"| {LABELS[condition]} | " + " | ".join(row_cells[c] for c in columns) + " |")
     return lines
+
+
+def scripted_lines(block, facts) -> list[str]:
+    """What scripted strategies score (no learning): the best blind one and the informed one, and where
+    `none` and `comm` stand between them."""
+    ref = block["scripted"]
+    if ref is None:
+        return [f"Scripted references: not shipped for this setting ({DOMAINS[block['domain']]['scripted']})", ""]
+    blind, informed = ref["best_blind"], ref["informed"]
+    described = [f"{name} ({r['name']}) {r['mean']:.2f} +- {r['se']:.2f}, "
+                 + ", ".join(f"{fact} {r[fact]:.2f}" for fact in facts) for name, r in (("best blind", blind),
+                                                                                      ("informed", informed))]
+    where = "".join(f"; `{c}` {block['rows'][c]['mean'] - blind['mean']:+.2f} from the best blind"
+                    for c in ("none", "comm") if c in block["rows"])
+    penalty = f" at zone_penalty {ref['penalty']:g}" if "penalty" in ref else ""
+    return [f"Scripted, no learning{penalty} (`{ref['command']}`, commit {ref['commit'][:7]}): {described[0]}; "
+            f"{described[1]}: the message is worth {informed['mean'] - blind['mean']:+.2f} to them{where}.", ""]
 
 
 def markdown(result) -> str:
@@ -439,23 +501,27 @@ def markdown(result) -> str:
              "episodes, are the unit of both: with 1-2 seeds the intervals are wide and P takes few values.", "",
              f"Wrong msg: the same episodes with a partner that names a wrong intent every episode ({cycles}); "
              "true vs wrong: Cohen's d and Welch's p of the true-message return against it. An agent that reads "
-             "the message does clearly worse when lied to (d > 0); `none` hears no message (n/a).", "",
+             "the message does clearly worse when lied to (d > 0); `none` hears no message (n/a). Gap closed: "
+             "(condition - `none`) / (`oracle` - `none`), of the mean return. Lander's entered_zone is over the "
+             "episodes that have a zone (left, right, center).", "",
              f"Headline: {headline} actions{why if headline == 'greedy' else ''}"
              + "".join(f"; {mode} actions (drawn from the policy, seeded per episode) in the second table of each "
                        f"domain" for mode in others) + ".", ""]
-    for domain, block in result["domains"].items():
+    for block in result["domains"].values():
+        domain, paper = block["domain"], block["paper"]
         facts = DOMAINS[domain]["facts"]
-        paper = block["paper"]
         main = ["steps", "seeds x episodes", "return", "IQM [95% CI]", "per-seed means", *facts, "d vs none",
-                "p vs none", "P(> none) [95% CI]", "wrong msg: return", f"wrong msg: {facts[0]}", "true vs wrong: d (p)"]
+                "p vs none", "P(> none) [95% CI]", "gap closed", "wrong msg: return", f"wrong msg: {facts[0]}",
+                "true vs wrong: d (p)"]
         compact = ["return", "IQM [95% CI]", *facts, "d vs none", "p vs none", "P(> none) [95% CI]",
                    "wrong msg: return", "true vs wrong: d (p)"]
-        lines += [f"## {domain}", "", *table_lines(block["rows"], main, facts), "",
+        title = f"{domain}, {PRESETS[block['preset']]['title']}"
+        lines += [f"## {title}", "", *table_lines(block["rows"], main, facts), "", *scripted_lines(block, facts),
                   f"Paper: w/ comm {paper['comm']['mean']} +- {paper['comm']['se']}, w/o comm "
                   f"{paper['none']['mean']} +- {paper['none']['se']}, Cohen's d {paper['cohens_d']}, "
                   f"p < {paper['p_below']}.", ""]
         for mode in others:
-            lines += [f"### {domain}, {mode} actions", "", *table_lines(block[f"rows_{mode}"], compact, facts), ""]
+            lines += [f"### {title}, {mode} actions", "", *table_lines(block[f"rows_{mode}"], compact, facts), ""]
     return "\n".join(lines)
 
 
@@ -475,18 +541,18 @@ def binned(steps, values, edges):
 
 
 def plot_curves(args, curves, out):
-    """Mean and SE band over seeds of the binned training return, per domain and condition."""
+    """Mean and SE band over seeds of the binned training return, per section (domain and preset) and condition."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    domains = [d for d in args.domains if curves.get(d)]
-    if not domains:
+    names = [name for name in curves if curves[name]]
+    if not names:
         return None
-    fig, axes = plt.subplots(1, len(domains), figsize=(6 * len(domains), 4), squeeze=False)
-    for ax, domain in zip(axes[0], domains):
-        for condition, runs in curves[domain].items():
+    fig, axes = plt.subplots(1, len(names), figsize=(6 * len(names), 4), squeeze=False)
+    for ax, name in zip(axes[0], names):
+        for condition, runs in curves[name].items():
             last = max(max(s) for s, _ in runs)
             edges = np.linspace(0, last, 41)
             per_seed = np.array([binned(s, v, edges) for s, v in runs])
@@ -495,7 +561,7 @@ def plot_curves(args, curves, out):
             centres = (edges[:-1] + edges[1:]) / 2
             ax.plot(centres, mean, label=f"{condition} ({len(runs)} seeds)")
             ax.fill_between(centres, mean - se, mean + se, alpha=0.25)
-        ax.set_title(domain)
+        ax.set_title(name)
         ax.set_xlabel("environment steps")
         ax.set_ylabel("training episodic return")
         ax.legend()
@@ -507,18 +573,18 @@ def plot_curves(args, curves, out):
 
 def collect_curves(args):
     curves = {}
-    for domain in args.domains:
-        curves[domain] = {}
+    for section, domain, preset in sections(args):
+        curves[section] = {}
         for condition in args.conditions:
             if args.from_runs:
-                runs = [read_curve(run) for run in finished_runs(args, domain, condition).values()]
+                runs = [read_curve(run) for run in finished_runs(args, domain, condition, preset).values()]
             else:
                 runs = []
-                for path in sorted(glob.glob(str(Path(args.agents_dir) / domain / f"{condition}_seed*_curve.json"))):
-                    curve = json.loads(Path(path).read_text())
+                for path in sorted(agents_path(args, domain, preset).glob(f"{condition}_seed*_curve.json")):
+                    curve = json.loads(path.read_text())
                     runs.append((curve["steps"], curve["episodic_return"]))
             if runs:
-                curves[domain][condition] = runs
+                curves[section][condition] = runs
     return curves
 
 
@@ -549,16 +615,17 @@ def plot_latent(out):
 
 
 def ship(args):
-    """Finished runs -> <agents_dir>/<domain>/<condition>_seed<k>.pt (no optimizer) + _curve.json + _eval.json."""
+    """Finished runs -> <agents_dir>/<domain>[/<preset>]/<condition>_seed<k>.pt (no optimizer) + _curve.json +
+    _eval.json."""
     shipped = 0
-    for domain in args.domains:
+    for _, domain, preset in sections(args):
         for condition in args.conditions:
-            for seed, run in finished_runs(args, domain, condition).items():
+            for seed, run in finished_runs(args, domain, condition, preset).items():
                 saved = torch.load(run / "agent.pt", map_location="cpu", weights_only=True)
                 commit = saved.get("commit") or args.ship_commit
                 if not commit:
                     raise SystemExit(f"{run}: the checkpoint records no commit; pass --ship-commit")
-                out = Path(args.agents_dir) / domain
+                out = agents_path(args, domain, preset)
                 out.mkdir(parents=True, exist_ok=True)
                 stem = f"{condition}_seed{seed}"
                 torch.save({k: v for k, v in saved.items() if k != "optimizer"} | {"commit": commit, "run": run.name},
@@ -575,9 +642,11 @@ def ship(args):
 
 if __name__ == "__main__":
     args = tyro.cli(Args)
-    unknown = set(args.domains) - set(DOMAINS) or set(args.conditions) - set(CONDITIONS)
+    unknown = (set(args.domains) - set(DOMAINS) or set(args.conditions) - set(CONDITIONS)
+               or set(args.presets) - set(PRESETS))
     if unknown:
-        raise SystemExit(f"unknown domains/conditions {sorted(unknown)}; known: {sorted(DOMAINS)}, {sorted(CONDITIONS)}")
+        raise SystemExit(f"unknown domains/conditions/presets {sorted(unknown)}; known: {sorted(DOMAINS)}, "
+                         f"{sorted(CONDITIONS)}, {sorted(PRESETS)}")
     if not args.eval_actions or len(set(args.eval_actions)) < len(args.eval_actions):
         raise SystemExit(f"--eval-actions needs greedy and/or sampled, each once; got {list(args.eval_actions)}")
     if args.print_commands:
@@ -595,13 +664,14 @@ if __name__ == "__main__":
                   f"tabulates them with the agents already in {args.agents_dir}")
     start = time.time()
     evals = collect(args)
-    missing = [f"{d}/{c}" for d in args.domains for c in args.conditions
-               if c not in evals[d] and condition_spec(c, d) is not None]
+    blocks = sections(args)
+    missing = [f"{name}/{c}" for name, domain, _ in blocks for c in args.conditions
+               if c not in evals[name] and condition_spec(c, domain) is not None]
     if not any(evals.values()):
         source = args.runs_dir if args.from_runs else args.agents_dir
         raise SystemExit(f"no agents found in {source} for {args.domains} x {args.conditions}")
     paper = json.loads(Path("seeds/paper.json").read_text())
-    result = tabulate(evals, paper, args.messages, args.eval_actions)
+    result = tabulate(evals, [b for b in blocks if evals[b[0]]], paper, args.messages, args.eval_actions)
     result.update({"source": args.runs_dir if args.from_runs else args.agents_dir, "missing": missing,
                    "episodes_per_agent": args.episodes, "commit": git_commit(),
                    "wall_time_s": round(time.time() - start, 1)})

@@ -140,6 +140,15 @@ def mean_and_se(per_seed: np.ndarray) -> tuple[float, float]:
     return float(per_seed.mean()), float(per_seed.std(ddof=1) / np.sqrt(len(per_seed)))
 
 
+def entry_rate(flights: dict, plan_of: dict) -> float:
+    """The share of flights that enter the zone, over the configurations of ``plan_of`` that have one."""
+    return float(np.mean([flights[plan]["inside"][zone] > 0 for zone, plan in plan_of.items() if zone != "none"]))
+
+
+def landing_rate(flights: dict, plan_of: dict) -> float:
+    return float(np.mean([flights[plan]["landed"] for plan in plan_of.values()]))
+
+
 def value_of_information(penalties, tune: dict, evaluate: dict) -> list[dict]:
     """For each per-step penalty, from the same plans' flights on tuning and on evaluation seeds (``fly_all``):
     the straight heuristic, the best blind plan (one plan for every zone), the informed lander (the best plan
@@ -161,13 +170,16 @@ def value_of_information(penalties, tune: dict, evaluate: dict) -> list[dict]:
         land_gain, land_gain_se = mean_and_se(informed_r - hover_r)
         rows.append({
             "penalty": penalty, "straight": zone_mean(evaluate, dict.fromkeys(ZONE_CONFIGS, Plan()), penalty).mean(),
-            "blind": blind_r.mean(), "blind_plan": blind["none"].name,
-            "informed": informed_r.mean(), "informed_plans": {z: p.name for z, p in informed.items()},
+            "blind": blind_r.mean(), "blind_se": mean_and_se(blind_r)[1], "blind_plan": blind["none"].name,
+            "blind_entered": entry_rate(evaluate, blind), "blind_landed": landing_rate(evaluate, blind),
+            "informed": informed_r.mean(), "informed_se": mean_and_se(informed_r)[1],
+            "informed_plans": {z: p.name for z, p in informed.items()},
+            "informed_entered": entry_rate(evaluate, informed),
             "value": value, "value_se": value_se,
             "blind_hover": zone_mean(evaluate, blind_hover, penalty).mean(), "blind_hover_plan": blind_hover["none"].name,
             "informed_hover": hover_r.mean(), "informed_hover_plans": {z: p.name for z, p in informed_hover.items()},
             "land_gain": land_gain, "land_gain_se": land_gain_se,
-            "informed_landed": np.mean([evaluate[informed[z]]["landed"].mean() for z in ZONE_CONFIGS]),
+            "informed_landed": landing_rate(evaluate, informed),
         })
     return rows
 
@@ -181,17 +193,37 @@ TUNE_SEEDS, EVAL_SEEDS = range(50), range(1000, 1200)
 PENALTIES = (1, 3, 4, 5, 6, 7, 8, 10)
 
 
-if __name__ == "__main__":
+def main(out: str = "") -> None:
+    """Print what the message is worth to scripted landers at each per-step penalty (about 4 min on one core).
+
+    Args:
+        out: also write the rows, with the seeds and the commit, to this JSON file (table1.py shows
+            results/scripted_lander.json beside the agents)
+    """
     rows = value_of_information(PENALTIES, fly_all(PLANS, TUNE_SEEDS), fly_all(PLANS, EVAL_SEEDS))
     print(f"{len(PLANS)} plans, chosen on seeds {TUNE_SEEDS.start}-{TUNE_SEEDS.stop - 1}, scored on seeds "
           f"{EVAL_SEEDS.start}-{EVAL_SEEDS.stop - 1} x {len(ZONE_CONFIGS)} zones (mean return; +- is one SE)\n")
     print("| penalty per step | straight heuristic | best blind plan | informed | value of the message "
-          "| blind hover | informed hover | informed: landing - hovering | informed landed |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "| blind hover | informed hover | informed: landing - hovering | informed landed | zone entered: blind, informed |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['penalty']:g} | {r['straight']:.1f} | {r['blind']:.1f} ({r['blind_plan']}) | {r['informed']:.1f} "
               f"| {r['value']:+.1f} +- {r['value_se']:.1f} | {r['blind_hover']:.1f} | {r['informed_hover']:.1f} "
-              f"| {r['land_gain']:+.1f} +- {r['land_gain_se']:.1f} | {r['informed_landed']:.2f} |")
+              f"| {r['land_gain']:+.1f} +- {r['land_gain_se']:.1f} | {r['informed_landed']:.2f} "
+              f"| {r['blind_entered']:.2f}, {r['informed_entered']:.2f} |")
     print()
     for r in rows:
         print(f"penalty {r['penalty']:g}: informed {r['informed_plans']}\n    hover {r['informed_hover_plans']}")
+    if out:
+        from envs.messages import git_commit, write_json_atomic
+
+        write_json_atomic(out, {"command": "python -m envs.lander_scripted --out " + out, "commit": git_commit(),
+                                "plans": [plan.name for plan in PLANS], "tune_seeds": [TUNE_SEEDS.start, TUNE_SEEDS.stop],
+                                "eval_seeds": [EVAL_SEEDS.start, EVAL_SEEDS.stop], "rows": rows})
+        print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    import tyro
+
+    tyro.cli(main)

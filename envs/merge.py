@@ -277,6 +277,32 @@ def scripted_returns(episodes: int = 300) -> dict:
     return table
 
 
-if __name__ == "__main__":
-    for name, row in scripted_returns().items():
+INFORMED_STRATEGY = "opposite lane (knows the side)"  # the best use of the message
+BLIND_STRATEGIES = ("always lane 1", "always lane 3", "middle lane", "start lane")  # ignore the message
+
+
+def main(episodes: int = 300, out: str = "") -> None:
+    """Print the return and crash rate of fixed strategies (about 1 min on one core).
+
+    Args:
+        episodes: episodes per strategy, alternating sides, seeds 0..episodes-1
+        out: also write them, with the commit, to this JSON file (table1.py shows results/scripted_merge.json
+            beside the agents)
+    """
+    table = scripted_returns(episodes)
+    for name, row in table.items():
         print(f"{name:32s} return {row['mean_return']:6.2f} +- {row['se_return']:.2f}  crashed {row['crash_rate']:.2f}")
+    if out:
+        from envs.messages import git_commit, write_json_atomic
+
+        best_blind = max(BLIND_STRATEGIES, key=lambda name: table[name]["mean_return"])
+        write_json_atomic(out, {"command": f"python -m envs.merge --episodes {episodes} --out {out}",
+                                "commit": git_commit(), "episodes": episodes, "strategies": table,
+                                "informed": INFORMED_STRATEGY, "best_blind": best_blind})
+        print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    import tyro
+
+    tyro.cli(main)
