@@ -371,11 +371,11 @@ def scripted_references(domain, results) -> dict | None:
     (``DOMAINS[domain]["scripted"]``) scored them, for the setting of the agents' evaluations ``results``
     (lander: their zone penalty): {"source", "command", "commit", "best_blind" / "informed": {"name", "mean",
     "se", facts}}; None if the file is not there or has no row for that setting."""
-    path = Path(DOMAINS[domain]["scripted"])
+    path = Path(__file__).resolve().parent / DOMAINS[domain]["scripted"]
     if not path.exists():
         return None
     data = json.loads(path.read_text())
-    meta = {"source": str(path), "command": data["command"], "commit": data["commit"]}
+    meta = {"source": DOMAINS[domain]["scripted"], "command": data["command"], "commit": data["commit"]}
     if domain == "merge":
         strategies = data["strategies"]
         return meta | {role: {"name": data[role], "mean": strategies[data[role]]["mean_return"],

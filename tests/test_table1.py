@@ -35,6 +35,13 @@ def fixture_agents(tmp_path_factory):
         for condition, mode in (("none", "none"), ("comm_plain", "comm"), ("oracle", "oracle")):
             for seed in (1, 2):
                 make_agent(domain, mode, seed, root / domain / f"{condition}_seed{seed}.pt")
+    # the lander's second preset: one seed of two conditions, trained (here: saved) with its hyperparameters
+    import table1
+
+    (root / "lander" / "rlzoo").mkdir()
+    for condition, mode in (("none", "none"), ("oracle", "oracle")):
+        make_agent("lander", mode, 1, root / "lander" / "rlzoo" / f"{condition}_seed1.pt",
+                   **table1.PRESETS["rlzoo"]["hyperparameters"], total_timesteps=3_000_000)
     return root
 
 
@@ -116,7 +123,8 @@ def test_table1_new_columns_on_fixture_agents(fixture_table):
                 wrong_returns = [e["return"] for seed in wrong for e in seed]
                 assert row["wrong_message"]["seeds"] == 2 and row["wrong_message"]["episodes"] == 8
                 assert row["wrong_message"]["mean"] == pytest.approx(np.mean(wrong_returns))
-                assert row["wrong_message"][fact] == pytest.approx(np.mean([e[fact] for seed in wrong for e in seed]))
+                has_fact = [e for seed in wrong for e in seed if fact != "entered_zone" or e["intent"] != "none"]
+                assert row["wrong_message"][fact] == pytest.approx(np.mean([e[fact] for e in has_fact]))
                 assert row["true_vs_wrong"]["mean_difference"] == pytest.approx(np.mean(returns) - np.mean(wrong_returns))
                 expected = compare(returns, wrong_returns)["p_value"]
                 assert row["true_vs_wrong"]["p_value"] == pytest.approx(expected, nan_ok=True)
@@ -124,7 +132,8 @@ def test_table1_new_columns_on_fixture_agents(fixture_table):
         assert all(r["args"]["eval_actions"] == "sampled" for r in sampled)
         greedy = episodes_of(out, domain, "oracle")
         assert [e["return"] for seed in greedy for e in seed] != [e["return"] for r in sampled for e in r["episodes"]]
-        assert f"## {domain}" in text and f"### {domain}, sampled actions" in text and f"| wrong msg: {fact} |" in text
+        title = f"{domain}, the paper's PPO settings (CleanRL's defaults)"
+        assert f"## {title}" in text and f"### {title}, sampled actions" in text and f"| wrong msg: {fact} |" in text
     assert "| w/o comm (`none`) |" in text and "| n/a |" in text and "IQM [95% CI]" in text
     assert "lander left -> right -> center -> none -> left; merge left <-> right" in text
 
@@ -203,7 +212,10 @@ def test_print_commands_skips_finished_runs(tmp_path):
 def test_shipped_agents_reproduce_their_evaluation(tmp_path):
     # `python table1.py` on a fresh clone: every shipped agent loads, and its first evaluation episodes give
     # the returns recorded at the end of its training (same seeds, greedy policy, unseen wording)
-    shipped = sorted((REPO / "data" / "agents").glob("*/*_seed*.pt"))
+    import table1
+
+    agents = REPO / "data" / "agents"
+    shipped = sorted(p for p in agents.rglob("*_seed*.pt") if p.relative_to(agents).parts[0] in table1.DOMAINS)
     assert shipped, "no agents in data/agents (python table1.py --ship)"
     conditions = sorted({path.stem.rsplit("_seed", 1)[0] for path in shipped})  # Table 1's and robustness.py's
     run_script(REPO / "table1.py", "--episodes", "2", "--out-dir", tmp_path, "--no-plots", "--conditions", *conditions,
@@ -212,12 +224,72 @@ def test_shipped_agents_reproduce_their_evaluation(tmp_path):
     table1_rows = ("none", "comm_plain", "comm", "oracle")
     assert not [m for m in result["missing"] if m.split("/")[-1] in table1_rows], result["missing"]
     for path in shipped:
-        domain = path.parent.name
+        domain, *preset = path.relative_to(agents).parts[:-1]  # <domain>/ (paper) or <domain>/<preset>/
+        preset = preset[0] if preset else "paper"
         saved = torch.load(path, weights_only=True)
         assert "optimizer" not in saved and len(saved["commit"]) == 40 and saved["domain"] == domain
-        assert saved["args"]["total_timesteps"] == {"lander": 5_000_000, "merge": 200_000}[domain]
+        assert saved["args"]["total_timesteps"] == table1.PRESETS[preset]["total_timesteps"][domain]
+        assert table1.preset_of(saved["args"]) == preset, path
         curve = json.loads(path.with_name(path.stem + "_curve.json").read_text())
         assert len(curve["steps"]) == len(curve["episodic_return"]) > 10
         recorded = json.loads(path.with_name(path.stem + "_eval.json").read_text())["episodes"][:2]
-        again = json.loads((tmp_path / "evals" / f"{domain}_{path.stem}.json").read_text())["episodes"]
+        section = domain if preset == "paper" else f"{domain}_{preset}"
+        again = json.loads((tmp_path / "evals" / f"{section}_{path.stem}.json").read_text())["episodes"]
         assert [e["return"] for e in again] == pytest.approx([e["return"] for e in recorded], rel=1e-5), path.name
+
+
+def test_presets_are_sections_of_their_own(fixture_table):
+    _, out = fixture_table
+    result = json.loads((out / "table1.json").read_text())
+    text = (out / "table1.md").read_text()
+    block = result["domains"]["lander_rlzoo"]
+    assert (block["domain"], block["preset"], set(block["rows"])) == ("lander", "rlzoo", {"none", "oracle"})
+    assert block["rows"]["none"]["total_timesteps"] == [3_000_000]
+    assert result["domains"]["lander"]["rows"]["none"]["total_timesteps"] == [5_000_000]
+    evaluated = json.loads((out / "evals" / "lander_rlzoo_none_seed1.json").read_text())
+    assert evaluated["args"]["num_envs"] == 16 and evaluated["args"]["gamma"] == 0.999
+    assert "## lander, RL Zoo's tuned LunarLander PPO" in text
+    assert "lander_rlzoo/comm" in result["missing"]
+    # entered_zone counts the episodes that have a zone; gap closed is measured from none towards the oracle
+    rows = result["domains"]["lander"]["rows"]
+    zone_episodes = [e for seed in episodes_of(out, "lander", "oracle") for e in seed if e["intent"] != "none"]
+    assert rows["oracle"]["entered_zone"] == pytest.approx(np.mean([e["entered_zone"] for e in zone_episodes]))
+    rows = result["domains"]["merge"]["rows"]
+    gap = rows["oracle"]["mean"] - rows["none"]["mean"]
+    expected = (rows["comm_plain"]["mean"] - rows["none"]["mean"]) / gap if gap > 0 else None
+    assert rows["comm_plain"]["gap_closed"] == (pytest.approx(expected) if expected is not None else None)
+
+
+def test_scripted_references_are_the_shipped_analyses(fixture_table):
+    _, out = fixture_table
+    result = json.loads((out / "table1.json").read_text())
+    lander = json.loads((REPO / "results" / "scripted_lander.json").read_text())
+    row = next(r for r in lander["rows"] if r["penalty"] == 8.0)  # the fixture agents' (the default) penalty
+    ref = result["domains"]["lander"]["scripted"]
+    assert (ref["best_blind"]["mean"], ref["informed"]["mean"]) == (row["blind"], row["informed"])
+    assert ref["informed"]["mean"] - ref["best_blind"]["mean"] >= 60  # the redesign: the message is worth acting on
+    merge = json.loads((REPO / "results" / "scripted_merge.json").read_text())
+    ref = result["domains"]["merge"]["scripted"]
+    assert ref["informed"]["mean"] == merge["strategies"]["opposite lane (knows the side)"]["mean_return"]
+    assert ref["best_blind"]["mean"] == max(merge["strategies"][name]["mean_return"] for name in
+                                            ("always lane 1", "always lane 3", "middle lane", "start lane"))
+    assert len(ref["commit"]) >= 40 and "Scripted, no learning at zone_penalty 8" in (out / "table1.md").read_text()
+
+
+def test_rlzoo_commands_parse_back_to_the_preset(tmp_path):
+    import tyro
+
+    import ppo_comm_lander
+    import table1
+
+    args = table1.Args(domains=("lander", "merge"), presets=("rlzoo",), seeds=2, runs_dir=str(tmp_path),
+                       agents_dir=str(tmp_path / "no_agents"))
+    todo = table1.training_commands(args)  # merge has no rlzoo budget: lander only, seed by seed
+    assert [(c, s) for _, _, c, s, _, _ in todo] == [(c, s) for s in (1, 2) for c in args.conditions]
+    for name, domain, _, _, steps, argv in todo:
+        assert (name, domain, steps) == ("lander_rlzoo", "lander", 3_000_000)
+        run_args = tyro.cli(ppo_comm_lander.Args, args=argv[2:])
+        assert table1.preset_of(vars(run_args)) == "rlzoo"
+        assert run_args.num_envs * run_args.num_steps // run_args.num_minibatches == 64  # RL Zoo's batch_size
+    assert table1.preset_of(vars(ppo_comm_lander.Args())) == "paper"
+    assert table1.preset_of(vars(ppo_comm_lander.Args(gamma=0.999))) == "other"
