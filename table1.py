@@ -34,9 +34,10 @@ from envs.rl_statistics import interval_estimate, pooled_iqm, probability_of_imp
 
 DOMAINS = {  # the script and environment of each domain, its paper budget and what an episode is judged by
     "lander": {"script": "ppo_comm_lander.py", "env_id": "DangerZoneLander-v0", "total_timesteps": 5_000_000,
-               "facts": ("entered_zone", "landed"), "scripted": "results/scripted_lander.json",
-               # a zone can be entered only where there is one: its rate is over those episodes
-               "fact_intents": {"entered_zone": ("left", "right", "center")}},
+               # steps_in_zone first: the wrong-message column shows it (where the agent flies, beyond whether
+               # it enters the zone at all); a zone can be entered only where there is one: both are over those
+               "facts": ("steps_in_zone", "entered_zone", "landed"), "scripted": "results/scripted_lander.json",
+               "fact_intents": {"steps_in_zone": ("left", "right", "center"), "entered_zone": ("left", "right", "center")}},
     "merge": {"script": "ppo_comm_merge.py", "env_id": "SideMerge-v0", "total_timesteps": 200_000,
               "facts": ("crashed",), "scripted": "results/scripted_merge.json"},
 }
@@ -442,6 +443,10 @@ def estimate(interval, digits=2) -> str:
             else f"{interval['value']:.{digits}f} (1 seed, no CI)")
 
 
+def fact_cell(fact: str, value: float) -> str:
+    return f"{value:.1f}" if fact.startswith("steps") else f"{value:.2f}"  # a count of steps, or a rate
+
+
 def cells(row, facts) -> dict[str, str]:
     """The markdown cells of one row, by column name (the wrong message is shown by its first fact)."""
     vs, wrong, lied = row.get("vs_none"), row.get("wrong_message"), row.get("true_vs_wrong")
@@ -449,13 +454,13 @@ def cells(row, facts) -> dict[str, str]:
     return {"steps": budget, "seeds x episodes": f"{row['seeds']} x {row['episodes'] // max(row['seeds'], 1)}",
             "return": f"{row['mean']:.2f} +- {row['se']:.2f}", "IQM [95% CI]": estimate(row["iqm"]),
             "per-seed means": ", ".join(f"{m:.1f}" for m in row["seed_means"]),
-            **{fact: f"{row[fact]:.2f}" for fact in facts},
+            **{fact: fact_cell(fact, row[fact]) for fact in facts},
             "d vs none": f"{vs['cohens_d']:.3f}" if vs else "", "p vs none": f"{vs['p_value']:.2g}" if vs else "",
             "P(> none) [95% CI]": estimate(vs["probability_of_improvement"]) if vs else "",
             "gap closed": ("" if "gap_closed" not in row else "n/a (oracle <= none)" if row["gap_closed"] is None
                            else f"{row['gap_closed']:.0%}"),
             "wrong msg: return": f"{wrong['mean']:.2f} +- {wrong['se']:.2f}" if wrong else "n/a",
-            f"wrong msg: {facts[0]}": f"{wrong[facts[0]]:.2f}" if wrong else "n/a",
+            f"wrong msg: {facts[0]}": fact_cell(facts[0], wrong[facts[0]]) if wrong else "n/a",
             "true vs wrong: d (p)": f"{lied['cohens_d']:.3f} ({lied['p_value']:.2g})" if lied else "n/a"}
 
 
@@ -475,7 +480,7 @@ def scripted_lines(block, facts) -> list[str]:
         return [f"Scripted references: not shipped for this setting ({DOMAINS[block['domain']]['scripted']})", ""]
     blind, informed = ref["best_blind"], ref["informed"]
     described = [f"{name} ({r['name']}) {r['mean']:.2f} +- {r['se']:.2f}, "
-                 + ", ".join(f"{fact} {r[fact]:.2f}" for fact in facts) for name, r in (("best blind", blind),
+                 + ", ".join(f"{fact} {r[fact]:.2f}" for fact in facts if fact in r) for name, r in (("best blind", blind),
                                                                                       ("informed", informed))]
     where = "".join(f"; `{c}` {block['rows'][c]['mean'] - blind['mean']:+.2f} from the best blind"
                     for c in ("none", "comm") if c in block["rows"])
@@ -502,8 +507,9 @@ def markdown(result) -> str:
              f"Wrong msg: the same episodes with a partner that names a wrong intent every episode ({cycles}); "
              "true vs wrong: Cohen's d and Welch's p of the true-message return against it. An agent that reads "
              "the message does clearly worse when lied to (d > 0); `none` hears no message (n/a). Gap closed: "
-             "(condition - `none`) / (`oracle` - `none`), of the mean return. Lander's entered_zone is over the "
-             "episodes that have a zone (left, right, center).", "",
+             "(condition - `none`) / (`oracle` - `none`), of the mean return. Lander's steps_in_zone (mean steps "
+             "inside the zone) and entered_zone (share of episodes that enter it) are over the episodes that have "
+             "a zone (left, right, center).", "",
              f"Headline: {headline} actions{why if headline == 'greedy' else ''}"
              + "".join(f"; {mode} actions (drawn from the policy, seeded per episode) in the second table of each "
                        f"domain" for mode in others) + ".", ""]

@@ -95,7 +95,7 @@ def test_table1_new_columns_on_fixture_agents(fixture_table):
     result = json.loads((out / "table1.json").read_text())
     text = (out / "table1.md").read_text()
     assert result["headline_actions"] == "greedy" and result["eval_actions"] == ["greedy", "sampled"]
-    for domain, fact in (("lander", "entered_zone"), ("merge", "crashed")):
+    for domain, fact in (("lander", "steps_in_zone"), ("merge", "crashed")):
         block = result["domains"][domain]
         wrong_intent = derangement(INTENTS[domain])
         test = MessageSource.from_corpus(domain, "test")
@@ -123,7 +123,7 @@ def test_table1_new_columns_on_fixture_agents(fixture_table):
                 wrong_returns = [e["return"] for seed in wrong for e in seed]
                 assert row["wrong_message"]["seeds"] == 2 and row["wrong_message"]["episodes"] == 8
                 assert row["wrong_message"]["mean"] == pytest.approx(np.mean(wrong_returns))
-                has_fact = [e for seed in wrong for e in seed if fact != "entered_zone" or e["intent"] != "none"]
+                has_fact = [e for seed in wrong for e in seed if domain != "lander" or e["intent"] != "none"]
                 assert row["wrong_message"][fact] == pytest.approx(np.mean([e[fact] for e in has_fact]))
                 assert row["true_vs_wrong"]["mean_difference"] == pytest.approx(np.mean(returns) - np.mean(wrong_returns))
                 expected = compare(returns, wrong_returns)["p_value"]
@@ -253,7 +253,8 @@ def test_presets_are_sections_of_their_own(fixture_table):
     # entered_zone counts the episodes that have a zone; gap closed is measured from none towards the oracle
     rows = result["domains"]["lander"]["rows"]
     zone_episodes = [e for seed in episodes_of(out, "lander", "oracle") for e in seed if e["intent"] != "none"]
-    assert rows["oracle"]["entered_zone"] == pytest.approx(np.mean([e["entered_zone"] for e in zone_episodes]))
+    for fact in ("entered_zone", "steps_in_zone"):
+        assert rows["oracle"][fact] == pytest.approx(np.mean([e[fact] for e in zone_episodes]))
     rows = result["domains"]["merge"]["rows"]
     gap = rows["oracle"]["mean"] - rows["none"]["mean"]
     expected = (rows["comm_plain"]["mean"] - rows["none"]["mean"]) / gap if gap > 0 else None
