@@ -265,7 +265,7 @@ def bench_budget(args: Args) -> dict:
 
 
 if __name__ == "__main__":
-    args = tyro.cli(Args)
+    args = tyro.cli(Args, description=__doc__)
     sections = {"encoder": bench_encoder, "envs": bench_envs, "ppo": bench_ppo, "budget": bench_budget}
     report = json.load(open(args.out)) if os.path.exists(args.out) else {}
     report["machine"] = {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(),

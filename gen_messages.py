@@ -28,6 +28,7 @@ from typing import Literal
 
 import tyro
 
+from envs.cli import bad_input_exits
 from envs.messages import (
     DEFAULT_SBERT,
     INTENTS,
@@ -64,6 +65,8 @@ class Args:
     """recompute the embeddings even if the content hash says they are up to date"""
     check_sizes: bool = True
     """enforce the shipped-corpus minimums (150 phrasings per intent, a third held out); off for small corpora"""
+    debug: bool = False
+    """on bad input (a corpus or --input file that breaks a rule) show the traceback too (or SEEDS_DEBUG=1)"""
 
     # file backend
     input: str = ""
@@ -254,8 +257,11 @@ def merge_phrasings(
 
 def read_input_file(path: str, domain: str) -> dict[str, list[tuple[str, str]]]:
     """``{"<intent>": ["text" | {"text": ..., "style": ...}, ...]}`` -> ``{intent: [(text, style), ...]}``."""
-    with open(path, encoding="utf-8") as f:
-        data = json.load(f)
+    try:
+        with open(path, encoding="utf-8") as f:
+            data = json.load(f)
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise CorpusError(f"{path}: not JSON ({exc})") from None
     if not isinstance(data, dict) or set(data) - set(INTENTS[domain]):
         raise CorpusError(f"{path}: expected an object keyed by intents of {domain}: {list(INTENTS[domain])}")
     out = {}
@@ -348,11 +354,12 @@ def write_embeddings_if_stale(args: Args) -> None:
 
 
 if __name__ == "__main__":
-    args = tyro.cli(Args)
-    try:
-        if args.backend != "corpus":
-            generate(args)
-        write_embeddings_if_stale(args)
-    except (ValueError, RuntimeError, OSError) as exc:  # CorpusError and bad JSON are ValueErrors
-        print(f"error: {exc}", file=sys.stderr)
-        sys.exit(1)
+    args = tyro.cli(Args, description=__doc__)
+    with bad_input_exits(args.debug):  # a corpus or --input file that breaks a rule (CorpusError): exit code 2
+        try:
+            if args.backend != "corpus":
+                generate(args)
+            write_embeddings_if_stale(args)
+        except (RuntimeError, OSError) as exc:  # the endpoint or the disk failed, not the input: exit code 1
+            print(f"error: {exc}", file=sys.stderr)
+            sys.exit(1)

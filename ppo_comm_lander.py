@@ -1,11 +1,19 @@
-# PPO with communication (paper Algorithm 1) on the danger-zone Lunar Lander; CleanRL's ppo.py structure.
-#   python ppo_comm_lander.py --comm-mode comm          # the paper's method (message latent from the VAE)
-#   python ppo_comm_lander.py --comm-mode none          # same network, zeros instead of the message
-#   python ppo_comm_lander.py --comm-mode oracle        # one-hot of the true zone (upper bound)
-#   python ppo_comm_lander.py --eval-only --checkpoint runs/<run>/agent.pt --eval-messages my.json
+"""PPO with communication (paper Algorithm 1) on the danger-zone Lunar Lander, in CleanRL's ppo.py structure.
+
+    python ppo_comm_lander.py --comm-mode comm          # the paper's method (message latent from the VAE)
+    python ppo_comm_lander.py --comm-mode none          # same network, zeros instead of the message
+    python ppo_comm_lander.py --comm-mode oracle        # one-hot of the true zone (upper bound)
+    python ppo_comm_lander.py --resume runs/<run>/agent.pt --total-timesteps 8000000      # train a run on
+    python ppo_comm_lander.py --eval-only --checkpoint runs/<run>/agent.pt --eval-messages my.json
+                                                        # -> runs/evals/<run>__my.json
+
+Input that is not what an option asks for (a damaged or truncated checkpoint, an agent of the other domain, a
+messages file that breaks a rule) stops the script with one line and exit code 2 (--debug: with the traceback).
+"""
 import os
 import random
 import time
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -19,7 +27,9 @@ import tyro
 from torch.distributions.categorical import Categorical
 from torch.utils.tensorboard import SummaryWriter
 
-from envs.comm import CommWrapper, MessageSource, PrecomputedLatents
+from envs.checkpoint import read_agent, with_digests
+from envs.cli import InputError, bad_input_exits
+from envs.comm import CommWrapper, MessageSource, PrecomputedLatents, check_source
 from envs.evaluation import evaluate_policy, info_at, save_gif, summarise, write_eval
 from envs.messages import INTENTS, atomic_path, git_commit
 from envs.partners import UnreliablePartner
@@ -44,11 +54,15 @@ class Args:
     seed: int = 1
     """seed of the experiment"""
     torch_deterministic: bool = True
-    """if toggled, `torch.backends.cudnn.deterministic=False`"""
+    """set torch.backends.cudnn.deterministic, so that cuDNN uses deterministic algorithms only (CleanRL's flag: it
+    matters for --cuda runs; CPU runs repeat from their seed either way)"""
     cuda: bool = False
     """if toggled, cuda will be enabled (the MLP is small: the CPU is usually as fast)"""
     capture_video: bool = False
     """write a GIF of the first evaluation episode, with the message the agent heard, beside the eval JSON"""
+    debug: bool = False
+    """on bad input (a damaged or foreign file, a messages file that breaks a rule) show the traceback too, not
+    only the one-line error (or set SEEDS_DEBUG=1)"""
 
     # Algorithm specific arguments
     env_id: str = "DangerZoneLander-v0"
@@ -104,6 +118,9 @@ class Args:
     --message-dim 384)"""
     train_messages: str = "train"
     """phrasings the partner uses in training: a corpus split (train/test) or a JSON file {intent: [...]}"""
+    on_unknown: Literal["error", "warn", "ignore"] = "error"
+    """a phrasing the encoder's SBERT cannot read (more than half [UNK] word pieces: all-MiniLM-L6-v2 reads English,
+    not Chinese or emoji, and such phrasings would all encode alike): an error, a warning, or ignored"""
     message_every: int = 1
     """the partner speaks at reset and every N steps, a new phrasing each time (1: every step, as in
     Algorithm 1; 0: only at reset)"""
@@ -121,7 +138,10 @@ class Args:
     save_every: int = 100
     """save <runs_dir>/<run>/agent.pt every N iterations (and at the end)"""
     resume: str = ""
-    """continue the run of this checkpoint (its Args are kept; --total-timesteps may be raised)"""
+    """continue the run of this checkpoint (runs/<run>/agent.pt) in its directory, with its Args: only
+    --total-timesteps (upwards), --save-every, --eval-episodes and --debug may be given anew, other options are
+    refused. A finished run that has its eval.json is left as it is; a raised budget trains on, and the run's
+    evaluation so far is kept as eval_step<N>.json"""
     eval_episodes: int = 100
     """evaluation episodes at the end, balanced over zone configurations"""
     eval_messages: str = "test"
@@ -131,16 +151,19 @@ class Args:
     eval_actions: Literal["greedy", "sampled"] = "greedy"
     """evaluation actions: greedy (argmax) or sampled from the policy (a generator seeded per episode)"""
     eval_only: bool = False
-    """only evaluate --checkpoint (no training)"""
+    """only evaluate --checkpoint (no training), into --eval-dir"""
     checkpoint: str = ""
-    """the agent to evaluate with --eval-only"""
+    """the agent to evaluate with --eval-only: a run's agent.pt or a shipped agent (data/agents/...)"""
+    eval_dir: str = ""
+    """where --eval-only writes <agent>__<messages>.json (and .gif); default <runs_dir>/evals. Never beside the
+    checkpoint: a run's eval.json and the shipped agents' folders stay as they are"""
 
-    # to be filled in runtime
-    batch_size: int = 0
+    # to be filled in runtime (not options: tyro.conf.Suppress)
+    batch_size: tyro.conf.Suppress[int] = 0
     """the batch size (computed in runtime)"""
-    minibatch_size: int = 0
+    minibatch_size: tyro.conf.Suppress[int] = 0
     """the mini-batch size (computed in runtime)"""
-    num_iterations: int = 0
+    num_iterations: tyro.conf.Suppress[int] = 0
     """the number of iterations (computed in runtime)"""
 
 
@@ -226,23 +249,62 @@ COMMIT = git_commit()  # recorded in every checkpoint
 
 
 def save_agent(path, agent, optimizer, args, iteration, global_step, obs_dim, n_actions):
-    """Weights + optimizer + vars(args) + what is needed to rebuild the observation, written atomically."""
+    """Weights + optimizer + vars(args) + what is needed to rebuild the observation, written atomically, with the
+    SHA-256 of the weights and of the optimizer state (envs.checkpoint: checked on load)."""
+    checkpoint = {"model": agent.state_dict(), "optimizer": optimizer.state_dict(), "args": vars(args),
+                  "iteration": iteration, "global_step": global_step, "obs_dim": obs_dim, "n_actions": n_actions,
+                  "domain": DOMAIN, "intents": list(INTENTS[DOMAIN]), "commit": COMMIT}
     with atomic_path(path) as tmp:
-        torch.save({"model": agent.state_dict(), "optimizer": optimizer.state_dict(), "args": vars(args),
-                    "iteration": iteration, "global_step": global_step, "obs_dim": obs_dim, "n_actions": n_actions,
-                    "domain": DOMAIN, "intents": list(INTENTS[DOMAIN]), "commit": COMMIT}, tmp)
+        torch.save(with_digests(checkpoint, ("model", "optimizer")), tmp)
+
+
+RESUME_OPTIONS = ("total_timesteps", "save_every", "eval_episodes", "debug")  # what --resume may set anew
+
+
+def resumed_args(saved, resume) -> Args:
+    """The Args of the run that ``saved`` (its agent.pt, at path ``resume``) continues, with this command line on
+    top: the options of RESUME_OPTIONS (--total-timesteps only upwards); any other option that differs from the
+    run's is an InputError that names it, so nothing given is dropped silently."""
+    fields = Args.__dataclass_fields__
+    run = Args(**{k: tuple(v) if isinstance(v, list) else v for k, v in saved["args"].items() if k in fields})
+    run.resume = resume
+    args = tyro.cli(Args, default=run, description=__doc__)  # the command line again, over the run's Args
+    refused = [k for k in fields if getattr(args, k) != getattr(run, k) and k not in RESUME_OPTIONS]
+    if refused:
+        given = ", ".join(f"--{k.replace('_', '-')} (the run has {getattr(run, k)!r})" for k in refused)
+        raise InputError(f"{resume}: --resume continues the run with its own options, and {given} cannot change "
+                         "(only --total-timesteps upwards, --save-every, --eval-episodes, --debug); start a new run "
+                         "for other settings")
+    if args.total_timesteps < run.total_timesteps:
+        raise InputError(f"{resume}: --total-timesteps {args.total_timesteps} is below the run's "
+                         f"{run.total_timesteps}; --resume can only raise it")
+    return args
+
+
+def eval_path(args) -> Path:
+    """Where --eval-only writes: <eval_dir, default runs_dir/evals>/<agent>__<messages>.json, the agent named by its
+    folder and file (a run's agent.pt by its run directory), the messages by their corpus split or file name."""
+    checkpoint = Path(args.checkpoint)
+    agent = checkpoint.parent.name if checkpoint.stem == "agent" else f"{checkpoint.parent.name}_{checkpoint.stem}"
+    messages = args.eval_messages if args.eval_messages in ("train", "test") else Path(args.eval_messages).stem
+    return Path(args.eval_dir or Path(args.runs_dir) / "evals") / f"{agent}__{messages}.json"
 
 
 def env_kwargs(args) -> dict:
     return {key: getattr(args, key) for key in ENV_ARGS}
 
 
-def load_message_encoder(args):
+def load_message_encoder(args, *sources):
+    """The encoder --vae-checkpoint names (None unless --comm-mode comm), checked to read every phrasing of the
+    message ``sources`` (envs.comm.check_source: an InputError that names the phrasing otherwise)."""
     if args.comm_mode != "comm":
         return None
     from envs.encoder import load_encoder
 
-    return load_encoder(args.vae_checkpoint, DOMAIN, latent_dim=args.message_dim)
+    encoder = load_encoder(args.vae_checkpoint, DOMAIN, latent_dim=args.message_dim, on_unknown=args.on_unknown)
+    for source in sources:
+        check_source(encoder, source)
+    return encoder
 
 
 def run_evaluation(args, agent, encoder, out_path, device, partner=None):
@@ -274,40 +336,48 @@ def run_evaluation(args, agent, encoder, out_path, device, partner=None):
 
 
 if __name__ == "__main__":
-    args = tyro.cli(Args)
+    args = tyro.cli(Args, description=__doc__)
     device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
 
     if args.eval_only:
-        if not args.checkpoint:
-            raise SystemExit("--eval-only needs --checkpoint PATH")
-        saved = torch.load(args.checkpoint, map_location=device, weights_only=True)
-        for key in ("comm_mode", "message_dim", "vae_checkpoint", "env_id", "message_every", *ENV_ARGS):
-            setattr(args, key, saved["args"][key])  # the observation must be built as in training
+        # bad input (a damaged or foreign checkpoint, a bad messages file) ends here: one line, exit code 2
+        with bad_input_exits(args.debug):
+            if not args.checkpoint:
+                raise InputError("--eval-only needs --checkpoint PATH")
+            saved = read_agent(args.checkpoint, DOMAIN)
+            for key in ("comm_mode", "message_dim", "vae_checkpoint", "env_id", "message_every", *ENV_ARGS):
+                setattr(args, key, saved["args"][key])  # the observation must be built as in training
+            encoder = load_message_encoder(args, MessageSource.resolve(args.eval_messages, DOMAIN))
         agent = Agent(saved["obs_dim"], saved["n_actions"]).to(device)
         agent.load_state_dict(saved["model"])
-        # next to the checkpoint, named after the messages, so the end-of-training eval.json is kept
-        tag = args.eval_messages if args.eval_messages in ("train", "test") else Path(args.eval_messages).stem
-        run_evaluation(args, agent, load_message_encoder(args), Path(args.checkpoint).parent / f"eval_{tag}.json",
-                       device)
+        # into --eval-dir, named after the agent and the messages: nothing beside the checkpoint is replaced
+        run_evaluation(args, agent, encoder, eval_path(args), device)
         raise SystemExit(0)
 
     start_iteration, global_step, saved = 1, 0, None
-    if args.resume:  # the run's own Args and directory; training goes on to its total_timesteps
-        saved = torch.load(args.resume, map_location=device, weights_only=True)
-        resume_path = args.resume
-        args = Args(**{k: v for k, v in saved["args"].items() if k in Args.__dataclass_fields__})
-        args.resume, run_dir = resume_path, Path(resume_path).parent
+    with bad_input_exits(args.debug):  # checked before anything is written (the run's directory, its logs)
+        if args.resume:  # the run's own Args and directory; training goes on to its total_timesteps
+            saved = read_agent(args.resume, DOMAIN, for_resume=True)
+            args = resumed_args(saved, args.resume)
+        train_source = MessageSource.resolve(args.train_messages, DOMAIN)
+        eval_source = MessageSource.resolve(args.eval_messages, DOMAIN)  # heard at the end, checked now
     args.batch_size = int(args.num_envs * args.num_steps)
     args.minibatch_size = int(args.batch_size // args.num_minibatches)
     args.num_iterations = args.total_timesteps // args.batch_size
     if saved is None:
         run_name = f"{args.env_id}__{args.exp_name}__{args.comm_mode}__{args.seed}__{int(time.time())}"
         run_dir = Path(args.runs_dir) / run_name
-    writer = SummaryWriter(str(run_dir))
-    writer.add_text(
-        "hyperparameters",
-        "|param|value|\n|-|-|\n%s" % ("\n".join([f"|{key}|{value}|" for key, value in vars(args).items()])),
-    )
+    else:
+        run_dir = Path(args.resume).parent
+        if (run_dir / "eval.json").exists():  # a finished evaluation is never redone or overwritten
+            if saved["iteration"] >= args.num_iterations:
+                print(f"nothing to do: {run_dir} has trained its {args.num_iterations} iterations and has its "
+                      f"evaluation (eval.json); a --total-timesteps above {args.total_timesteps} trains on, "
+                      f"--eval-only --checkpoint {args.resume} evaluates it again (into --eval-dir)")
+                raise SystemExit(0)
+            kept = run_dir / f"eval_step{saved['global_step']}.json"
+            os.replace(run_dir / "eval.json", kept)
+            print(f"training on: the evaluation at step {saved['global_step']} is kept as {kept}")
 
     # TRY NOT TO MODIFY: seeding
     random.seed(args.seed)
@@ -317,9 +387,15 @@ if __name__ == "__main__":
 
     # env setup: the partner speaks the training phrasings, encoded once here (the envs get a latent
     # table, not SBERT); SAME_STEP autoreset keeps CleanRL's rollout semantics (no extra transition across
-    # episode boundaries), episode stats come in infos["final_info"]
-    encoder = load_message_encoder(args)
-    train_source = MessageSource.resolve(args.train_messages, DOMAIN)
+    # episode boundaries), episode stats come in infos["final_info"]. The encoder is made after seeding, as it
+    # always was (a VAE's construction draws from torch's generator), and must read every phrasing of the run
+    with bad_input_exits(args.debug):
+        encoder = load_message_encoder(args, train_source, eval_source)
+    writer = SummaryWriter(str(run_dir))
+    writer.add_text(
+        "hyperparameters",
+        "|param|value|\n|-|-|\n%s" % ("\n".join([f"|{key}|{value}|" for key, value in vars(args).items()])),
+    )
     train_latents = PrecomputedLatents(encoder, train_source) if encoder is not None else None
     partner = UnreliablePartner(args.partner_deception, args.partner_silence)
     vector_env = gym.vector.AsyncVectorEnv if args.async_envs else gym.vector.SyncVectorEnv
@@ -351,6 +427,7 @@ if __name__ == "__main__":
 
     # TRY NOT TO MODIFY: start the game
     start_time, start_step = time.time(), global_step
+    recent_returns = deque(maxlen=100)  # the progress line's mean return (SB3's ep_rew_mean)
     next_obs, _ = envs.reset(seed=args.seed + 1000 * (start_iteration - 1))
     next_obs = torch.from_numpy(next_obs).to(device)
     next_done = torch.zeros(args.num_envs).to(device)
@@ -383,6 +460,7 @@ if __name__ == "__main__":
                 final = infos["final_info"]
                 for i in np.flatnonzero(final.get("_episode", [])):
                     writer.add_scalar("charts/episodic_return", final["episode"]["r"][i], global_step)
+                    recent_returns.append(float(final["episode"]["r"][i]))
                     writer.add_scalar("charts/episodic_length", final["episode"]["l"][i], global_step)
                     for name, value in episode_facts(info_at(final, i)).items():
                         writer.add_scalar(f"charts/{name}", value, global_step)
@@ -473,8 +551,10 @@ if __name__ == "__main__":
         writer.add_scalar("charts/SPS", sps, global_step)
         if iteration % 10 == 0 or iteration == args.num_iterations:
             eta = (args.total_timesteps - global_step) / max(sps, 1)
-            print(f"iteration {iteration}/{args.num_iterations}  step {global_step}  SPS {sps}  ETA {eta / 60:.1f} min",
-                  flush=True)
+            recent = (f"return {np.mean(recent_returns):.2f} (last {len(recent_returns)} episodes)" if recent_returns
+                      else "return - (no episode finished yet)")
+            print(f"iteration {iteration}/{args.num_iterations}  step {global_step}  SPS {sps}  {recent}  "
+                  f"ETA {eta / 60:.1f} min", flush=True)
         if iteration % args.save_every == 0 or iteration == args.num_iterations:
             save_agent(run_dir / "agent.pt", agent, optimizer, args, iteration, global_step, obs_dim, n_actions)
 

@@ -1,4 +1,5 @@
-# Beyond the paper: how robust are the shipped agents and encoders? (paper sections 3.1 and 4)
+"""Beyond the paper (its sections 3.1 and 4): how robust the shipped agents and encoders are to unseen scenarios,
+unreliable partners and noisy wording."""
 #   python robustness.py                        # every section, from data/agents -> results/robustness.{md,json} + plots
 #   python robustness.py --sections encoders timing      # no RL: intent accuracy under noise, decision-loop latency
 #   python robustness.py --train                # train what it needs (latent-size VAEs, deception-population agents,
@@ -17,6 +18,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import torch
@@ -62,11 +64,12 @@ ENCODER_CONDITIONS = ("comm_keywords", "comm_sbert", *(f"comm_plain_z{k}" for k 
 
 @dataclass
 class Args:
-    sections: tuple[str, ...] = ("scenarios", "partners", "encoders", "timing")
-    """which sections to run (scenarios partners encoders timing)"""
+    sections: tuple[Literal["scenarios", "partners", "encoders", "timing"], ...] = ("scenarios", "partners", "encoders",
+                                                                                  "timing")
+    """which sections to run"""
     agents_dir: str = "data/agents"
     """the trained agents: <agents_dir>/<domain>/<condition>_seed<k>.pt (python table1.py --ship)"""
-    domains: tuple[str, ...] = ("lander", "merge")
+    domains: tuple[Literal["lander", "merge"], ...] = ("lander", "merge")
     """which domains"""
     conditions: tuple[str, ...] = MAIN_CONDITIONS + ENCODER_CONDITIONS
     """which agents; missing ones are reported and skipped"""
@@ -599,7 +602,7 @@ def plot_encoders(result, out):
 
 
 if __name__ == "__main__":
-    args = tyro.cli(Args)
+    args = tyro.cli(Args, description=__doc__)
     unknown = (set(args.sections) - {"scenarios", "partners", "encoders", "timing"} or set(args.domains) - set(SCENARIOS)
                or set(args.conditions) - set(table1.CONDITIONS))
     if unknown:

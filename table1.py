@@ -1,6 +1,7 @@
-# Table 1 of the paper, reproduced: evaluation return with vs without communication on unseen wording.
+"""Table 1 of the paper, reproduced: evaluation return with vs without communication on unseen wording."""
 #   python table1.py                          # evaluate the shipped agents (data/agents/) -> results/table1.{md,json}
-#   python table1.py --messages my.json       # the same agents, with your own phrasings {"<intent>": [...]}
+#   python table1.py --messages lander=a.json merge=b.json   # your own phrasings {"<intent>": [...]}, one file per
+#                                             # domain (or one file {"lander": {...}, "merge": {...}}) -> runs/table1__a_b/
 #   python table1.py --train                  # retrain every agent (paper budgets, 5 seeds), then aggregate
 #   python table1.py --print-commands         # one training command per line, for your scheduler
 #   python table1.py --from-runs --runs-dir runs   # aggregate finished runs (their end-of-training eval.json)
@@ -27,8 +28,11 @@ import numpy as np
 import torch
 import tyro
 
+from envs.checkpoint import read_agent
+from envs.cli import InputError, bad_input_exits
+from envs.comm import MessageSource, check_source
 from envs.evaluation import compare, pool_seeds, returns_by_intent
-from envs.messages import INTENTS, git_commit, write_json_atomic
+from envs.messages import INTENTS, SPLITS, git_commit, write_json_atomic
 from envs.partners import WrongIntentPartner, derangement
 from envs.rl_statistics import interval_estimate, pooled_iqm, probability_of_improvement
 
@@ -125,22 +129,25 @@ def preset_flags(preset: str) -> list[str]:
 class Args:
     agents_dir: str = "data/agents"
     """the trained agents: <agents_dir>/<domain>/<condition>_seed<k>.pt"""
-    domains: tuple[str, ...] = ("lander", "merge")
+    domains: tuple[Literal["lander", "merge"], ...] = ("lander", "merge")
     """which domains to tabulate"""
     presets: tuple[str, ...] = ("paper", "rlzoo")
     """training hyperparameter sets (PRESETS), each in the domains it has a budget for: paper (the scripts'
     CleanRL defaults; agents in <agents_dir>/<domain>/) and rlzoo (lander only; <agents_dir>/<domain>/rlzoo/)"""
     conditions: tuple[str, ...] = ("none", "comm_plain", "comm", "oracle")
     """which conditions (rows); missing agents are reported, not invented"""
-    messages: str = "test"
-    """phrasings the partner uses: test (unseen wording: Table 1), train, or a JSON file {intent: [...]}"""
+    messages: tuple[str, ...] = ("test",)
+    """phrasings the partner uses: test (unseen wording: Table 1) or train; or your own, a JSON file {intent: [...]}
+    per domain (lander=a.json merge=b.json; a bare file serves the one domain of --domains), or one file with a
+    section per domain {"lander": {intent: [...]}, "merge": {...}}. Every file is checked before any evaluation"""
     episodes: int = 100
     """evaluation episodes per agent, balanced over intents, the same seeds for every agent"""
     eval_actions: tuple[Literal["greedy", "sampled"], ...] = ("greedy", "sampled")
     """how the agents act: greedy (argmax) and/or sampled from the policy (a generator seeded per episode);
     the first is the headline table, the others a compact table each"""
-    out_dir: str = "results"
-    """where table1.md, table1.json, the per-agent evaluations and the plots go"""
+    out_dir: str = ""
+    """where table1.md, table1.json, the per-agent evaluations and the plots go; default results/ (tracked) for the
+    test wording, else <runs_dir>/table1__<messages>, so your own messages never replace the shipped table"""
     from_runs: bool = False
     """aggregate the end-of-training eval.json of finished runs in --runs-dir instead of evaluating agents_dir"""
     runs_dir: str = "runs"
@@ -170,6 +177,48 @@ class Args:
     """with --ship: the commit the runs were trained at, if their checkpoints do not record it"""
     plots: bool = True
     """write learning curves (from the shipped curves or the runs' TensorBoard logs) and the lander latent"""
+    debug: bool = False
+    """on bad input (a messages file that breaks a rule, a damaged agent) show the traceback too (or SEEDS_DEBUG=1)"""
+
+
+def messages_of(args) -> dict[str, str]:
+    """{domain: what its agents hear (test, train, or a file)} from --messages, every file read and checked
+    (envs.comm.MessageSource: the domain's intents, valid phrasings that all-MiniLM-L6-v2, the encoders' SBERT,
+    can read) before any evaluation starts; an InputError that names the file and the rule otherwise."""
+    given, shared = {}, []
+    for item in args.messages:
+        domain, _, spec = item.rpartition("=")
+        if not domain:
+            shared.append(spec)
+        elif domain not in args.domains:
+            raise InputError(f"--messages {item}: {domain!r} is not one of --domains ({', '.join(args.domains)})")
+        else:
+            given[domain] = spec
+    rest = [d for d in args.domains if d not in given]
+    if len(shared) > 1 or (shared and not rest):
+        raise InputError(f"--messages {' '.join(args.messages)}: give one source per domain (lander=a.json merge=b.json)")
+    if shared and shared[0] not in SPLITS and len(rest) > 1:
+        try:
+            sections = json.loads(Path(shared[0]).read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            sections = None  # MessageSource below says what is wrong with the file
+        if not (isinstance(sections, dict) and sections and set(sections) <= set(DOMAINS)):
+            raise InputError(f"{shared[0]}: a file of one domain's intents, but --domains has {' and '.join(rest)}: "
+                             f"give each domain its own (--messages {rest[0]}={shared[0]} {rest[1]}=FILE), one file "
+                             f"with a section per domain, or one domain (--domains {rest[0]})")
+    messages = {domain: given.get(domain, shared[0] if shared else "test") for domain in args.domains}
+    for domain, spec in messages.items():
+        if spec not in SPLITS:  # the corpus splits are checked by the corpus tests
+            from envs.encoder import SbertEncoder  # the shipped encoders read with its SBERT (its tokenizer only)
+
+            check_source(SbertEncoder(), MessageSource.resolve(spec, domain))
+    return messages
+
+
+def messages_label(messages: dict[str, str]) -> str:
+    """How table1.md and table1.json name the messages: one source for all domains, or one per domain."""
+    sources = set(messages.values())
+    return sources.pop() if len(sources) == 1 else ", ".join(f"{d}={m}" for d, m in messages.items())
 
 
 def condition_of(run_args: dict) -> str:
@@ -270,11 +319,10 @@ _ENCODERS = {}
 
 
 def load_agent(domain, checkpoint):
-    """(the domain's script module, the agent's training Args, the agent) from a saved checkpoint."""
+    """(the domain's script module, the agent's training Args, the agent) from a saved checkpoint, checked
+    (envs.checkpoint.read_agent: an agent of the domain, not damaged)."""
     script = importlib.import_module(Path(DOMAINS[domain]["script"]).stem)
-    saved = torch.load(checkpoint, map_location="cpu", weights_only=True)
-    if saved.get("domain") != domain:
-        raise ValueError(f"{checkpoint} is a {saved.get('domain')!r} agent, expected {domain!r}")
+    saved = read_agent(checkpoint, domain)
     args = script.Args(**{k: v for k, v in saved["args"].items() if k in script.Args.__dataclass_fields__})
     args.checkpoint = str(checkpoint)
     agent = script.Agent(saved["obs_dim"], saved["n_actions"])
@@ -303,14 +351,15 @@ def evaluate_agent(domain, checkpoint, messages, episodes, out_path, actions="gr
     return json.loads(Path(out_path).read_text())
 
 
-def collect(args):
+def collect(args, messages=None):
     """{section: {condition: {setting: [eval JSON per seed]}}} (sections: ``sections``) from the shipped agents
-    or from finished runs. The
+    or from finished runs, with the ``messages`` of each domain (default: ``messages_of(args)``). The
     settings are the action modes of --eval-actions (greedy, sampled) and, for the conditions that hear a
     message, each of them with the wrong message (greedy_wrong, sampled_wrong). A finished run's own eval.json
     stands for its setting when it has the test wording; the other settings re-evaluate its agent on as many
     episodes as that has."""
     evals, todo, tasks = {}, [], []  # todo: (the list of a setting, the position of a task's result in it)
+    messages = messages or messages_of(args)
     for section, domain, preset in sections(args):
         evals[section] = {}
         for condition in args.conditions:
@@ -318,7 +367,7 @@ def collect(args):
                 runs = finished_runs(args, domain, condition, preset)
                 agents = {f"{section}_{condition}_seed{s}": run / "agent.pt" for s, run in runs.items()}
                 recorded = ({f"{section}_{condition}_seed{s}": json.loads((run / "eval.json").read_text())
-                             for s, run in runs.items()} if args.messages == "test" else {})
+                             for s, run in runs.items()} if messages[domain] == "test" else {})
             else:
                 checkpoints = sorted(agents_path(args, domain, preset).glob(f"{condition}_seed*.pt"))
                 agents, recorded = {f"{section}_{path.stem}": path for path in checkpoints}, {}
@@ -339,7 +388,7 @@ def collect(args):
                                                                    else f"{name}_{setting}.json")
                         todo.append((settings[setting], len(settings[setting])))  # filled in below
                         settings[setting].append(None)
-                        tasks.append((domain, path, args.messages, episodes, out_path, actions, wrong))
+                        tasks.append((domain, path, messages[domain], episodes, out_path, actions, wrong))
             evals[section][condition] = settings
     # every evaluation still to do, --jobs at a time (one process and one thread each), results in place
     if args.jobs > 1 and len(tasks) > 1:
@@ -643,11 +692,11 @@ def ship(args):
                 write_json_atomic(out / f"{stem}_eval.json", json.loads((run / "eval.json").read_text()))
                 shipped += 1
                 print(f"shipped {run.name} -> {out / stem}.pt (commit {commit[:12]})")
-    print(f"{shipped} agents in {args.agents_dir}")
+    print(f"{shipped} agents in {args.agents_dir}; record the shipped files in the manifest: python -m envs.manifest")
 
 
 if __name__ == "__main__":
-    args = tyro.cli(Args)
+    args = tyro.cli(Args, description=__doc__)
     unknown = (set(args.domains) - set(DOMAINS) or set(args.conditions) - set(CONDITIONS)
                or set(args.presets) - set(PRESETS))
     if unknown:
@@ -655,6 +704,11 @@ if __name__ == "__main__":
                          f"{sorted(CONDITIONS)}, {sorted(PRESETS)}")
     if not args.eval_actions or len(set(args.eval_actions)) < len(args.eval_actions):
         raise SystemExit(f"--eval-actions needs greedy and/or sampled, each once; got {list(args.eval_actions)}")
+    with bad_input_exits(args.debug):  # every messages file is read and checked before anything runs
+        messages = messages_of(args)
+    if not args.out_dir:  # your own messages make another table: the tracked results/ stays Table 1's
+        tags = dict.fromkeys(Path(m).stem for m in messages.values())
+        args.out_dir = "results" if set(tags) == {"test"} else str(Path(args.runs_dir) / f"table1__{'_'.join(tags)}")
     if args.print_commands:
         for *_, argv in training_commands(args):
             print(shlex.join(["OMP_NUM_THREADS=1", "python"] + argv[1:]))
@@ -669,7 +723,11 @@ if __name__ == "__main__":
             print(f"the table below has the runs of {args.runs_dir} only; python table1.py --ship, then python table1.py, "
                   f"tabulates them with the agents already in {args.agents_dir}")
     start = time.time()
-    evals = collect(args)
+    with bad_input_exits(args.debug):  # and every agent (of its domain, not damaged) before any evaluation
+        for _, domain, preset in [] if args.from_runs else sections(args):
+            for path in agents_path(args, domain, preset).glob("*_seed*.pt"):
+                read_agent(path, domain)
+    evals = collect(args, messages)
     blocks = sections(args)
     missing = [f"{name}/{c}" for name, domain, _ in blocks for c in args.conditions
                if c not in evals[name] and condition_spec(c, domain) is not None]
@@ -677,7 +735,7 @@ if __name__ == "__main__":
         source = args.runs_dir if args.from_runs else args.agents_dir
         raise SystemExit(f"no agents found in {source} for {args.domains} x {args.conditions}")
     paper = json.loads(Path("seeds/paper.json").read_text())
-    result = tabulate(evals, [b for b in blocks if evals[b[0]]], paper, args.messages, args.eval_actions)
+    result = tabulate(evals, [b for b in blocks if evals[b[0]]], paper, messages_label(messages), args.eval_actions)
     result.update({"source": args.runs_dir if args.from_runs else args.agents_dir, "missing": missing,
                    "episodes_per_agent": args.episodes, "commit": git_commit(),
                    "wall_time_s": round(time.time() - start, 1)})

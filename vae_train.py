@@ -1,8 +1,10 @@
 """Stage 1b: train the message VAE on the Sentence-BERT embeddings of the corpus `train` split.
 
     python gen_messages.py --domain lander        # embeddings first (instant if up to date)
-    python vae_train.py --domain lander --intent-weight 0     # the paper's plain VAE -> data/vae/lander_plain.pt
-    python vae_train.py --domain lander --intent-weight 1     # intent-aware VAE      -> data/vae/lander.pt
+    python vae_train.py --domain lander --intent-weight 0     # the paper's plain VAE -> runs/vae/lander_plain.pt
+    python vae_train.py --domain lander --intent-weight 1     # intent-aware VAE      -> runs/vae/lander.pt
+    python vae_train.py --domain lander --out data/vae/lander_plain.pt   # replace a shipped one, then:
+    python -m envs.manifest                                               # record it in data/MANIFEST.json
 
 Writes the checkpoint (weights + full config, loadable with torch.load(weights_only=True)), a metrics
 JSON beside it (reconstruction cosine and held-out intent accuracy on the `test` split, i.e. wording
@@ -31,6 +33,7 @@ import tyro
 from torch.utils.tensorboard import SummaryWriter
 
 from envs.adapter import add_lora, load_adapted_sbert, lora_state, unwrap_lora
+from envs.cli import InputError, bad_input_exits
 from envs.messages import (
     INTENTS,
     MIRRORED_INTENTS,
@@ -60,13 +63,16 @@ class Args:
     messages_dir: str = "data/messages"
     """the corpus, to check that the embeddings are up to date with it"""
     out: str = ""
-    """checkpoint path; default data/vae/<domain>.pt, or data/vae/<domain>_plain.pt when --intent-weight is 0"""
+    """checkpoint path; default runs/vae/<domain>.pt, or runs/vae/<domain>_plain.pt for a plain VAE (--intent-weight
+    0, no fine-tuning). The shipped ones in data/vae/ are replaced only when named here"""
     exp_name: str = "vae"
     """name of this experiment in the TensorBoard run name"""
     seed: int = 1
     """seed of initialisation, shuffling and the reparameterisation noise"""
     log_every: int = 50
     """epochs between progress lines and held-out evaluations"""
+    debug: bool = False
+    """on bad input (stale or damaged embeddings, a foreign --adapter-from) show the traceback too (or SEEDS_DEBUG=1)"""
 
     # model
     latent_dim: int = 0
@@ -230,10 +236,10 @@ def scatter_plot(path, mu, intents, intent_ids, train_mask, title):
 
 if __name__ == "__main__":
     script_start = time.time()
-    args = tyro.cli(Args)
+    args = tyro.cli(Args, description=__doc__)
     args.latent_dim = args.latent_dim or PAPER_LATENT_DIM[args.domain]
     variant = "intent-aware" if args.intent_weight > 0 or args.finetune_epochs > 0 or args.adapter_from else "plain"
-    out = Path(args.out or f"data/vae/{args.domain}{'_plain' if variant == 'plain' else ''}.pt")
+    out = Path(args.out or f"runs/vae/{args.domain}{'_plain' if variant == 'plain' else ''}.pt")
     run_name = f"{args.domain}__{args.exp_name}_{variant}__{args.seed}__{int(time.time())}"
 
     random.seed(args.seed)
@@ -241,14 +247,18 @@ if __name__ == "__main__":
     torch.manual_seed(args.seed)
     torch.use_deterministic_algorithms(True)
 
-    # data: the embeddings must match the corpus they claim to embed
-    data = load_embeddings(embeddings_path(args.domain, args.embeddings_dir))
-    corpus = load_corpus(args.domain, args.messages_dir, check_sizes=False)
-    if data["content_hash"] != embedding_hash(corpus, data["sbert_model"]):
-        raise SystemExit(
-            f"the embeddings in {args.embeddings_dir} are stale for the corpus in {args.messages_dir}: "
-            f"run `python gen_messages.py --domain {args.domain}` first"
-        )
+    # data: the embeddings must match the corpus they claim to embed (bad input: one line, exit code 2)
+    with bad_input_exits(args.debug):
+        data = load_embeddings(embeddings_path(args.domain, args.embeddings_dir))
+        corpus = load_corpus(args.domain, args.messages_dir, check_sizes=False)
+        if data["content_hash"] != embedding_hash(corpus, data["sbert_model"]):
+            raise InputError(f"the embeddings in {args.embeddings_dir} are stale for the corpus in {args.messages_dir}: "
+                             f"run `python gen_messages.py --domain {args.domain}` first")
+        source = load_checkpoint(args.adapter_from)[1] if args.adapter_from else None  # one of our VAE checkpoints
+        if source is not None and (not source.get("sbert_adapter") or source["config"]["sbert_model"] != data["sbert_model"]):
+            raise InputError(f"{args.adapter_from} has no adapter for SBERT model {data['sbert_model']!r}")
+        if source is not None and source["config"].get("embedding_hash") != data["content_hash"]:
+            raise InputError(f"{args.adapter_from} was fine-tuned on another corpus; fine-tune again")
     intents = list(INTENTS[args.domain])
     intent_ids = np.array([intents.index(i) for i in data["intents"]])
     train_mask = data["split"] == "train"
@@ -260,11 +270,6 @@ if __name__ == "__main__":
     raw, adapter, n_finetune, adapter_source = torch.as_tensor(data["embeddings"]), None, 0, None
     baselines = {"sbert": data["embeddings"]}  # how well the frozen embeddings alone separate the intents
     if args.adapter_from:
-        _, source = load_checkpoint(args.adapter_from)  # checks it is one of our VAE checkpoints
-        if not source.get("sbert_adapter") or source["config"]["sbert_model"] != data["sbert_model"]:
-            raise SystemExit(f"{args.adapter_from} has no adapter for SBERT model {data['sbert_model']!r}")
-        if source["config"].get("embedding_hash") != data["content_hash"]:
-            raise SystemExit(f"{args.adapter_from} was fine-tuned on another corpus; fine-tune again")
         adapter = source["sbert_adapter"]
         sbert = load_adapted_sbert(data["sbert_model"], adapter)
         raw = torch.as_tensor(encode_texts(sbert, [str(t) for t in data["texts"]]))

@@ -3,7 +3,8 @@ environments and the communication wrapper.
 
 Import what you need from the submodules (``envs.messages``, ``envs.vae``, ``envs.encoder``,
 ``envs.lander``, ``envs.merge`` and its fast highway-env pieces ``envs.highway_fast``, ``envs.comm``,
-``envs.wrappers``, ``envs.sweep`` for training sweeps on Ray); ``MessageEncoder`` is re-exported here lazily so
+``envs.wrappers``, ``envs.sweep`` for training sweeps on Ray; ``envs.checkpoint``, ``envs.manifest`` and ``envs.cli``
+for damaged or foreign files and bad input); ``MessageEncoder`` is re-exported here lazily so
 that importing ``envs`` stays cheap. Importing ``envs`` (or any submodule) registers the environments with
 Gymnasium.
 """

@@ -19,29 +19,41 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
+from envs.cli import InputError, quote
 from envs.latent_cache import encode_cached
-from envs.messages import INTENTS, load_corpus, validate_message
+from envs.messages import INTENTS, UnreadableMessage, load_corpus, validate_message
 
 COMM_MODES = ("comm", "none", "oracle")
 LATENT_BOUND = 10.0  # observation-space bound of the message slot
 
 
+class MessagesError(InputError):
+    """A message source (a user's file of phrasings) that breaks a rule; the message names the file."""
+
+
 class MessageSource:
-    """Phrasings per intent: ``MessageSource.from_corpus("lander", "test")`` or ``.from_file(path, "lander")``."""
+    """Phrasings per intent: ``MessageSource.from_corpus("lander", "test")`` or ``.from_file(path, "lander")``.
+
+    Every intent of the domain needs at least one phrasing, and every phrasing must pass
+    ``envs.messages.validate_message`` (a one-line string of at most 300 characters with a letter in it); a
+    source that breaks a rule raises ``MessagesError`` naming it, the intent, the phrasing (cut to 80
+    characters) and the rule. Whether the encoder can read the phrasings is checked where they are encoded
+    (``check_source``)."""
 
     def __init__(self, domain: str, phrasings: dict[str, list[str]], name: str):
+        expected = f"{domain} has {', '.join(INTENTS[domain])}"
+        unknown = [i for i in phrasings if i not in INTENTS[domain]]
+        if unknown:
+            raise MessagesError(f"{name}: unknown intents {', '.join(map(quote, unknown))}; {expected}")
         missing = [i for i in INTENTS[domain] if not phrasings.get(i)]
         if missing:
-            raise ValueError(f"message source {name!r} has no phrasings for intents {missing} of {domain}")
-        unknown = set(phrasings) - set(INTENTS[domain])
-        if unknown:
-            raise ValueError(f"message source {name!r} has unknown intents {sorted(unknown)}; {domain} has "
-                             f"{list(INTENTS[domain])}")
+            raise MessagesError(f"{name}: no phrasings for {', '.join(missing)} ({expected}; each needs at "
+                                "least one)")
         for intent, texts in phrasings.items():
-            for text in texts:
+            for k, text in enumerate(texts):
                 reason = validate_message(text)
                 if reason:
-                    raise ValueError(f"message source {name!r}, intent {intent}: {reason}: {text!r}")
+                    raise MessagesError(f"{name}: intent {intent}, phrasing {k + 1}: {quote(text)}: {reason}")
         self.domain, self.name = domain, name
         self.phrasings = {i: list(phrasings[i]) for i in INTENTS[domain]}
 
@@ -52,17 +64,50 @@ class MessageSource:
 
     @classmethod
     def from_file(cls, path: str | Path, domain: str) -> "MessageSource":
-        """A user file ``{"<intent>": ["...", ...]}`` (every intent of the domain needs at least one)."""
-        with open(path, encoding="utf-8") as f:
-            data = json.load(f)
-        if not isinstance(data, dict) or not all(isinstance(v, list) for v in data.values()):
-            raise ValueError(f'{path}: expected {{"<intent>": ["message", ...], ...}}')
-        return cls(domain, data, str(path))
+        """A user file ``{"<intent>": ["...", ...]}`` (every intent of the domain needs at least one), or one
+        with a section per domain, ``{"lander": {"<intent>": [...]}, "merge": {...}}``, of which the domain's
+        section is read. Any problem is a ``MessagesError`` naming the file."""
+        shape = f'{{"<intent>": ["message", ...]}} with the intents of {domain} ({", ".join(INTENTS[domain])})'
+        try:
+            data = json.loads(Path(path).read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise MessagesError(f"{path}: no such file (expected a JSON file {shape})") from None
+        except OSError as exc:
+            raise MessagesError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+        except UnicodeDecodeError:
+            raise MessagesError(f"{path}: not UTF-8 text (expected a JSON file {shape})") from None
+        except json.JSONDecodeError as exc:
+            raise MessagesError(f"{path}: not JSON ({exc.msg}, line {exc.lineno} column {exc.colno}); expected "
+                                f"{shape}") from None
+        name = str(path)
+        if isinstance(data, dict) and data and set(data) <= set(INTENTS):  # one section per domain
+            if domain not in data:
+                raise MessagesError(f"{path}: has sections for {', '.join(data)}, none for {domain}")
+            data, name = data[domain], f"{path} [{domain}]"
+        if not isinstance(data, dict):
+            raise MessagesError(f"{name}: holds a JSON {type(data).__name__}, expected an object {shape}")
+        for intent, texts in data.items():
+            if not isinstance(texts, list):
+                raise MessagesError(f"{name}: intent {quote(intent)} holds a {type(texts).__name__}, expected a "
+                                    "list of phrasings")
+        return cls(domain, data, name)
 
     @classmethod
     def resolve(cls, spec: str, domain: str) -> "MessageSource":
         """``"train"`` / ``"test"`` (corpus splits) or a path to a JSON file."""
         return cls.from_corpus(domain, spec) if spec in ("train", "test") else cls.from_file(spec, domain)
+
+
+def check_source(encoder, source: MessageSource) -> None:
+    """Whether ``encoder`` can read every phrasing of ``source`` (``envs.messages.check_readable``, for the
+    encoders that read with SBERT); an ``UnreadableMessage`` naming the source and the intent otherwise."""
+    if not hasattr(encoder, "check_readable"):
+        return
+    for intent, texts in source.phrasings.items():
+        try:
+            encoder.check_readable(texts)
+        except UnreadableMessage as exc:
+            raise UnreadableMessage(f"{source.name}: intent {intent}: {exc}") from None
 
 
 class PrecomputedLatents:
@@ -71,6 +116,7 @@ class PrecomputedLatents:
     environments in worker processes carry a small table instead of SBERT."""
 
     def __init__(self, encoder, source: MessageSource):
+        check_source(encoder, source)
         texts = [text for phrasings in source.phrasings.values() for text in phrasings]
         self.latent_dim = encoder.latent_dim
         self.table = dict(zip(texts, encode_cached(encoder, texts)))
@@ -116,6 +162,8 @@ class CommWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             if encoder is not None and message_dim is not None and message_dim != encoder.latent_dim:
                 raise ValueError(f"message_dim {message_dim} != the encoder's latent size {encoder.latent_dim}")
         # every phrasing of the source encoded once, up front, one intent at a time
+        if mode == "comm":
+            check_source(encoder, source)
         self.latents = ({i: encode_cached(encoder, source.phrasings[i]) for i in self.intents} if mode == "comm"
                         else None)
         base = env.observation_space

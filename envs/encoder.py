@@ -9,10 +9,12 @@ import numpy as np
 import torch
 
 from envs.adapter import load_adapted_sbert
+from envs.cli import InputError
 from envs.latent_cache import encode_cached
 from envs.messages import (
     DEFAULT_SBERT,
     REPO_ROOT,
+    check_readable,
     encode_texts,
     load_sbert,
     resolve_sbert,
@@ -38,8 +40,9 @@ class CachedEncoder:
 
     A subclass calls ``super().__init__(latent_dim, cache_size)`` and implements ``_compute(new_messages)
     -> float32 (n, latent_dim)``. One that reads messages with SBERT sets ``sbert_model`` and implements
-    ``_load_sbert()``: ``sbert`` is then loaded on first use (long messages warn that they are truncated),
-    and ``cache_identity()`` names what its latents depend on, so that ``envs.latent_cache`` can keep the
+    ``_load_sbert()``: ``sbert`` is then loaded on first use (long messages warn that they are truncated,
+    messages SBERT cannot read are refused as ``on_unknown`` says, ``envs.messages.check_readable``), and
+    ``cache_identity()`` names what its latents depend on, so that ``envs.latent_cache`` can keep the
     latents of whole message sources on disk. A repeated message costs a dictionary lookup (up to
     ``cache_size`` distinct messages; the oldest are dropped first).
     """
@@ -63,10 +66,12 @@ class CachedEncoder:
         """The word pieces SBERT reads of a message (256 for all-MiniLM-L6-v2); None without SBERT."""
         return None if self.sbert is None else int(self.sbert.max_seq_length)
 
-    def __init__(self, latent_dim: int, cache_size: int = 100_000):
+    def __init__(self, latent_dim: int, cache_size: int = 100_000, on_unknown: str = "error"):
         self.latent_dim = int(latent_dim)
         self.cache_size = cache_size
         self._cache: dict[str, np.ndarray] = {}
+        self.on_unknown = on_unknown
+        self._readable: set[str] = set()  # messages check_readable has passed, not checked again
 
     def cache_identity(self) -> dict | None:
         """What the latents depend on besides the message, for ``envs.latent_cache`` keys; None: not cached."""
@@ -91,9 +96,9 @@ class CachedEncoder:
             self._cache.pop(next(iter(self._cache)))  # dicts keep insertion order: drop the oldest
         self._cache[message] = latent
 
-    @staticmethod
-    def check_messages(messages) -> list[str]:
-        """``messages`` as a list, or the ``TypeError`` / ``ValueError`` of ``encode``'s input rules."""
+    def check_messages(self, messages) -> list[str]:
+        """``messages`` as a list, or the ``TypeError`` / ``ValueError`` of ``encode``'s input rules (with SBERT:
+        ``UnreadableMessage`` for a message mostly of word pieces it does not know, unless ``on_unknown`` relaxes it)."""
         if isinstance(messages, str):
             raise TypeError("encode() takes a list of messages, not a single str; use encode_one(message)")
         if not isinstance(messages, (list, tuple)):
@@ -103,7 +108,18 @@ class CachedEncoder:
                 raise TypeError(f"message {i} is a {type(message).__name__}, not a str: {message!r}")
             if not message.strip():
                 raise ValueError(f"message {i} is empty or whitespace-only: {message!r}")
+        self.check_readable(messages)
         return list(messages)
+
+    def check_readable(self, messages: list[str]) -> None:
+        """``envs.messages.check_readable`` with this encoder's SBERT model and ``on_unknown`` (nothing to check
+        without SBERT); reads only the tokenizer, so latents from the disk cache still need no SBERT."""
+        if self.sbert_model is None or self.on_unknown == "ignore":
+            return
+        new = [m for m in dict.fromkeys(messages) if m not in self._readable]
+        if new:
+            check_readable(new, self.sbert_model, self.on_unknown)
+            self._readable.update(new)
 
     def _compute(self, messages: list[str]) -> np.ndarray:
         raise NotImplementedError
@@ -158,7 +174,10 @@ class MessageEncoder(CachedEncoder):
     - ``sbert_model=`` or ``latent_dim=`` that differ from the checkpoint, or an SBERT model whose
       embedding size differs from the one the VAE was trained on, raise ``ValueError``.
 
-    Any Unicode text works. Sentence-BERT reads at most ``max_tokens`` word pieces (256 for
+    What SBERT can read: all-MiniLM-L6-v2 knows English word pieces; other scripts (Chinese, emoji) are ``[UNK]``
+    to it and such messages would all encode alike, so a message more than half ``[UNK]`` raises
+    ``envs.messages.UnreadableMessage`` (``on_unknown="warn"``: a warning instead; ``"ignore"``: accepted).
+    Accented Latin text is read without its accents. Sentence-BERT reads at most ``max_tokens`` word pieces (256 for
     all-MiniLM-L6-v2): the rest of a longer message is ignored, so the latent reflects only its
     beginning. A ``UserWarning`` says so the first time such a message is encoded (not again when its
     latent comes from the disk cache, ``envs.latent_cache``).
@@ -177,12 +196,13 @@ class MessageEncoder(CachedEncoder):
         latent_dim: int | None = None,
         batch_size: int = 64,
         cache_size: int = 100_000,
+        on_unknown: str = "error",
     ):
         self.path = checkpoint_path(checkpoint)
         self.vae, ckpt = load_checkpoint(self.path)
         self.config = ckpt["config"]
         self.sbert_model = self.config["sbert_model"]
-        super().__init__(self.config["latent_dim"], cache_size)
+        super().__init__(self.config["latent_dim"], cache_size, on_unknown)
         self.intents = tuple(self.config.get("intents", ()))
         if sbert_model is not None and resolve_sbert(sbert_model) != resolve_sbert(self.sbert_model):
             raise ValueError(
@@ -225,8 +245,9 @@ class MessageEncoder(CachedEncoder):
     def compute_latents(self, messages: list[str]) -> np.ndarray:
         new = self._new(messages)
         if new and not self.adapter:  # frozen SBERT: the plain VAEs and SbertEncoder share its embeddings
-            self.remember(new, self.encode_embeddings(encode_cached(SbertEmbeddings(self.sbert_model,
-                                                                                    batch_size=self.batch_size), new)))
+            # on_unknown: the messages passed this encoder's own check (check_messages) already
+            embeddings = SbertEmbeddings(self.sbert_model, batch_size=self.batch_size, on_unknown="ignore")
+            self.remember(new, self.encode_embeddings(encode_cached(embeddings, new)))
         return self.encode(messages)
 
     @torch.no_grad()
@@ -250,10 +271,11 @@ class SbertEncoder(CachedEncoder):
     coordinate would be ~0.05 and the policy network would start out all but blind to the message.
     """
 
-    def __init__(self, sbert_model: str = DEFAULT_SBERT, *, batch_size: int = 64, cache_size: int = 100_000):
+    def __init__(self, sbert_model: str = DEFAULT_SBERT, *, batch_size: int = 64, cache_size: int = 100_000,
+                 on_unknown: str = "error"):
         self.sbert_model = sbert_model
         self.batch_size = batch_size
-        super().__init__(sbert_dimension_from_files(sbert_model) or sbert_dimension(self.sbert), cache_size)
+        super().__init__(sbert_dimension_from_files(sbert_model) or sbert_dimension(self.sbert), cache_size, on_unknown)
 
     def __repr__(self) -> str:
         return f"SbertEncoder({self.sbert_model!r}, latent_dim={self.latent_dim})"
@@ -273,7 +295,8 @@ class SbertEncoder(CachedEncoder):
     def compute_latents(self, messages: list[str]) -> np.ndarray:
         new = self._new(messages)
         if new:
-            embeddings = encode_cached(SbertEmbeddings(self.sbert_model, batch_size=self.batch_size), new)
+            embeddings = encode_cached(SbertEmbeddings(self.sbert_model, batch_size=self.batch_size,
+                                                       on_unknown="ignore"), new)  # checked by check_messages
             self.remember(new, embeddings * np.float32(np.sqrt(self.latent_dim)))
         return self.encode(messages)
 
@@ -299,13 +322,14 @@ class SbertEmbeddings(SbertEncoder):
         return encode_texts(self.sbert, messages, self.batch_size)
 
 
-def load_encoder(spec: str, domain: str, *, latent_dim: int | None = None) -> CachedEncoder:
+def load_encoder(spec: str, domain: str, *, latent_dim: int | None = None, on_unknown: str = "error") -> CachedEncoder:
     """The message encoder a script's ``--vae-checkpoint`` names: a VAE checkpoint (``MessageEncoder``),
     ``"keywords"`` (``envs.keywords.KeywordEncoder``: the templated baseline, a one-hot of the intent its
     rules find), ``"sbert"`` / ``"sbert:<model>"`` (``SbertEncoder``: frozen SBERT, no VAE).
 
-    ``latent_dim`` (the script's ``--message-dim``) must equal the encoder's vector size; a mismatch is a
-    ``ValueError`` that names the size to pass, never a silently reshaped observation.
+    ``latent_dim`` (the script's ``--message-dim``) must equal the encoder's vector size; a mismatch is an
+    ``InputError`` that names the size to pass, never a silently reshaped observation. ``on_unknown``: what the
+    SBERT-based encoders do with a message they cannot read (``envs.messages.check_readable``).
     """
     spec = str(spec)
     if spec == "keywords":
@@ -313,10 +337,10 @@ def load_encoder(spec: str, domain: str, *, latent_dim: int | None = None) -> Ca
 
         encoder = KeywordEncoder(domain)
     elif spec == "sbert" or spec.startswith("sbert:"):
-        encoder = SbertEncoder(spec.partition(":")[2] or DEFAULT_SBERT)
+        encoder = SbertEncoder(spec.partition(":")[2] or DEFAULT_SBERT, on_unknown=on_unknown)
     else:
-        encoder = MessageEncoder(spec)
+        encoder = MessageEncoder(spec, on_unknown=on_unknown)
     if latent_dim is not None and latent_dim != encoder.latent_dim:
-        raise ValueError(f"encoder {spec!r} gives {encoder.latent_dim}-d message vectors, but the message slot "
+        raise InputError(f"encoder {spec!r} gives {encoder.latent_dim}-d message vectors, but the message slot "
                          f"has {latent_dim} (pass --message-dim {encoder.latent_dim})")
     return encoder

@@ -12,22 +12,32 @@ to train the VAE or a policy, and no phrasing may appear in both splits, also af
 (``normalise``).
 
 Embeddings are stored in ``data/embeddings/<domain>.npz`` together with the content hash of what made
-them (``embedding_hash``), so a re-run with unchanged inputs can skip the SBERT pass.
+them (``embedding_hash``), so a re-run with unchanged inputs can skip the SBERT pass, and the SHA-256 of the
+array (checked on load, as is the manifest of shipped files, ``envs.manifest``).
+
+What Sentence-BERT can read: all-MiniLM-L6-v2 knows English word pieces (letters, digits, punctuation; accents are
+dropped). Text in other scripts (Chinese, emoji, ...) becomes ``[UNK]`` pieces, and two messages made mostly of
+them encode alike whatever they say ("左边危险" and "右边危险" are the same four ``[UNK]``), so
+``check_readable`` refuses a message that is more than half ``[UNK]`` (the encoders and message sources call it).
 """
 
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import os
 import re
 import string
 import tempfile
 import unicodedata
+import warnings
 from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
+
+from envs.cli import InputError, quote
 
 INTENTS = {
     # where the danger zone is, relative to the descent path to the pad ("none": no zone this episode)
@@ -39,6 +49,8 @@ SPLITS = ("train", "test")
 MIN_PHRASINGS_PER_INTENT = 150
 MIN_TEST_FRACTION = 1 / 3
 MAX_MESSAGE_CHARS = 300  # a radio message, not an essay; longer LLM replies are rejected
+MAX_UNKNOWN_SHARE = 0.5  # a message with more [UNK] word pieces than this is one SBERT cannot read
+ON_UNKNOWN = ("error", "warn", "ignore")  # what check_readable does with such a message
 
 DEFAULT_SBERT = "all-MiniLM-L6-v2"
 # bump when the way embeddings are computed changes, so stale .npz files are recomputed
@@ -83,7 +95,7 @@ def mirror_phrasing(text: str) -> str | None:
     return _MIRROR_PATTERN.sub(swap, text)
 
 
-class CorpusError(ValueError):
+class CorpusError(InputError):
     """A corpus file that breaks the schema or the split rules."""
 
 
@@ -97,7 +109,7 @@ def normalise(text: str) -> str:
 def validate_message(text) -> str | None:
     """Why ``text`` is not an acceptable phrasing, or None if it is."""
     if not isinstance(text, str):
-        return f"not a string: {text!r}"
+        return f"not a string but a {type(text).__name__}"
     if not text.strip():
         return "empty or whitespace-only"
     if text != text.strip():
@@ -142,7 +154,7 @@ def validate_corpus(corpus: dict, domain: str | None = None, *, check_sizes: boo
             for text in splits[split]:
                 reason = validate_message(text)
                 if reason:
-                    problems.append(f"{intent}/{split}: {reason}: {text!r}")
+                    problems.append(f"{intent}/{split}: {reason}: {quote(text)}")
                     continue
                 key = normalise(text)
                 if key in seen:
@@ -150,7 +162,7 @@ def validate_corpus(corpus: dict, domain: str | None = None, *, check_sizes: boo
                     kind = "leaks across splits" if other[1] != split else "duplicate"
                     if other[0] != intent:
                         kind = f"appears under two intents ({other[0]} and {intent})"
-                    problems.append(f"{intent}/{split}: {kind}: {text!r}")
+                    problems.append(f"{intent}/{split}: {kind}: {quote(text)}")
                 else:
                     seen[key] = (intent, split)
         if check_sizes and all(isinstance(splits.get(s), list) for s in SPLITS):
@@ -173,8 +185,10 @@ def load_corpus(domain: str, messages_dir: Path | str = MESSAGES_DIR, *, check_s
     path = corpus_path(domain, messages_dir)
     if not path.exists():
         raise FileNotFoundError(f"no corpus at {path}")
-    with open(path, encoding="utf-8") as f:
-        corpus = json.load(f)
+    try:
+        corpus = json.loads(path.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise CorpusError(f"{path}: not a JSON corpus ({exc})") from None
     validate_corpus(corpus, domain, check_sizes=check_sizes)
     return corpus
 
@@ -276,6 +290,53 @@ def load_sbert(name_or_path: str = DEFAULT_SBERT, *, fresh: bool = False):
     return _SBERT_CACHE[name_or_path]
 
 
+class UnreadableMessage(InputError):
+    """A message that is mostly word pieces the SBERT model does not know (``check_readable``)."""
+
+
+_TOKENIZERS: dict[str, object] = {}
+
+
+def load_tokenizer(name_or_path: str = DEFAULT_SBERT):
+    """``text -> word pieces`` of an SBERT model: its ``tokenizer.json`` read by the tokenizers library (a tenth of a
+    second, the model is not loaded), else the loaded model's own tokenizer; once per process."""
+    if name_or_path not in _TOKENIZERS:
+        path = Path(resolve_sbert(name_or_path)) / "tokenizer.json"
+        if path.is_file():
+            import tokenizers
+
+            tokenizer = tokenizers.Tokenizer.from_file(str(path))
+            tokenizer.no_padding()  # the file pads to 128 pieces and truncates: we count the message's own
+            tokenizer.no_truncation()
+            _TOKENIZERS[name_or_path] = lambda text: tokenizer.encode(text, add_special_tokens=False).tokens
+        else:
+            hf = load_sbert(name_or_path).tokenizer
+            _TOKENIZERS[name_or_path] = lambda text: hf.tokenize(text)
+    return _TOKENIZERS[name_or_path]
+
+
+def check_readable(texts: list[str], sbert_model: str = DEFAULT_SBERT, on_unknown: str = "error") -> None:
+    """Refuse a message of ``texts`` that is mostly word pieces ``sbert_model`` does not know: more than half
+    ``[UNK]`` (all-MiniLM-L6-v2 reads English; Chinese or emoji are ``[UNK]``, so such messages encode alike
+    whatever they say). ``on_unknown``: ``"error"`` raises ``UnreadableMessage`` for the first one, ``"warn"``
+    warns once per message, ``"ignore"`` accepts them."""
+    if on_unknown not in ON_UNKNOWN:
+        raise ValueError(f"on_unknown must be one of {ON_UNKNOWN}, got {on_unknown!r}")
+    if on_unknown == "ignore":
+        return
+    tokenize = load_tokenizer(sbert_model)
+    for text in texts:
+        pieces = tokenize(text)
+        unknown = sum(piece == "[UNK]" for piece in pieces)
+        if unknown > MAX_UNKNOWN_SHARE * len(pieces):
+            problem = (f"{quote(text)}: {unknown} of its {len(pieces)} word pieces are unknown to {sbert_model} "
+                       "([UNK]; it reads English), so it would encode like any other such message")
+            if on_unknown == "error":
+                raise UnreadableMessage(problem + "; rephrase it, or accept it with on_unknown='warn' or 'ignore' "
+                                        "(the PPO scripts' --on-unknown)")
+            warnings.warn(problem, UserWarning, stacklevel=3)
+
+
 def sbert_dimension(model) -> int:
     get_dim = getattr(model, "get_embedding_dimension", None) or model.get_sentence_embedding_dimension
     return int(get_dim())
@@ -354,10 +415,31 @@ def embeddings_path(domain: str, embeddings_dir: Path | str = EMBEDDINGS_DIR) ->
     return Path(embeddings_dir) / f"{domain}.npz"
 
 
+def array_digest(array: np.ndarray) -> str:
+    """SHA-256 of an array's dtype, shape and bytes."""
+    header = f"{array.dtype.str}{array.shape}".encode()
+    return hashlib.sha256(header + np.ascontiguousarray(array).tobytes()).hexdigest()
+
+
 def load_embeddings(path: Path | str) -> dict:
-    """The arrays of an embeddings file, strings as Python ``str``."""
-    with np.load(path, allow_pickle=False) as data:
-        out = {key: data[key] for key in data.files}
+    """The arrays of an embeddings file, strings as Python ``str``; a file that differs from the manifest of
+    shipped files (``envs.manifest``) or whose embeddings do not match their saved SHA-256 is refused."""
+    from envs.manifest import DamagedFile, verify
+
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file (python gen_messages.py --domain <domain> writes it)") from None
+    verify(path, data)
+    try:
+        with np.load(io.BytesIO(data), allow_pickle=False) as arrays:
+            out = {key: arrays[key] for key in arrays.files}
+    except Exception as exc:  # a truncated or damaged zip (its CRC), or not an .npz at all
+        raise DamagedFile(f"{path}: cannot be read as an embeddings file ({type(exc).__name__}: {exc})") from None
+    saved_digest = str(out.pop("embeddings_sha256", ""))  # files written before digests have none
+    if saved_digest and array_digest(out["embeddings"]) != saved_digest:
+        raise DamagedFile(f"{path}: its embeddings do not match the SHA-256 saved with them: the file is damaged")
     for key in ("sbert_model", "content_hash", "domain"):
         out[key] = str(out[key])
     out["dim"] = int(out["dim"])
@@ -379,4 +461,5 @@ def write_embeddings(path: Path | str, corpus: dict, sbert_model: str, vectors: 
                 dim=np.array(vectors.shape[1]),
                 domain=np.array(corpus["domain"]),
                 content_hash=np.array(embedding_hash(corpus, sbert_model)),
+                embeddings_sha256=np.array(array_digest(vectors.astype(np.float32))),
             )

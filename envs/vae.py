@@ -9,18 +9,19 @@ plain dict of tensors, numbers and strings so it loads with ``torch.load(weights
      "embedding_std": Tensor(d),
      "config": {...},                # vars(Args) of vae_train.py plus sbert_model, embedding_dim,
                                      # latent_dim, hidden_sizes, intents, corpus/embedding hash
-     "sbert_adapter": None | {"scale": float, "state": {name: Tensor}}}   # LoRA factors (envs.adapter)
+     "sbert_adapter": None | {"scale": float, "state": {name: Tensor}},   # LoRA factors (envs.adapter)
+     "sha256": {part: str}}          # envs.checkpoint.tensor_digest of the four parts above, checked on load
 """
 
 from __future__ import annotations
 
-import hashlib
-import io
 from pathlib import Path
 
 import torch
 import torch.nn as nn
 
+from envs.checkpoint import CheckpointError, describe, read_checkpoint, with_digests
+from envs.manifest import sha256
 from envs.messages import atomic_path
 
 CHECKPOINT_FORMAT = 1
@@ -68,21 +69,23 @@ def save_checkpoint(
         "sbert_adapter": adapter,
     }
     with atomic_path(path) as tmp:
-        torch.save(checkpoint, tmp)
+        torch.save(with_digests(checkpoint, ("state_dict", "embedding_mean", "embedding_std", "sbert_adapter")), tmp)
 
 
 def load_checkpoint(path: Path | str) -> tuple[MessageVAE, dict]:
     """The VAE in eval mode, and the checkpoint dict, with ``"file_sha256"`` added: the hash of the bytes
-    loaded (what caches of the encoder's output are keyed by; not stored in the file). Refuses anything but
-    our plain-data format."""
+    loaded (what caches of the encoder's output are keyed by; not stored in the file). Refuses, with a
+    ``CheckpointError`` that says what the file is, anything but our plain-data format, and a damaged file
+    (``envs.checkpoint.read_checkpoint``: the manifest of shipped files, the digests saved in the file)."""
     path = Path(path)
+    expected = f"a message-VAE checkpoint of format {CHECKPOINT_FORMAT} (vae_train.py)"
     if not path.exists():
-        raise FileNotFoundError(f"no VAE checkpoint at {path}: train one with `python vae_train.py --domain <domain>`")
-    data = path.read_bytes()  # read once: the hash is of exactly the weights loaded, even if the file is replaced
-    checkpoint = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
-    if not isinstance(checkpoint, dict) or checkpoint.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path} is not a message-VAE checkpoint of format {CHECKPOINT_FORMAT}")
-    checkpoint["file_sha256"] = hashlib.sha256(data).hexdigest()
+        raise CheckpointError(f"{path}: no such file (expected {expected}; train one with "
+                              "`python vae_train.py --domain <domain>`, or name a shipped one: lander, lander_plain, ...)")
+    checkpoint, data = read_checkpoint(path, expected)  # one read: the hash is of exactly the weights loaded
+    if checkpoint.get("format") != CHECKPOINT_FORMAT or "state_dict" not in checkpoint:
+        raise CheckpointError(f"{path} is {describe(checkpoint)}, not {expected}")
+    checkpoint["file_sha256"] = sha256(data)
     config = checkpoint["config"]
     model = MessageVAE(config["embedding_dim"], config["latent_dim"], tuple(config["hidden_sizes"]))
     model.load_state_dict(checkpoint["state_dict"])

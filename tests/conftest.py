@@ -50,6 +50,18 @@ def run_script(*argv, cwd=REPO, check=True, env=None, timeout=600):
     return proc
 
 
+def assert_one_line_error(proc, *words):
+    """A script stopped on bad input as envs/cli.py says: exit code 2, one line ``error: ...`` on stderr (with each
+    of ``words``), no traceback, no phrasing echoed at length."""
+    lines = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert proc.returncode == 2, (proc.returncode, proc.stdout, proc.stderr)
+    assert len(lines) == 1 and lines[0].startswith("error: "), proc.stderr
+    assert "Traceback" not in proc.stderr and len(lines[0]) < 500, proc.stderr
+    for word in words:
+        assert word in lines[0], (word, lines[0])
+    return lines[0]
+
+
 def find_run(root, run_prefix, mode):
     """The latest run directory ``<root>/runs/<run_prefix>__<mode>__*`` written by a PPO script."""
     runs = sorted((Path(root) / "runs").glob(f"{run_prefix}__{mode}__*"))

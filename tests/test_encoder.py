@@ -8,6 +8,7 @@ import pytest
 import torch
 from conftest import REPO
 
+from envs.checkpoint import CheckpointError
 from envs.comm import MessageSource, PrecomputedLatents
 from envs.encoder import MessageEncoder, checkpoint_path
 from envs.latent_cache import encode_cached
@@ -74,9 +75,12 @@ def test_bad_input_is_a_clear_error(encoder, bad, error, match):
         encoder.encode(bad)
 
 
-def test_non_ascii_and_very_long_messages(encoder):
-    latents = encoder.encode(["\u00a1Cuidado! peligro a la izquierda \u26a0\ufe0f", "\u5de6\u8fb9\u5371\u9669"])
+def test_non_ascii_and_very_long_messages(encoder, tiny_checkpoint):
+    latents = encoder.encode(["\u00a1Cuidado! peligro a la izquierda \u26a0\ufe0f", "d\u00e9j\u00e0 vu \u00e0 gauche"])
     assert np.isfinite(latents).all()
+    with pytest.raises(ValueError, match="4 of its 4 word pieces are unknown"):  # English only: Chinese is [UNK]
+        encoder.encode(["\u5de6\u8fb9\u5371\u9669"])
+    assert np.isfinite(MessageEncoder(tiny_checkpoint, on_unknown="ignore").encode_one("\u5de6\u8fb9\u5371\u9669")).all()
     long_message = "the hazard is on the left " * 200
     with pytest.warns(UserWarning, match="longer than SBERT's limit of 256"):
         long_latent = encoder.encode_one(long_message)
@@ -106,7 +110,7 @@ def test_mismatched_checkpoints_are_refused(tiny_checkpoint, tmp_path, monkeypat
     monkeypatch.setattr(envs.encoder, "sbert_dimension_from_files", lambda *args: None)  # files that do not say
     with pytest.raises(ValueError, match="gives 384-d embeddings"):
         MessageEncoder(wrong)  # then SBERT is loaded to ask it
-    with pytest.raises(FileNotFoundError, match="vae_train.py"):
+    with pytest.raises(CheckpointError, match="no such file.*vae_train.py"):
         MessageEncoder(tmp_path / "missing.pt")
     torch.save({"something": "else"}, tmp_path / "foreign.pt")
     with pytest.raises(ValueError, match="not a message-VAE checkpoint"):

@@ -50,7 +50,7 @@ def test_invalid_corpus_is_a_clear_error(tmp_path):
     (tmp_path / "lander.json").write_text(json.dumps(corpus))
     proc = run_script(REPO / "gen_messages.py", "--messages-dir", tmp_path, "--embeddings-dir", tmp_path,
                       "--no-check-sizes", check=False)
-    assert proc.returncode == 1 and "leaks across splits" in proc.stderr
+    assert proc.returncode == 2 and "leaks across splits" in proc.stderr
     assert not (tmp_path / "lander.npz").exists()
 
 

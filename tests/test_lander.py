@@ -117,7 +117,7 @@ def test_message_sources(tmp_path, test_source):
                                 "none": ["free"]}))
     assert MessageSource.resolve(str(path), "lander").phrasings["none"] == ["free"]
     path.write_text(json.dumps({"left": ["go right"]}))
-    with pytest.raises(ValueError, match="no phrasings for intents"):
+    with pytest.raises(ValueError, match="no phrasings for right, center, none"):
         MessageSource.from_file(path, "lander")
     path.write_text(json.dumps({"left": ["go right"], "right": ["x"], "center": ["y"], "none": [""]}))
     with pytest.raises(ValueError, match="empty"):
@@ -233,12 +233,13 @@ def test_eval_only_with_my_messages_and_video(smoke_run, tmp_path):
                                 "center": ["lava over the pad"], "none": ["no lava anywhere"]}))
     proc = run_script(REPO / "ppo_comm_lander.py", "--eval-only", "--checkpoint", run / "agent.pt",
                       "--eval-messages", mine, "--eval-episodes", "4", "--capture-video", cwd=root)
-    result = json.loads((run / "eval_mine.json").read_text())
+    out = root / "runs" / "evals" / f"{run.name}__mine.json"  # named after the agent (its run) and the messages
+    result = json.loads(out.read_text())
     assert result["eval_messages"] == str(mine)
     assert json.loads((run / "eval.json").read_text())["eval_messages"] == "corpus:test", "training eval kept"
     assert {e["message"] for e in result["episodes"]} <= {"the left is lava", "the right is lava", "lava over the pad",
                                                           "no lava anywhere"}
-    assert (run / "eval_mine.gif").read_bytes()[:6] == b"GIF89a" and "eval_mine.gif" in proc.stdout
+    assert out.with_suffix(".gif").read_bytes()[:6] == b"GIF89a" and f"{run.name}__mine.gif" in proc.stdout
 
 
 def test_resume_continues_the_run(smoke_run):

@@ -410,9 +410,10 @@ def test_eval_only_with_my_messages_and_video(smoke_run, tmp_path):
     mine.write_text(json.dumps({"left": ["a car cuts in from the left"], "right": ["a car cuts in from the right"]}))
     proc = run_script(REPO / "ppo_comm_merge.py", "--eval-only", "--checkpoint", run / "agent.pt",
                       "--eval-messages", mine, "--eval-episodes", "2", "--capture-video", cwd=root)
-    result = json.loads((run / "eval_mine.json").read_text())
+    out = root / "runs" / "evals" / f"{run.name}__mine.json"  # named after the agent (its run) and the messages
+    result = json.loads(out.read_text())
     assert [e["message"] for e in result["episodes"]] == ["a car cuts in from the left", "a car cuts in from the right"]
-    assert (run / "eval_mine.gif").read_bytes()[:6] == b"GIF89a" and "eval_mine.gif" in proc.stdout
+    assert out.with_suffix(".gif").read_bytes()[:6] == b"GIF89a" and f"{run.name}__mine.gif" in proc.stdout
 
 
 def test_resume_continues_the_run(smoke_run):

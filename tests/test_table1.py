@@ -156,7 +156,7 @@ def test_my_messages_and_bad_input(fixture_agents, tmp_path):
     proc = run_script(REPO / "table1.py", "--agents-dir", tmp_path / "nothing", "--out-dir", out, check=False)
     assert proc.returncode != 0 and "no agents found" in proc.stderr
     proc = run_script(REPO / "table1.py", "--domains", "atari", check=False)
-    assert proc.returncode != 0 and "unknown" in proc.stderr
+    assert proc.returncode == 2 and "invalid choice 'atari'" in proc.stderr  # the choices are listed (tyro)
 
 
 
@@ -166,8 +166,8 @@ def test_from_runs_reuses_the_recorded_evaluation(tmp_path):
     run.mkdir(parents=True)
     make_agent("merge", "oracle", 1, run / "agent.pt", exp_name="table1_oracle")
     run_script(REPO / "ppo_comm_merge.py", "--eval-only", "--checkpoint", run / "agent.pt", "--eval-episodes", "3",
-               "--eval-actions", "sampled", "--exp-name", "table1_oracle")  # --eval-only records its own Args
-    (run / "eval_test.json").rename(run / "eval.json")
+               "--eval-actions", "sampled", "--exp-name", "table1_oracle", "--eval-dir", run)  # records its own Args
+    (run / f"{run.name}__test.json").rename(run / "eval.json")
     recorded = json.loads((run / "eval.json").read_text())
     assert recorded["args"]["eval_actions"] == "sampled"
     out = tmp_path / "results"
