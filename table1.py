@@ -146,8 +146,9 @@ class Args:
     """how the agents act: greedy (argmax) and/or sampled from the policy (a generator seeded per episode);
     the first is the headline table, the others a compact table each"""
     out_dir: str = ""
-    """where table1.md, table1.json, the per-agent evaluations and the plots go; default results/ (tracked) for the
-    test wording, else <runs_dir>/table1__<messages>, so your own messages never replace the shipped table"""
+    """where table1.md, table1.json, the per-agent evaluations and the plots go; default results/ (tracked) for
+    Table 1 itself (the shipped agents, every default domain, preset and condition, test wording), else
+    <runs_dir>/table1__<what differs>, so no other table replaces the shipped one"""
     from_runs: bool = False
     """aggregate the end-of-training eval.json of finished runs in --runs-dir instead of evaluating agents_dir"""
     runs_dir: str = "runs"
@@ -706,9 +707,16 @@ if __name__ == "__main__":
         raise SystemExit(f"--eval-actions needs greedy and/or sampled, each once; got {list(args.eval_actions)}")
     with bad_input_exits(args.debug):  # every messages file is read and checked before anything runs
         messages = messages_of(args)
-    if not args.out_dir:  # your own messages make another table: the tracked results/ stays Table 1's
-        tags = dict.fromkeys(Path(m).stem for m in messages.values())
-        args.out_dir = "results" if set(tags) == {"test"} else str(Path(args.runs_dir) / f"table1__{'_'.join(tags)}")
+    if not args.out_dir:  # the tracked results/ holds Table 1 itself: any other table goes under --runs-dir
+        tags = list(dict.fromkeys(Path(m).stem for m in messages.values()))
+        defaults = Args()
+        partial = [f"{k}_{'_'.join(getattr(args, k))}" for k in ("domains", "presets", "conditions")
+                   if getattr(args, k) != getattr(defaults, k)]
+        runs = ["from_runs"] if args.from_runs or args.train else []
+        if args.agents_dir != defaults.agents_dir:
+            runs.append("agents_" + Path(args.agents_dir).name)
+        whole = tags == ["test"] and not partial and not runs
+        args.out_dir = "results" if whole else str(Path(args.runs_dir) / "__".join(["table1", *tags, *partial, *runs]))
     if args.print_commands:
         for *_, argv in training_commands(args):
             print(shlex.join(["OMP_NUM_THREADS=1", "python"] + argv[1:]))

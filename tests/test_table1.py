@@ -294,3 +294,12 @@ def test_rlzoo_commands_parse_back_to_the_preset(tmp_path):
         assert run_args.num_envs * run_args.num_steps // run_args.num_minibatches == 64  # RL Zoo's batch_size
     assert table1.preset_of(vars(ppo_comm_lander.Args())) == "paper"
     assert table1.preset_of(vars(ppo_comm_lander.Args(gamma=0.999))) == "other"
+
+
+def test_a_partial_table_never_replaces_the_shipped_one(tmp_path):
+    shipped = (REPO / "results" / "table1.md").stat().st_mtime_ns
+    run_script(REPO / "table1.py", "--domains", "merge", "--conditions", "none", "--episodes", "1", "--eval-actions",
+               "greedy", "--no-plots", "--runs-dir", tmp_path, "--jobs", "1")
+    made = json.loads((tmp_path / "table1__test__domains_merge__conditions_none" / "table1.json").read_text())
+    assert list(made["domains"]) == ["merge"] and made["domains"]["merge"]["rows"]["none"]["seeds"] == 5
+    assert (REPO / "results" / "table1.md").stat().st_mtime_ns == shipped
