@@ -118,10 +118,15 @@ def bench_envs(args: Args) -> dict:
     from envs.highway_fast import NumpyKinematicObservation
 
     lander = _steps_per_s({"ours": ("DangerZoneLander-v0", {}), "stock": ("LunarLander-v3", {})}, args.env_steps * 10)
-    merge = _steps_per_s({"ours": ("SideMerge-v0", {}),
-                          "ours_pandas_obs": ("SideMerge-v0", {"config": {"numpy_observation": False}}),
-                          "ours_highway_env_sim": ("SideMerge-v0", {"config": {"fast_simulation": False}}),
-                          "stock": ("merge-v0", {})}, args.env_steps)
+    merge = _steps_per_s(
+        {
+            "ours": ("SideMerge-v0", {}),
+            "ours_pandas_obs": ("SideMerge-v0", {"config": {"numpy_observation": False}}),
+            "ours_highway_env_sim": ("SideMerge-v0", {"config": {"fast_simulation": False}}),
+            "stock": ("merge-v0", {}),
+        },
+        args.env_steps,
+    )
     # the observation alone, on the same states of stock merge-v0 (its traffic and obstacle)
     env = gym.make("merge-v0").unwrapped
     env.reset(seed=0)
@@ -139,13 +144,23 @@ def bench_envs(args: Args) -> dict:
         if terminated or truncated:
             env.reset()
     return {
-        "lander": {"ours_steps_per_s": round(lander["ours"]), "stock_LunarLander-v3_steps_per_s": round(lander["stock"]),
-                   "ratio": round(lander["ours"] / lander["stock"], 3)},
-        "merge": {"ours_steps_per_s": round(merge["ours"]), "ours_with_pandas_obs_steps_per_s": round(merge["ours_pandas_obs"]),
-                  "ours_with_highway_env_simulation_steps_per_s": round(merge["ours_highway_env_sim"]),
-                  "stock_merge-v0_steps_per_s": round(merge["stock"]), "ratio": round(merge["ours"] / merge["stock"], 2)},
-        "kinematics_observation": {"pandas_us": round(1e6 * pandas_s / n), "numpy_us": round(1e6 * numpy_s / n),
-                                   "speedup": round(pandas_s / numpy_s, 1)},
+        "lander": {
+            "ours_steps_per_s": round(lander["ours"]),
+            "stock_LunarLander-v3_steps_per_s": round(lander["stock"]),
+            "ratio": round(lander["ours"] / lander["stock"], 3),
+        },
+        "merge": {
+            "ours_steps_per_s": round(merge["ours"]),
+            "ours_with_pandas_obs_steps_per_s": round(merge["ours_pandas_obs"]),
+            "ours_with_highway_env_simulation_steps_per_s": round(merge["ours_highway_env_sim"]),
+            "stock_merge-v0_steps_per_s": round(merge["stock"]),
+            "ratio": round(merge["ours"] / merge["stock"], 2),
+        },
+        "kinematics_observation": {
+            "pandas_us": round(1e6 * pandas_s / n),
+            "numpy_us": round(1e6 * numpy_s / n),
+            "speedup": round(pandas_s / numpy_s, 1),
+        },
         "load_average": {"1min": round(os.getloadavg()[0], 2)},
     }
 
@@ -180,12 +195,21 @@ def _side_by_side(commands: dict, cwd, walls: dict | None = None) -> dict:
     import sys
     import tempfile
 
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1",
-           "PYTHONPATH": os.path.dirname(os.path.abspath(__file__))}
+    env = {
+        **os.environ,
+        "OMP_NUM_THREADS": "1",
+        "MKL_NUM_THREADS": "1",
+        "PYTHONUNBUFFERED": "1",
+        "PYTHONPATH": os.path.dirname(os.path.abspath(__file__)),
+    }
     outputs = {name: tempfile.TemporaryFile("w+") for name in commands}
     start = time.time()
-    processes = {name: subprocess.Popen([sys.executable, *argv], cwd=cwd, env=env, stdout=outputs[name],
-                                        stderr=subprocess.STDOUT, text=True) for name, argv in commands.items()}
+    processes = {
+        name: subprocess.Popen(
+            [sys.executable, *argv], cwd=cwd, env=env, stdout=outputs[name], stderr=subprocess.STDOUT, text=True
+        )
+        for name, argv in commands.items()
+    }
     ended = {}
     while len(ended) < len(processes):
         for name, process in processes.items():
@@ -214,18 +238,29 @@ def bench_ppo(args: Args) -> dict:
         script = os.path.join(here, f"ppo_comm_{domain}.py")
         common = ["--total-timesteps", str(steps), "--eval-episodes", "0", "--exp-name", "bench", "--no-async-envs"]
         with tempfile.TemporaryDirectory() as tmp:
-            overhead = _side_by_side({"comm": [script, "--comm-mode", "comm", *common],
-                                      "none": [script, "--comm-mode", "none", *common]}, tmp)
-            versus = _side_by_side({"ours": [script, "--comm-mode", "none", *common],
-                                    "sb3": ["-c", SB3_PPO.format(domain=domain), str(steps)]}, tmp)
+            overhead = _side_by_side(
+                {"comm": [script, "--comm-mode", "comm", *common], "none": [script, "--comm-mode", "none", *common]}, tmp
+            )
+            versus = _side_by_side(
+                {"ours": [script, "--comm-mode", "none", *common], "sb3": ["-c", SB3_PPO.format(domain=domain), str(steps)]},
+                tmp,
+            )
             # one run alone, its 4 envs stepped in this process or in worker processes (uses the second core)
-            alone = {mode: _side_by_side({mode: [script, "--comm-mode", "comm", *common[:-1], f"--{mode}-envs"]}, tmp)
-                     for mode in ("no-async", "async")}
-        results[domain] = {"steps": steps, "comm_sps": overhead["comm"], "none_sps": overhead["none"],
-                           "comm_overhead": round(1 - overhead["comm"] / overhead["none"], 3),
-                           "ours_none_sps": versus["ours"], "sb3_none_sps": versus["sb3"],
-                           "ours_vs_sb3": round(versus["ours"] / versus["sb3"], 2),
-                           "alone_sync_sps": alone["no-async"]["no-async"], "alone_async_sps": alone["async"]["async"]}
+            alone = {
+                mode: _side_by_side({mode: [script, "--comm-mode", "comm", *common[:-1], f"--{mode}-envs"]}, tmp)
+                for mode in ("no-async", "async")
+            }
+        results[domain] = {
+            "steps": steps,
+            "comm_sps": overhead["comm"],
+            "none_sps": overhead["none"],
+            "comm_overhead": round(1 - overhead["comm"] / overhead["none"], 3),
+            "ours_none_sps": versus["ours"],
+            "sb3_none_sps": versus["sb3"],
+            "ours_vs_sb3": round(versus["ours"] / versus["sb3"], 2),
+            "alone_sync_sps": alone["no-async"]["no-async"],
+            "alone_async_sps": alone["async"]["async"],
+        }
     results["load_average"] = {"1min": round(os.getloadavg()[0], 2)}
     return results
 
@@ -246,20 +281,37 @@ def bench_budget(args: Args) -> dict:
             commands = {}
             for condition in pair:
                 spec = table1.condition_spec(condition, domain)
-                commands[condition] = [script, "--comm-mode", spec["comm_mode"], "--vae-checkpoint", spec["vae_checkpoint"],
-                                       "--total-timesteps", str(steps), "--exp-name", "bench", "--no-async-envs"]
+                commands[condition] = [
+                    script,
+                    "--comm-mode",
+                    spec["comm_mode"],
+                    "--vae-checkpoint",
+                    spec["vae_checkpoint"],
+                    "--total-timesteps",
+                    str(steps),
+                    "--exp-name",
+                    "bench",
+                    "--no-async-envs",
+                ]
             walls = {}
             with tempfile.TemporaryDirectory() as tmp:
                 sps = _side_by_side(commands, tmp, walls)
             for condition in pair:
                 overhead_s = walls[condition] - steps / sps[condition]  # start-up and the 100-episode evaluation
                 run_s = overhead_s + budget / sps[condition]
-                rows[condition] = {"sps": sps[condition], "start_and_eval_s": round(overhead_s, 1),
-                                   "paper_budget_run_min": round(run_s / 60, 1)}
+                rows[condition] = {
+                    "sps": sps[condition],
+                    "start_and_eval_s": round(overhead_s, 1),
+                    "paper_budget_run_min": round(run_s / 60, 1),
+                }
                 full_retrain_s += args.budget_seeds * run_s / args.budget_cpus
         results[domain] = {"steps": steps, "paper_budget": budget, **rows}
-    results["full_retrain"] = {"seeds": args.budget_seeds, "conditions": list(conditions), "cpus": args.budget_cpus,
-                               "wall_h": round(full_retrain_s / 3600, 2)}
+    results["full_retrain"] = {
+        "seeds": args.budget_seeds,
+        "conditions": list(conditions),
+        "cpus": args.budget_cpus,
+        "wall_h": round(full_retrain_s / 3600, 2),
+    }
     results["load_average"] = {"1min": round(os.getloadavg()[0], 2)}
     return results
 
@@ -268,8 +320,12 @@ if __name__ == "__main__":
     args = tyro.cli(Args, description=__doc__)
     sections = {"encoder": bench_encoder, "envs": bench_envs, "ppo": bench_ppo, "budget": bench_budget}
     report = json.load(open(args.out)) if os.path.exists(args.out) else {}
-    report["machine"] = {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(),
-                         "torch_threads": torch.get_num_threads(), "python": platform.python_version()}
+    report["machine"] = {
+        "cpu": platform.processor() or platform.machine(),
+        "cores": os.cpu_count(),
+        "torch_threads": torch.get_num_threads(),
+        "python": platform.python_version(),
+    }
     for name in args.sections:
         print(f"== {name}", flush=True)
         report[name] = sections[name](args)

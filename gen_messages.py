@@ -251,8 +251,12 @@ def merge_phrasings(
         by_split[args.split] = [text for text, _ in fresh]
     for split, texts in by_split.items():
         corpus["intents"][intent][split].extend(texts)
-    return {"train": len(by_split["train"]), "test": len(by_split["test"]),
-            "duplicates": dropped_duplicate, "invalid": dropped_invalid}
+    return {
+        "train": len(by_split["train"]),
+        "test": len(by_split["test"]),
+        "duplicates": dropped_duplicate,
+        "invalid": dropped_invalid,
+    }
 
 
 def read_input_file(path: str, domain: str) -> dict[str, list[tuple[str, str]]]:
@@ -280,8 +284,11 @@ def generate(args: Args) -> None:
         corpus = load_corpus(args.domain, args.messages_dir, check_sizes=False)
     else:
         print(f"starting a new corpus at {path}")
-        corpus = {"domain": args.domain, "intents": {i: {"train": [], "test": []} for i in INTENTS[args.domain]},
-                  "provenance": {}}
+        corpus = {
+            "domain": args.domain,
+            "intents": {i: {"train": [], "test": []} for i in INTENTS[args.domain]},
+            "provenance": {},
+        }
     if args.backend == "openai" and not (args.base_url and args.model):
         raise SystemExit("the openai backend needs --base-url and --model")
     if args.backend == "file" and not args.input:
@@ -294,7 +301,7 @@ def generate(args: Args) -> None:
     seen = {normalise(text) for text in flatten(corpus)[0]}
     rng = random.Random(args.seed)
     record = {
-        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         "backend": args.backend,
         "split": args.split,
         "seed": args.seed,

@@ -12,6 +12,7 @@ A deliberate near-copy of ppo_comm_lander.py (`diff` the two: only the domain di
 Input that is not what an option asks for (a damaged or truncated checkpoint, an agent of the other domain, a
 messages file that breaks a rule) stops the script with one line and exit code 2 (--debug: with the traceback).
 """
+
 import os
 import random
 import time
@@ -167,8 +168,9 @@ class Args:
     """the number of iterations (computed in runtime)"""
 
 
-def make_env(env_id, comm_mode, source, encoder, message_every, message_dim, env_kwargs, render_mode=None,
-             partner=None, training=False):
+def make_env(
+    env_id, comm_mode, source, encoder, message_every, message_dim, env_kwargs, render_mode=None, partner=None, training=False
+):
     def thunk():
         env = gym.make(env_id, render_mode=render_mode, **env_kwargs)
         env = gym.wrappers.FlattenObservation(env)  # the Kinematics table (5 vehicles x 5 features) as a vector
@@ -229,8 +231,7 @@ def compute_gae(rewards, values, dones, next_value, next_done, gamma, gae_lambda
     CleanRL's loop, run on numpy views of the tensors: the same float32 operations in the same order, so the
     same numbers, without torch's per-operation overhead on rows of 4 values (~6x faster here)."""
     device = rewards.device
-    rewards, values, dones, next_value, next_done = (x.cpu().numpy() for x in (rewards, values, dones, next_value,
-                                                                                 next_done))
+    rewards, values, dones, next_value, next_done = (x.cpu().numpy() for x in (rewards, values, dones, next_value, next_done))
     num_steps = rewards.shape[0]
     advantages = np.zeros_like(rewards)
     lastgaelam = 0
@@ -252,9 +253,18 @@ COMMIT = git_commit()  # recorded in every checkpoint
 def save_agent(path, agent, optimizer, args, iteration, global_step, obs_dim, n_actions):
     """Weights + optimizer + vars(args) + what is needed to rebuild the observation, written atomically, with the
     SHA-256 of the weights and of the optimizer state (envs.checkpoint: checked on load)."""
-    checkpoint = {"model": agent.state_dict(), "optimizer": optimizer.state_dict(), "args": vars(args),
-                  "iteration": iteration, "global_step": global_step, "obs_dim": obs_dim, "n_actions": n_actions,
-                  "domain": DOMAIN, "intents": list(INTENTS[DOMAIN]), "commit": COMMIT}
+    checkpoint = {
+        "model": agent.state_dict(),
+        "optimizer": optimizer.state_dict(),
+        "args": vars(args),
+        "iteration": iteration,
+        "global_step": global_step,
+        "obs_dim": obs_dim,
+        "n_actions": n_actions,
+        "domain": DOMAIN,
+        "intents": list(INTENTS[DOMAIN]),
+        "commit": COMMIT,
+    }
     with atomic_path(path) as tmp:
         torch.save(with_digests(checkpoint, ("model", "optimizer")), tmp)
 
@@ -273,12 +283,16 @@ def resumed_args(saved, resume) -> Args:
     refused = [k for k in fields if getattr(args, k) != getattr(run, k) and k not in RESUME_OPTIONS]
     if refused:
         given = ", ".join(f"--{k.replace('_', '-')} (the run has {getattr(run, k)!r})" for k in refused)
-        raise InputError(f"{resume}: --resume continues the run with its own options, and {given} cannot change "
-                         "(only --total-timesteps upwards, --save-every, --eval-episodes, --debug); start a new run "
-                         "for other settings")
+        raise InputError(
+            f"{resume}: --resume continues the run with its own options, and {given} cannot change "
+            "(only --total-timesteps upwards, --save-every, --eval-episodes, --debug); start a new run "
+            "for other settings"
+        )
     if args.total_timesteps < run.total_timesteps:
-        raise InputError(f"{resume}: --total-timesteps {args.total_timesteps} is below the run's "
-                         f"{run.total_timesteps}; --resume can only raise it")
+        raise InputError(
+            f"{resume}: --total-timesteps {args.total_timesteps} is below the run's "
+            f"{run.total_timesteps}; --resume can only raise it"
+        )
     return args
 
 
@@ -312,22 +326,53 @@ def run_evaluation(args, agent, encoder, out_path, device, partner=None):
     """Episodes (--eval-actions: greedy or sampled) on the evaluation phrasings (default: unseen wording) ->
     ``out_path`` (JSON); ``partner`` (envs.partners) replaces the truthful partner, e.g. table1.py's liar."""
     source = MessageSource.resolve(args.eval_messages, DOMAIN)
-    env = make_env(args.env_id, args.comm_mode, source, encoder, args.message_every, args.message_dim,
-                   env_kwargs(args), render_mode="rgb_array" if args.capture_video else None, partner=partner)()
+    env = make_env(
+        args.env_id,
+        args.comm_mode,
+        source,
+        encoder,
+        args.message_every,
+        args.message_dim,
+        env_kwargs(args),
+        render_mode="rgb_array" if args.capture_video else None,
+        partner=partner,
+    )()
     start = time.time()
-    episodes, frames = evaluate_policy(env, agent, list(INTENTS[DOMAIN]), args.eval_episodes, args.eval_seed,
-                                       INTENT_OPTION, episode_facts, device, record_first=args.capture_video,
-                                       actions=args.eval_actions)
+    episodes, frames = evaluate_policy(
+        env,
+        agent,
+        list(INTENTS[DOMAIN]),
+        args.eval_episodes,
+        args.eval_seed,
+        INTENT_OPTION,
+        episode_facts,
+        device,
+        record_first=args.capture_video,
+        actions=args.eval_actions,
+    )
     facts = [key for key in episodes[0] if key not in ("episode", "seed", "intent", "return", "length", "message")]
     summary = summarise(episodes, facts)
     partner_info = {"partner": repr(partner)} if partner is not None else {}
-    write_eval(out_path, episodes, summary, {"comm_mode": args.comm_mode, "eval_messages": source.name, **partner_info,
-                                             "vae_checkpoint": args.vae_checkpoint, "checkpoint": args.checkpoint,
-                                             "args": vars(args)})
+    write_eval(
+        out_path,
+        episodes,
+        summary,
+        {
+            "comm_mode": args.comm_mode,
+            "eval_messages": source.name,
+            **partner_info,
+            "vae_checkpoint": args.vae_checkpoint,
+            "checkpoint": args.checkpoint,
+            "args": vars(args),
+        },
+    )
     told = f", partner {partner!r}" if partner is not None else ""
-    print(f"eval on {source.name}{told} ({args.eval_episodes} episodes, {time.time() - start:.0f}s): "
-          f"return {summary['mean_return']:.2f} +- {summary['se_return']:.2f} (SE), "
-          + ", ".join(f"{key} {summary['mean_' + key]:.2f}" for key in facts) + f" -> {out_path}")
+    print(
+        f"eval on {source.name}{told} ({args.eval_episodes} episodes, {time.time() - start:.0f}s): "
+        f"return {summary['mean_return']:.2f} +- {summary['se_return']:.2f} (SE), "
+        + ", ".join(f"{key} {summary['mean_' + key]:.2f}" for key in facts)
+        + f" -> {out_path}"
+    )
     if frames:
         gif = Path(out_path).with_suffix(".gif")
         save_gif(frames, gif)
@@ -372,9 +417,11 @@ if __name__ == "__main__":
         run_dir = Path(args.resume).parent
         if (run_dir / "eval.json").exists():  # a finished evaluation is never redone or overwritten
             if saved["iteration"] >= args.num_iterations:
-                print(f"nothing to do: {run_dir} has trained its {args.num_iterations} iterations and has its "
-                      f"evaluation (eval.json); a --total-timesteps above {args.total_timesteps} trains on, "
-                      f"--eval-only --checkpoint {args.resume} evaluates it again (into --eval-dir)")
+                print(
+                    f"nothing to do: {run_dir} has trained its {args.num_iterations} iterations and has its "
+                    f"evaluation (eval.json); a --total-timesteps above {args.total_timesteps} trains on, "
+                    f"--eval-only --checkpoint {args.resume} evaluates it again (into --eval-dir)"
+                )
                 raise SystemExit(0)
             kept = run_dir / f"eval_step{saved['global_step']}.json"
             os.replace(run_dir / "eval.json", kept)
@@ -401,8 +448,20 @@ if __name__ == "__main__":
     partner = UnreliablePartner(args.partner_deception, args.partner_silence)
     vector_env = gym.vector.AsyncVectorEnv if args.async_envs else gym.vector.SyncVectorEnv
     envs = vector_env(
-        [make_env(args.env_id, args.comm_mode, train_source, train_latents, args.message_every, args.message_dim,
-                  env_kwargs(args), partner=partner, training=True) for _ in range(args.num_envs)],
+        [
+            make_env(
+                args.env_id,
+                args.comm_mode,
+                train_source,
+                train_latents,
+                args.message_every,
+                args.message_dim,
+                env_kwargs(args),
+                partner=partner,
+                training=True,
+            )
+            for _ in range(args.num_envs)
+        ],
         autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
     )
     assert isinstance(envs.single_action_space, gym.spaces.Discrete), "only discrete action space is supported"
@@ -552,10 +611,16 @@ if __name__ == "__main__":
         writer.add_scalar("charts/SPS", sps, global_step)
         if iteration % 10 == 0 or iteration == args.num_iterations:
             eta = (args.total_timesteps - global_step) / max(sps, 1)
-            recent = (f"return {np.mean(recent_returns):.2f} (last {len(recent_returns)} episodes)" if recent_returns
-                      else "return - (no episode finished yet)")
-            print(f"iteration {iteration}/{args.num_iterations}  step {global_step}  SPS {sps}  {recent}  "
-                  f"ETA {eta / 60:.1f} min", flush=True)
+            recent = (
+                f"return {np.mean(recent_returns):.2f} (last {len(recent_returns)} episodes)"
+                if recent_returns
+                else "return - (no episode finished yet)"
+            )
+            print(
+                f"iteration {iteration}/{args.num_iterations}  step {global_step}  SPS {sps}  {recent}  "
+                f"ETA {eta / 60:.1f} min",
+                flush=True,
+            )
         if iteration % args.save_every == 0 or iteration == args.num_iterations:
             save_agent(run_dir / "agent.pt", agent, optimizer, args, iteration, global_step, obs_dim, n_actions)
 

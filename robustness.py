@@ -1,5 +1,6 @@
 """Beyond the paper (its sections 3.1 and 4): how robust the shipped agents and encoders are to unseen scenarios,
 unreliable partners and noisy wording."""
+
 #   python robustness.py                        # every section, from data/agents -> results/robustness.{md,json} + plots
 #   python robustness.py --sections encoders timing      # no RL: intent accuracy under noise, decision-loop latency
 #   python robustness.py --train                # train what it needs (latent-size VAEs, deception-population agents,
@@ -35,12 +36,23 @@ from envs.partners import UnreliablePartner, noisy_source
 SCENARIOS = {
     "lander": {
         "training zones": {},
-        "zones lowered by 0.2": {"zone_geometry": {"left": (-1.0, 0.08, 0.1, 0.8), "right": (-0.08, 1.0, 0.1, 0.8),
-                                                   "center": (-0.3, 0.3, 0.1, 0.8)}},
-        "zones narrowed": {"zone_geometry": {"left": (-0.6, 0.08, 0.3, 1.0), "right": (-0.08, 0.6, 0.3, 1.0),
-                                             "center": (-0.15, 0.15, 0.3, 1.0)}},
-        "zones widened": {"zone_geometry": {"left": (-1.0, 0.25, 0.3, 1.0), "right": (-0.25, 1.0, 0.3, 1.0),
-                                            "center": (-0.45, 0.45, 0.3, 1.0)}},
+        "zones lowered by 0.2": {
+            "zone_geometry": {"left": (-1.0, 0.08, 0.1, 0.8), "right": (-0.08, 1.0, 0.1, 0.8), "center": (-0.3, 0.3, 0.1, 0.8)}
+        },
+        "zones narrowed": {
+            "zone_geometry": {
+                "left": (-0.6, 0.08, 0.3, 1.0),
+                "right": (-0.08, 0.6, 0.3, 1.0),
+                "center": (-0.15, 0.15, 0.3, 1.0),
+            }
+        },
+        "zones widened": {
+            "zone_geometry": {
+                "left": (-1.0, 0.25, 0.3, 1.0),
+                "right": (-0.25, 1.0, 0.3, 1.0),
+                "center": (-0.45, 0.45, 0.3, 1.0),
+            }
+        },
     },
     "merge": {
         "training merge point (200-300 m)": {},
@@ -64,8 +76,12 @@ ENCODER_CONDITIONS = ("comm_keywords", "comm_sbert", *(f"comm_plain_z{k}" for k 
 
 @dataclass
 class Args:
-    sections: tuple[Literal["scenarios", "partners", "encoders", "timing"], ...] = ("scenarios", "partners", "encoders",
-                                                                                  "timing")
+    sections: tuple[Literal["scenarios", "partners", "encoders", "timing"], ...] = (
+        "scenarios",
+        "partners",
+        "encoders",
+        "timing",
+    )
     """which sections to run"""
     agents_dir: str = "data/agents"
     """the trained agents: <agents_dir>/<domain>/<condition>_seed<k>.pt (python table1.py --ship)"""
@@ -130,10 +146,17 @@ def evaluate_setting(task):
     torch.set_num_threads(1)
     domain, path, source, latents, env_extra, partner, episodes, seed = task
     script, run_args, agent = table1.load_agent(domain, path)
-    env = script.make_env(run_args.env_id, run_args.comm_mode, source, latents, run_args.message_every,
-                          run_args.message_dim, {**script.env_kwargs(run_args), **env_extra}, partner=partner)()
-    rows, _ = evaluate_policy(env, agent, list(INTENTS[domain]), episodes, seed, script.INTENT_OPTION,
-                              script.episode_facts)
+    env = script.make_env(
+        run_args.env_id,
+        run_args.comm_mode,
+        source,
+        latents,
+        run_args.message_every,
+        run_args.message_dim,
+        {**script.env_kwargs(run_args), **env_extra},
+        partner=partner,
+    )()
+    rows, _ = evaluate_policy(env, agent, list(INTENTS[domain]), episodes, seed, script.INTENT_OPTION, script.episode_facts)
     env.close()
     return rows
 
@@ -167,15 +190,20 @@ def run_settings(args, domain, settings, agents, latents, pool):
                 table = latents.get(run_args[path].vae_checkpoint, source) if comm else None
                 tasks.append((domain, path, source, table, env_extra, partner, args.episodes, args.eval_seed))
                 keys.append((name, condition))
-    print(f"  {domain}: {len(tasks)} evaluations ({len(settings)} settings x {sum(map(len, agents.values()))} "
-          f"agents x {args.episodes} episodes)", flush=True)
+    print(
+        f"  {domain}: {len(tasks)} evaluations ({len(settings)} settings x {sum(map(len, agents.values()))} "
+        f"agents x {args.episodes} episodes)",
+        flush=True,
+    )
     start, results = time.time(), {}
     for i, ((name, condition), rows) in enumerate(zip(keys, pool.map(evaluate_setting, tasks))):
         results.setdefault(name, {}).setdefault(condition, []).append(rows)
         if (i + 1) % (len(tasks) // 10 or len(tasks)) == 0:
             elapsed = time.time() - start
-            print(f"    {i + 1}/{len(tasks)} done, {elapsed:.0f} s, ETA {elapsed / (i + 1) * (len(tasks) - i - 1):.0f} s",
-                  flush=True)
+            print(
+                f"    {i + 1}/{len(tasks)} done, {elapsed:.0f} s, ETA {elapsed / (i + 1) * (len(tasks) - i - 1):.0f} s",
+                flush=True,
+            )
     facts = table1.DOMAINS[domain]["facts"]
     table = {}
     for name, per_condition in results.items():
@@ -230,8 +258,7 @@ def partners_section(args, agents, latents, pool):
     out = {}
     for domain in args.domains:
         settings = partner_settings(corpus_source(domain, "test", args.phrasings_per_intent))
-        table = run_settings(args, domain, {f"{k}@{v:g}": s for (k, v), s in settings.items()}, agents[domain],
-                             latents, pool)
+        table = run_settings(args, domain, {f"{k}@{v:g}": s for (k, v), s in settings.items()}, agents[domain], latents, pool)
         curves = {}
         for kind, levels in PARTNERS.items():
             curves[kind] = {f"{level:g}": table["clean@0" if level == 0 else f"{kind}@{level:g}"] for level in levels}
@@ -286,23 +313,26 @@ def encoders_section(args):
         variants["chatter 1"] = noisy_source(test, chatter_rate=1.0, seed=NOISE_SEED)
 
         def flat(source):
-            return ([t for i in source.phrasings for t in source.phrasings[i]],
-                    [i for i in source.phrasings for _ in source.phrasings[i]])
+            return (
+                [t for i in source.phrasings for t in source.phrasings[i]],
+                [i for i in source.phrasings for _ in source.phrasings[i]],
+            )
 
         train_texts, train_y = flat(train)
         rows = {}
         keywords = KeywordIntentClassifier(domain)
         rows["keyword rules (templated baseline)"] = {
             name: float(np.mean([p == y for p, y in zip(keywords.predict(flat(s)[0]), flat(s)[1])]))
-            for name, s in variants.items()}
+            for name, s in variants.items()
+        }
         encoders = encoder_names(args, domain)
         if encoders:  # frozen SBERT, no VAE: the embeddings themselves (computed once, shared by the plain VAEs)
             sbert = MessageEncoder(encoders[0][1])
             train_x = encode_texts(sbert.sbert, train_texts, 64)
             test_x = {name: encode_texts(sbert.sbert, flat(s)[0], 64) for name, s in variants.items()}
             rows[f"frozen SBERT ({sbert.sbert_model}, {train_x.shape[1]}-d, no VAE)"] = {
-                name: nearest_centroid_accuracy(train_x, train_y, test_x[name], flat(s)[1])
-                for name, s in variants.items()}
+                name: nearest_centroid_accuracy(train_x, train_y, test_x[name], flat(s)[1]) for name, s in variants.items()
+            }
         for label, path in encoders:
             encoder = MessageEncoder(path)
             if encoder.config.get("sbert_adapter"):  # its own fine-tuned SBERT
@@ -310,10 +340,15 @@ def encoders_section(args):
             else:
                 train_z = encoder.encode_embeddings(train_x)
                 test_z = {name: encoder.encode_embeddings(x) for name, x in test_x.items()}
-            rows[label] = {name: nearest_centroid_accuracy(train_z, train_y, test_z[name], flat(s)[1])
-                           for name, s in variants.items()}
-        out[domain] = {"variants": list(variants), "encoders": rows,
-                       "n_test": len(flat(test)[0]), "examples": {name: flat(s)[0][:3] for name, s in variants.items()}}
+            rows[label] = {
+                name: nearest_centroid_accuracy(train_z, train_y, test_z[name], flat(s)[1]) for name, s in variants.items()
+            }
+        out[domain] = {
+            "variants": list(variants),
+            "encoders": rows,
+            "n_test": len(flat(test)[0]),
+            "examples": {name: flat(s)[0][:3] for name, s in variants.items()},
+        }
         print(f"  {domain}: " + "; ".join(f"{k}: {v['clean']:.3f}" for k, v in rows.items()), flush=True)
     return out
 
@@ -325,8 +360,7 @@ def time_call(fn, repeats):
         start = time.perf_counter()
         fn()
         times.append(time.perf_counter() - start)
-    return {"median_ms": float(np.median(times) * 1e3), "p90_ms": float(np.percentile(times, 90) * 1e3),
-            "repeats": repeats}
+    return {"median_ms": float(np.median(times) * 1e3), "p90_ms": float(np.percentile(times, 90) * 1e3), "repeats": repeats}
 
 
 def timing_section(args):
@@ -357,10 +391,12 @@ def timing_section(args):
         zeros = np.zeros(encoder.latent_dim, dtype=np.float32)
         out[domain] = {
             "policy only": time_call(lambda: decide(zeros), args.timing_repeats),
-            "policy + cached latent (same message)": time_call(lambda: decide(encoder.encode_one(texts[0])),
-                                                                args.timing_repeats),
+            "policy + cached latent (same message)": time_call(
+                lambda: decide(encoder.encode_one(texts[0])), args.timing_repeats
+            ),
             "policy + uncached latent (new message: SBERT + VAE)": time_call(
-                lambda: decide(encoder.encode_one(next(fresh))), min(args.timing_repeats, 100)),
+                lambda: decide(encoder.encode_one(next(fresh))), min(args.timing_repeats, 100)
+            ),
         }
         if args.llm_base_url:
             out[domain]["LLM chat completion alone (the intent of the message)"] = time_llm(args, domain, texts)
@@ -372,16 +408,18 @@ def timing_section(args):
 def time_llm(args, domain, texts):
     import gen_messages
 
-    llm = gen_messages.Args(domain=domain, backend="openai", base_url=args.llm_base_url, model=args.llm_model,
-                            api_key_env=args.llm_api_key_env)
+    llm = gen_messages.Args(
+        domain=domain, backend="openai", base_url=args.llm_base_url, model=args.llm_model, api_key_env=args.llm_api_key_env
+    )
     intents = ", ".join(INTENTS[domain])
     state = {"k": 0}
 
     def ask():
         text = texts[state["k"] % len(texts)]
         state["k"] += 1
-        gen_messages.chat_completion(llm, [{"role": "user", "content": f"Message: {text}\nWhich of {intents} does "
-                                            "it mean? Answer with one word."}])
+        gen_messages.chat_completion(
+            llm, [{"role": "user", "content": f"Message: {text}\nWhich of {intents} does it mean? Answer with one word."}]
+        )
 
     return time_call(ask, min(args.timing_repeats, 20))
 
@@ -407,12 +445,28 @@ def train_missing(args):
         common += ["--ray-address", args.ray_address]
     if args.total_timesteps:
         common += ["--total-timesteps", str(args.total_timesteps)]
-    sweeps = [tyro.cli(table1.Args, args=["--domains", *args.domains, "--conditions", "comm_population",
-                                          "--seeds", str(args.seeds), *common])]
+    sweeps = [
+        tyro.cli(
+            table1.Args,
+            args=["--domains", *args.domains, "--conditions", "comm_population", "--seeds", str(args.seeds), *common],
+        )
+    ]
     encoder_domains = [d for d in args.domains if d in args.encoder_rl_domains]
     if encoder_domains and args.encoder_seeds:
-        sweeps.append(tyro.cli(table1.Args, args=["--domains", *encoder_domains, "--conditions", *ENCODER_CONDITIONS,
-                                                  "--seeds", str(args.encoder_seeds), *common]))
+        sweeps.append(
+            tyro.cli(
+                table1.Args,
+                args=[
+                    "--domains",
+                    *encoder_domains,
+                    "--conditions",
+                    *ENCODER_CONDITIONS,
+                    "--seeds",
+                    str(args.encoder_seeds),
+                    *common,
+                ],
+            )
+        )
     table1.train(*sweeps)
     for sweep in sweeps:
         table1.ship(sweep)
@@ -427,14 +481,22 @@ def encoder_rl_rows(result, domain):
         return []
     paper = table1.PAPER_LATENT_DIM[domain]
     rows = [("keyword rules (templated baseline)", "comm_keywords"), ("frozen SBERT, no VAE", "comm_sbert")]
-    rows += [(f"plain VAE, {k}-d" + (", the paper's" if k == paper else ""),
-              "comm_plain" if k == paper else f"comm_plain_z{k}") for k in table1.PLAIN_LATENT_SIZES]
+    rows += [
+        (f"plain VAE, {k}-d" + (", the paper's" if k == paper else ""), "comm_plain" if k == paper else f"comm_plain_z{k}")
+        for k in table1.PLAIN_LATENT_SIZES
+    ]
     rows.append(("intent-aware (ours)", "comm"))
-    variants = {("clean" if level == "0" else f"{kind} {level}"): per_condition
-                for kind in ("typos", "chatter") for level, per_condition in curves[kind].items()
-                if not (kind == "chatter" and level == "0")}
-    found = [(label, condition, {v: per_condition[condition] for v, per_condition in variants.items()})
-             for label, condition in rows if condition in variants["clean"]]
+    variants = {
+        ("clean" if level == "0" else f"{kind} {level}"): per_condition
+        for kind in ("typos", "chatter")
+        for level, per_condition in curves[kind].items()
+        if not (kind == "chatter" and level == "0")
+    }
+    found = [
+        (label, condition, {v: per_condition[condition] for v, per_condition in variants.items()})
+        for label, condition in rows
+        if condition in variants["clean"]
+    ]
     return found if any(condition in ENCODER_CONDITIONS for _, condition, _ in found) else []
 
 
@@ -451,13 +513,19 @@ def fmt(row, facts=()):
 
 
 def markdown(result) -> str:
-    lines = ["# Robustness of the shipped agents and encoders", "",
-             "Made by `python robustness.py` (sections, domains, commit and settings of each part below). RL rows: "
-             "greedy episodes per agent and setting, balanced over intents, pooled over the agents' seeds; mean +- "
-             "SE of the return, Cohen's d and Welch p against `none` in the same setting.", ""]
+    lines = [
+        "# Robustness of the shipped agents and encoders",
+        "",
+        "Made by `python robustness.py` (sections, domains, commit and settings of each part below). RL rows: "
+        "greedy episodes per agent and setting, balanced over intents, pooled over the agents' seeds; mean +- "
+        "SE of the return, Cohen's d and Welch p against `none` in the same setting.",
+        "",
+    ]
     for section, per_domain in result.get("runs", {}).items():
         for domain, run in per_domain.items():
-            settings = f", {run['episodes']} episodes per agent and setting from seed {run['eval_seed']}" if "episodes" in run else ""
+            settings = (
+                f", {run['episodes']} episodes per agent and setting from seed {run['eval_seed']}" if "episodes" in run else ""
+            )
             if run.get("phrasings_per_intent"):
                 settings += f", the first {run['phrasings_per_intent']} phrasings of each intent only"
             lines.append(f"- {section} / {domain}: commit {run['commit'][:12]}, {run['date']}{settings}")
@@ -465,35 +533,54 @@ def markdown(result) -> str:
     for domain, block in result.get("scenarios", {}).items():
         facts = table1.DOMAINS[domain]["facts"][:1]
         present = [c for c in MAIN_CONDITIONS if any(c in row for row in block.values())]
-        lines += [f"## Unseen scenarios: {domain}", "", "| scenario | " + " | ".join(present) + " |",
-                  "|---|" + "---|" * len(present)]
+        lines += [
+            f"## Unseen scenarios: {domain}",
+            "",
+            "| scenario | " + " | ".join(present) + " |",
+            "|---|" + "---|" * len(present),
+        ]
         for name, row in block.items():
             lines.append(f"| {name} | " + " | ".join(fmt(row.get(c), facts) for c in present) + " |")
         lines.append("")
     for domain, curves in result.get("partners", {}).items():
         present = [c for c in MAIN_CONDITIONS if any(c in row for level in curves.values() for row in level.values())]
-        lines += [f"## Unreliable partners: {domain} (unseen wording)", "",
-                  "| partner | level | " + " | ".join(present) + " |", "|---|---|" + "---|" * len(present)]
+        lines += [
+            f"## Unreliable partners: {domain} (unseen wording)",
+            "",
+            "| partner | level | " + " | ".join(present) + " |",
+            "|---|---|" + "---|" * len(present),
+        ]
         for kind, levels in curves.items():
             for level, row in levels.items():
                 if kind != "typos" and level == "0":
                     continue  # the clean partner is listed once, as typos 0
-                lines.append(f"| {'clean' if level == '0' else kind} | {level} | "
-                             + " | ".join(fmt(row.get(c)) for c in present) + " |")
+                lines.append(
+                    f"| {'clean' if level == '0' else kind} | {level} | " + " | ".join(fmt(row.get(c)) for c in present) + " |"
+                )
         if "comm_population" in present:
-            lines += ["", "Population-trained (`comm_population`, deception drawn per episode from [0, 0.5]) vs "
-                          "perfect-partner `comm` agents under deception:", "",
-                      "| deception | comm_population - comm | d | p |", "|---|---|---|---|"]
+            lines += [
+                "",
+                "Population-trained (`comm_population`, deception drawn per episode from [0, 0.5]) vs "
+                "perfect-partner `comm` agents under deception:",
+                "",
+                "| deception | comm_population - comm | d | p |",
+                "|---|---|---|---|",
+            ]
             for level, row in curves["deception"].items():
                 vs = row.get("comm_population", {}).get("vs_comm")
                 if vs:
                     lines.append(f"| {level} | {vs['mean_difference']:.2f} | {vs['cohens_d']:.2f} | {vs['p_value']:.2g} |")
         lines.append("")
     for domain, block in result.get("encoders", {}).items():
-        lines += [f"## Encoders: {domain}, held-out intent accuracy (nearest centroid from the train split)", "",
-                  f"{block['n_test']} test phrasings (unseen wording), clean and corrupted (typos per letter, "
-                  "chatter = an irrelevant sentence added to every message).", "",
-                  "| encoder | " + " | ".join(block["variants"]) + " |", "|---|" + "---|" * len(block["variants"])]
+        lines += [
+            f"## Encoders: {domain}, held-out intent accuracy (nearest centroid from the train split)",
+            "",
+            f"{block['n_test']} test phrasings (unseen wording), clean and corrupted (typos per letter, "
+            "chatter = an irrelevant sentence added to every message).",
+            "",
+            "| encoder | " + " | ".join(block["variants"]) + " |",
+            "|---|" + "---|" * len(block["variants"]),
+        ]
         for name, accuracy in block["encoders"].items():
             lines.append(f"| {name} | " + " | ".join(f"{accuracy[v]:.3f}" for v in block["variants"]) + " |")
         lines.append("")
@@ -502,21 +589,30 @@ def markdown(result) -> str:
         if not rl_rows:
             continue
         variants = list(rl_rows[0][2])
-        lines += [f"## Encoders: {domain}, RL evaluation return of agents trained with each encoder (unseen wording)",
-                  "", "From the partners section (same episodes); mean +- SE, pooled over seeds; d and p: clean, "
-                  "against `none`.", "",
-                  "| encoder (condition) | seeds | " + " | ".join(variants) + " | d vs none | p |",
-                  "|---|---|" + "---|" * (len(variants) + 2)]
+        lines += [
+            f"## Encoders: {domain}, RL evaluation return of agents trained with each encoder (unseen wording)",
+            "",
+            "From the partners section (same episodes); mean +- SE, pooled over seeds; d and p: clean, against `none`.",
+            "",
+            "| encoder (condition) | seeds | " + " | ".join(variants) + " | d vs none | p |",
+            "|---|---|" + "---|" * (len(variants) + 2),
+        ]
         for label, condition, stats in rl_rows:
             vs = stats["clean"].get("vs_none") or {}
-            lines.append(f"| {label} (`{condition}`) | {stats['clean']['seeds']} | "
-                         + " | ".join(f"{stats[v]['mean']:.2f} +- {stats[v]['se']:.2f}" for v in variants)
-                         + f" | {vs.get('cohens_d', float('nan')):.2f} | {vs.get('p_value', float('nan')):.2g} |")
+            lines.append(
+                f"| {label} (`{condition}`) | {stats['clean']['seeds']} | "
+                + " | ".join(f"{stats[v]['mean']:.2f} +- {stats[v]['se']:.2f}" for v in variants)
+                + f" | {vs.get('cohens_d', float('nan')):.2f} | {vs.get('p_value', float('nan')):.2g} |"
+            )
         lines.append("")
     timing = result.get("timing")
     if timing:
-        lines += ["## Decision-loop latency (one thread)", "", "| domain | per decision | median ms | p90 ms |",
-                  "|---|---|---|---|"]
+        lines += [
+            "## Decision-loop latency (one thread)",
+            "",
+            "| domain | per decision | median ms | p90 ms |",
+            "|---|---|---|---|",
+        ]
         for domain in [d for d, v in timing.items() if isinstance(v, dict)]:
             for name, t in timing[domain].items():
                 lines.append(f"| {domain} | {name} | {t['median_ms']:.3f} | {t['p90_ms']:.3f} |")
@@ -533,8 +629,7 @@ def plot_partners(result, args, out):
     import matplotlib.pyplot as plt
 
     partners = result["partners"]
-    fig, axes = plt.subplots(len(partners), len(PARTNERS), figsize=(4 * len(PARTNERS), 3.4 * len(partners)),
-                             squeeze=False)
+    fig, axes = plt.subplots(len(partners), len(PARTNERS), figsize=(4 * len(PARTNERS), 3.4 * len(partners)), squeeze=False)
     for ax_row, (domain, curves) in zip(axes, partners.items()):
         for ax, (kind, levels) in zip(ax_row, curves.items()):
             x = [float(level) for level in levels]
@@ -546,8 +641,14 @@ def plot_partners(result, args, out):
                 ax.plot(x, mean, marker="o", label=condition)
                 ax.fill_between(x, mean - se, mean + se, alpha=0.2)
             ax.set_title(f"{domain}: {kind}")
-            ax.set_xlabel({"typos": "typo rate per letter", "chatter": "chatter probability",
-                           "deception": "deception probability", "silence": "silence probability"}[kind])
+            ax.set_xlabel(
+                {
+                    "typos": "typo rate per letter",
+                    "chatter": "chatter probability",
+                    "deception": "deception probability",
+                    "silence": "silence probability",
+                }[kind]
+            )
             ax.set_ylabel("evaluation return")
         ax_row[0].legend(fontsize=7)
     fig.tight_layout()
@@ -603,8 +704,11 @@ def plot_encoders(result, out):
 
 if __name__ == "__main__":
     args = tyro.cli(Args, description=__doc__)
-    unknown = (set(args.sections) - {"scenarios", "partners", "encoders", "timing"} or set(args.domains) - set(SCENARIOS)
-               or set(args.conditions) - set(table1.CONDITIONS))
+    unknown = (
+        set(args.sections) - {"scenarios", "partners", "encoders", "timing"}
+        or set(args.domains) - set(SCENARIOS)
+        or set(args.conditions) - set(table1.CONDITIONS)
+    )
     if unknown:
         raise SystemExit(f"unknown sections/domains/conditions {sorted(unknown)}")
     if args.train:
@@ -622,24 +726,31 @@ if __name__ == "__main__":
     rl_sections = [s for s in ("scenarios", "partners") if s in args.sections]
     if rl_sections:
         agents = {domain: agent_paths(args, domain) for domain in args.domains}
-        missing = [f"{d}/{c}" for d in args.domains for c in args.conditions
-                   if c not in agents[d] and table1.condition_spec(c, d) is not None]
+        missing = [
+            f"{d}/{c}"
+            for d in args.domains
+            for c in args.conditions
+            if c not in agents[d] and table1.condition_spec(c, d) is not None
+        ]
         if not any(agents.values()):
-            raise SystemExit(f"no agents in {args.agents_dir} for {args.domains} x {args.conditions} "
-                             "(python table1.py --ship, or --train)")
+            raise SystemExit(
+                f"no agents in {args.agents_dir} for {args.domains} x {args.conditions} (python table1.py --ship, or --train)"
+            )
         if missing:
             print("no agents for", ", ".join(missing), "(skipped)")
         latents = Latents()
         with ProcessPoolExecutor(max_workers=args.jobs) as pool:
             for section in rl_sections:
                 print(f"{section}:", flush=True)
-                new[section] = (scenarios_section if section == "scenarios" else partners_section)(
-                    args, agents, latents, pool)
+                new[section] = (scenarios_section if section == "scenarios" else partners_section)(args, agents, latents, pool)
                 for domain in args.domains:
                     result.setdefault("runs", {}).setdefault(section, {})[domain] = {
-                        **run, "episodes": args.episodes, "eval_seed": args.eval_seed,
+                        **run,
+                        "episodes": args.episodes,
+                        "eval_seed": args.eval_seed,
                         "agents": {c: [Path(p).name for p in ps] for c, ps in agents[domain].items()},
-                        "missing": [m for m in missing if m.startswith(domain + "/")]}
+                        "missing": [m for m in missing if m.startswith(domain + "/")],
+                    }
     if "encoders" in args.sections:
         print("encoders:", flush=True)
         new["encoders"] = encoders_section(args)
@@ -661,5 +772,8 @@ if __name__ == "__main__":
         plots.append(plot_partners(result, args, out / "robustness_partners.png"))
     if "encoders" in result:
         plots.append(plot_encoders(result, out / "robustness_encoders.png"))
-    print(f"wrote {out / 'robustness.md'}, {out / 'robustness.json'}" + "".join(f", {p}" for p in plots)
-          + f" ({time.time() - start:.0f} s)")
+    print(
+        f"wrote {out / 'robustness.md'}, {out / 'robustness.json'}"
+        + "".join(f", {p}" for p in plots)
+        + f" ({time.time() - start:.0f} s)"
+    )

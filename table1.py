@@ -1,7 +1,8 @@
 """Table 1 of the paper, reproduced: evaluation return with vs without communication on unseen wording."""
+
 #   python table1.py                          # evaluate the shipped agents (data/agents/) -> results/table1.{md,json}
 #   python table1.py --messages lander=a.json merge=b.json   # your own phrasings {"<intent>": [...]}, one file per
-#                                             # domain (or one file {"lander": {...}, "merge": {...}}) -> runs/table1__a_b/
+#                                             # domain (or one file {"lander": {...}, "merge": {...}}) -> runs/table1__a__b/
 #   python table1.py --train                  # retrain every agent (paper budgets, 5 seeds), then aggregate
 #   python table1.py --print-commands         # one training command per line, for your scheduler
 #   python table1.py --from-runs --runs-dir runs   # aggregate finished runs (their end-of-training eval.json)
@@ -37,13 +38,23 @@ from envs.partners import WrongIntentPartner, derangement
 from envs.rl_statistics import interval_estimate, pooled_iqm, probability_of_improvement
 
 DOMAINS = {  # the script and environment of each domain, its paper budget and what an episode is judged by
-    "lander": {"script": "ppo_comm_lander.py", "env_id": "DangerZoneLander-v0", "total_timesteps": 5_000_000,
-               # steps_in_zone first: the wrong-message column shows it (where the agent flies, beyond whether
-               # it enters the zone at all); a zone can be entered only where there is one: both are over those
-               "facts": ("steps_in_zone", "entered_zone", "landed"), "scripted": "results/scripted_lander.json",
-               "fact_intents": {"steps_in_zone": ("left", "right", "center"), "entered_zone": ("left", "right", "center")}},
-    "merge": {"script": "ppo_comm_merge.py", "env_id": "SideMerge-v0", "total_timesteps": 200_000,
-              "facts": ("crashed",), "scripted": "results/scripted_merge.json"},
+    "lander": {
+        "script": "ppo_comm_lander.py",
+        "env_id": "DangerZoneLander-v0",
+        "total_timesteps": 5_000_000,
+        # steps_in_zone first: the wrong-message column shows it (where the agent flies, beyond whether
+        # it enters the zone at all); a zone can be entered only where there is one: both are over those
+        "facts": ("steps_in_zone", "entered_zone", "landed"),
+        "scripted": "results/scripted_lander.json",
+        "fact_intents": {"steps_in_zone": ("left", "right", "center"), "entered_zone": ("left", "right", "center")},
+    },
+    "merge": {
+        "script": "ppo_comm_merge.py",
+        "env_id": "SideMerge-v0",
+        "total_timesteps": 200_000,
+        "facts": ("crashed",),
+        "scripted": "results/scripted_merge.json",
+    },
 }
 # Training hyperparameters on top of the scripts' defaults (CleanRL's PPO, which the paper used) and budgets.
 # rlzoo: RL Baselines3 Zoo's tuned PPO for LunarLander (hyperparams/ppo.yml: 16 envs x 1024 steps, minibatch 64,
@@ -51,11 +62,27 @@ DOMAINS = {  # the script and environment of each domain, its paper budget and w
 # lander only: with the paper's settings `none` seldom learns to land (results/lander_pilot/). Its budget, 3M,
 # is three times RL Zoo's 1M for the zone-free lander.
 PRESETS = {
-    "paper": {"title": "the paper's PPO settings (CleanRL's defaults)", "hyperparameters": {}, "total_timesteps": {d: spec["total_timesteps"] for d, spec in DOMAINS.items()}},
-    "rlzoo": {"title": "RL Zoo's tuned LunarLander PPO", "hyperparameters": {"num_envs": 16, "num_steps": 1024, "num_minibatches": 256, "update_epochs": 4,
-                                  "gamma": 0.999, "gae_lambda": 0.98, "ent_coef": 0.01, "learning_rate": 3e-4,
-                                  "anneal_lr": False, "clip_vloss": False},
-              "total_timesteps": {"lander": 3_000_000}},
+    "paper": {
+        "title": "the paper's PPO settings (CleanRL's defaults)",
+        "hyperparameters": {},
+        "total_timesteps": {d: spec["total_timesteps"] for d, spec in DOMAINS.items()},
+    },
+    "rlzoo": {
+        "title": "RL Zoo's tuned LunarLander PPO",
+        "hyperparameters": {
+            "num_envs": 16,
+            "num_steps": 1024,
+            "num_minibatches": 256,
+            "update_epochs": 4,
+            "gamma": 0.999,
+            "gae_lambda": 0.98,
+            "ent_coef": 0.01,
+            "learning_rate": 3e-4,
+            "anneal_lr": False,
+            "clip_vloss": False,
+        },
+        "total_timesteps": {"lander": 3_000_000},
+    },
 }
 PLAIN_LATENT_SIZES = (2, 8, 32)  # the latent-size ablation of the plain VAE (robustness.py)
 # condition -> how the agent's messages are encoded; {domain} is filled in
@@ -72,16 +99,22 @@ CONDITIONS = {
     # and merge no comm_plain_z32 (condition_spec returns None for them)
     "comm_keywords": {"comm_mode": "comm", "vae_checkpoint": "keywords", "message_dim": "{n_intents}"},
     "comm_sbert": {"comm_mode": "comm", "vae_checkpoint": "sbert", "message_dim": "384"},
-    **{f"comm_plain_z{k}": {"comm_mode": "comm", "vae_checkpoint": f"{{domain}}_plain_z{k}", "message_dim": str(k)}
-       for k in PLAIN_LATENT_SIZES},
+    **{
+        f"comm_plain_z{k}": {"comm_mode": "comm", "vae_checkpoint": f"{{domain}}_plain_z{k}", "message_dim": str(k)}
+        for k in PLAIN_LATENT_SIZES
+    },
 }
 PAPER_LATENT_DIM = {"lander": 2, "merge": 32}  # paper A.1 / A.2: the size of comm_plain's latent
-LABELS = {"none": "w/o comm (`none`)", "comm_plain": "w/ comm, plain VAE (the paper's method)",
-          "comm": "w/ comm, intent-aware encoder (ours)", "oracle": "oracle (true intent, upper bound)",
-          "comm_population": "w/ comm, intent-aware, trained with deceptive partners",
-          "comm_keywords": "w/ comm, keyword rules (templated baseline)",
-          "comm_sbert": "w/ comm, frozen SBERT, no VAE",
-          **{f"comm_plain_z{k}": f"w/ comm, plain VAE, {k}-d latent" for k in PLAIN_LATENT_SIZES}}
+LABELS = {
+    "none": "w/o comm (`none`)",
+    "comm_plain": "w/ comm, plain VAE (the paper's method)",
+    "comm": "w/ comm, intent-aware encoder (ours)",
+    "oracle": "oracle (true intent, upper bound)",
+    "comm_population": "w/ comm, intent-aware, trained with deceptive partners",
+    "comm_keywords": "w/ comm, keyword rules (templated baseline)",
+    "comm_sbert": "w/ comm, frozen SBERT, no VAE",
+    **{f"comm_plain_z{k}": f"w/ comm, plain VAE, {k}-d latent" for k in PLAIN_LATENT_SIZES},
+}
 
 
 def condition_spec(condition: str, domain: str) -> dict | None:
@@ -95,8 +128,12 @@ def condition_spec(condition: str, domain: str) -> dict | None:
 def sections(args) -> list[tuple[str, str, str]]:
     """(name, domain, preset) of each block of the table: every domain with every preset that has a budget for
     it. A paper-preset block is named by its domain, the others <domain>_<preset> (lander_rlzoo)."""
-    return [(domain if preset == "paper" else f"{domain}_{preset}", domain, preset)
-            for domain in args.domains for preset in args.presets if domain in PRESETS[preset]["total_timesteps"]]
+    return [
+        (domain if preset == "paper" else f"{domain}_{preset}", domain, preset)
+        for domain in args.domains
+        for preset in args.presets
+        if domain in PRESETS[preset]["total_timesteps"]
+    ]
 
 
 def agents_path(args, domain: str, preset: str) -> Path:
@@ -147,7 +184,8 @@ class Args:
     the first is the headline table, the others a compact table each"""
     out_dir: str = ""
     """where table1.md, table1.json, the per-agent evaluations and the plots go; default results/ (tracked) for
-    Table 1 itself (the shipped agents, every default domain, preset and condition, test wording), else
+    Table 1 itself (the shipped agents, every default domain, preset, condition and action mode, 100 episodes,
+    test wording), else
     <runs_dir>/table1__<what differs>, so no other table replaces the shipped one"""
     from_runs: bool = False
     """aggregate the end-of-training eval.json of finished runs in --runs-dir instead of evaluating agents_dir"""
@@ -204,9 +242,11 @@ def messages_of(args) -> dict[str, str]:
         except (OSError, ValueError):
             sections = None  # MessageSource below says what is wrong with the file
         if not (isinstance(sections, dict) and sections and set(sections) <= set(DOMAINS)):
-            raise InputError(f"{shared[0]}: a file of one domain's intents, but --domains has {' and '.join(rest)}: "
-                             f"give each domain its own (--messages {rest[0]}={shared[0]} {rest[1]}=FILE), one file "
-                             f"with a section per domain, or one domain (--domains {rest[0]})")
+            raise InputError(
+                f"{shared[0]}: a file of one domain's intents, but --domains has {' and '.join(rest)}: "
+                f"give each domain its own (--messages {rest[0]}={shared[0]} {rest[1]}=FILE), one file "
+                f"with a section per domain, or one domain (--domains {rest[0]})"
+            )
     messages = {domain: given.get(domain, shared[0] if shared else "test") for domain in args.domains}
     for domain, spec in messages.items():
         if spec not in SPLITS:  # the corpus splits are checked by the corpus tests
@@ -252,11 +292,16 @@ def finished_runs(args, domain, condition, preset="paper"):
     """Run directories of ``condition`` trained with ``preset`` that have an end-of-training eval.json (the last
     thing a run writes), by seed; the latest finished run of a seed wins."""
     runs = {}
-    for path in sorted(glob.glob(str(Path(args.runs_dir) / f"{DOMAINS[domain]['env_id']}__*" / "eval.json")),
-                       key=lambda p: int(Path(p).parent.name.rsplit("__", 1)[-1])):
+    for path in sorted(
+        glob.glob(str(Path(args.runs_dir) / f"{DOMAINS[domain]['env_id']}__*" / "eval.json")),
+        key=lambda p: int(Path(p).parent.name.rsplit("__", 1)[-1]),
+    ):
         run_args = json.loads(Path(path).read_text())["args"]
-        if (run_args["exp_name"].startswith(tuple(args.exp_prefix)) and condition_of(run_args) == condition
-                and preset_of(run_args) == preset):
+        if (
+            run_args["exp_name"].startswith(tuple(args.exp_prefix))
+            and condition_of(run_args) == condition
+            and preset_of(run_args) == preset
+        ):
             runs[int(run_args["seed"])] = Path(path).parent
     return dict(sorted(runs.items()))
 
@@ -272,20 +317,35 @@ def training_commands(args):
         for condition in args.conditions:
             specs[condition] = condition_spec(condition, domain)
             if specs[condition] is None:
-                print(f"{domain}: {condition} is comm_plain ({PAPER_LATENT_DIM[domain]}-d), not trained twice",
-                      file=sys.stderr)
+                print(
+                    f"{domain}: {condition} is comm_plain ({PAPER_LATENT_DIM[domain]}-d), not trained twice", file=sys.stderr
+                )
             done[condition] = set(finished_runs(args, domain, condition, preset))
             if args.skip_shipped:
-                done[condition] |= {int(path.stem.rsplit("_seed", 1)[1])
-                                    for path in agents_path(args, domain, preset).glob(f"{condition}_seed*.pt")}
+                done[condition] |= {
+                    int(path.stem.rsplit("_seed", 1)[1])
+                    for path in agents_path(args, domain, preset).glob(f"{condition}_seed*.pt")
+                }
         prefix = args.exp_prefix[0] if preset == "paper" else f"{args.exp_prefix[0]}-{preset}"
         for seed in range(1, args.seeds + 1):
             for condition, spec in specs.items():
                 if spec is None or seed in done[condition]:
                     continue
-                argv = [sys.executable, DOMAINS[domain]["script"], "--comm-mode", spec["comm_mode"],
-                        "--vae-checkpoint", spec["vae_checkpoint"], "--seed", str(seed),
-                        "--total-timesteps", str(steps), "--exp-name", f"{prefix}_{condition}", *preset_flags(preset)]
+                argv = [
+                    sys.executable,
+                    DOMAINS[domain]["script"],
+                    "--comm-mode",
+                    spec["comm_mode"],
+                    "--vae-checkpoint",
+                    spec["vae_checkpoint"],
+                    "--seed",
+                    str(seed),
+                    "--total-timesteps",
+                    str(steps),
+                    "--exp-name",
+                    f"{prefix}_{condition}",
+                    *preset_flags(preset),
+                ]
                 if "message_dim" in spec:
                     argv += ["--message-dim", spec["message_dim"]]
                 if "partner_deception" in spec:
@@ -308,9 +368,15 @@ def train(args, *more, report_every: float = 30.0):
     if not todo:
         print("every run is finished")
         return
-    runs = [Run(f"{name}/{condition}/seed{seed}", steps, argv,
-                Path(sweep.runs_dir) / "logs" / f"{sweep.exp_prefix[0]}_{name}_{condition}_{seed}.log")
-            for sweep, (name, domain, condition, seed, steps, argv) in todo]
+    runs = [
+        Run(
+            f"{name}/{condition}/seed{seed}",
+            steps,
+            argv,
+            Path(sweep.runs_dir) / "logs" / f"{sweep.exp_prefix[0]}_{name}_{condition}_{seed}.log",
+        )
+        for sweep, (name, domain, condition, seed, steps, argv) in todo
+    ]
     failed = run_sweep(runs, ray_address=args.ray_address, num_cpus=args.jobs, report_every=report_every)
     if failed:
         raise SystemExit(f"{len(failed)} of {len(runs)} runs failed: {failed}")
@@ -367,8 +433,11 @@ def collect(args, messages=None):
             if args.from_runs:
                 runs = finished_runs(args, domain, condition, preset)
                 agents = {f"{section}_{condition}_seed{s}": run / "agent.pt" for s, run in runs.items()}
-                recorded = ({f"{section}_{condition}_seed{s}": json.loads((run / "eval.json").read_text())
-                             for s, run in runs.items()} if messages[domain] == "test" else {})
+                recorded = (
+                    {f"{section}_{condition}_seed{s}": json.loads((run / "eval.json").read_text()) for s, run in runs.items()}
+                    if messages[domain] == "test"
+                    else {}
+                )
             else:
                 checkpoints = sorted(agents_path(args, domain, preset).glob(f"{condition}_seed*.pt"))
                 agents, recorded = {f"{section}_{path.stem}": path for path in checkpoints}, {}
@@ -385,8 +454,11 @@ def collect(args, messages=None):
                             settings[setting].append(own)
                             continue
                         episodes = len(own["episodes"]) if own else args.episodes
-                        out_path = Path(args.out_dir) / "evals" / (f"{name}.json" if setting == "greedy"
-                                                                   else f"{name}_{setting}.json")
+                        out_path = (
+                            Path(args.out_dir)
+                            / "evals"
+                            / (f"{name}.json" if setting == "greedy" else f"{name}_{setting}.json")
+                        )
                         todo.append((settings[setting], len(settings[setting])))  # filled in below
                         settings[setting].append(None)
                         tasks.append((domain, path, messages[domain], episodes, out_path, actions, wrong))
@@ -412,8 +484,9 @@ def pool(domain, episodes_per_seed):
     """``pool_seeds`` with the domain's facts, each over the episodes it applies to (``fact_intents``)."""
     row, returns = pool_seeds(episodes_per_seed, DOMAINS[domain]["facts"])
     for fact, intents in DOMAINS[domain].get("fact_intents", {}).items():
-        row[fact] = float(np.mean([float(e[fact]) for episodes in episodes_per_seed for e in episodes
-                                   if e["intent"] in intents]))
+        row[fact] = float(
+            np.mean([float(e[fact]) for episodes in episodes_per_seed for e in episodes if e["intent"] in intents])
+        )
     return row, returns
 
 
@@ -429,18 +502,36 @@ def scripted_references(domain, results) -> dict | None:
     meta = {"source": DOMAINS[domain]["scripted"], "command": data["command"], "commit": data["commit"]}
     if domain == "merge":
         strategies = data["strategies"]
-        return meta | {role: {"name": data[role], "mean": strategies[data[role]]["mean_return"],
-                              "se": strategies[data[role]]["se_return"], "crashed": strategies[data[role]]["crash_rate"]}
-                       for role in ("best_blind", "informed")}
+        return meta | {
+            role: {
+                "name": data[role],
+                "mean": strategies[data[role]]["mean_return"],
+                "se": strategies[data[role]]["se_return"],
+                "crashed": strategies[data[role]]["crash_rate"],
+            }
+            for role in ("best_blind", "informed")
+        }
     penalties = {r["args"].get("zone_penalty", 1.0) for r in results}
     row = next((r for r in data["rows"] if len(penalties) == 1 and r["penalty"] == next(iter(penalties))), None)
     if row is None:
         return None
-    return meta | {"penalty": row["penalty"],
-                   "best_blind": {"name": row["blind_plan"], "mean": row["blind"], "se": row["blind_se"],
-                                  "entered_zone": row["blind_entered"], "landed": row["blind_landed"]},
-                   "informed": {"name": "the best plan for each zone", "mean": row["informed"], "se": row["informed_se"],
-                                "entered_zone": row["informed_entered"], "landed": row["informed_landed"]}}
+    return meta | {
+        "penalty": row["penalty"],
+        "best_blind": {
+            "name": row["blind_plan"],
+            "mean": row["blind"],
+            "se": row["blind_se"],
+            "entered_zone": row["blind_entered"],
+            "landed": row["blind_landed"],
+        },
+        "informed": {
+            "name": "the best plan for each zone",
+            "mean": row["informed"],
+            "se": row["informed_se"],
+            "entered_zone": row["informed_entered"],
+            "landed": row["informed_landed"],
+        },
+    }
 
 
 def condition_rows(domain, conditions, actions):
@@ -453,9 +544,13 @@ def condition_rows(domain, conditions, actions):
         episodes_per_seed = [r["episodes"] for r in results]
         rows[condition], returns[condition] = pool(domain, episodes_per_seed)
         scores[condition] = returns_by_intent(episodes_per_seed)
-        rows[condition].update({"messages": sorted({r["eval_messages"] for r in results}),
-                                "total_timesteps": sorted({r["args"]["total_timesteps"] for r in results}),
-                                "iqm": interval_estimate(pooled_iqm, scores[condition])})
+        rows[condition].update(
+            {
+                "messages": sorted({r["eval_messages"] for r in results}),
+                "total_timesteps": sorted({r["args"]["total_timesteps"] for r in results}),
+                "iqm": interval_estimate(pooled_iqm, scores[condition]),
+            }
+        )
         if f"{actions}_wrong" in settings:
             wrong, wrong_returns = pool(domain, [r["episodes"] for r in settings[f"{actions}_wrong"]])
             rows[condition].update({"wrong_message": wrong, "true_vs_wrong": compare(returns[condition], wrong_returns)})
@@ -477,20 +572,32 @@ def tabulate(evals, blocks, paper, messages, eval_actions=("greedy",)):
     table = {}
     for section, domain, preset in blocks:
         conditions = evals[section]
-        block = {"domain": domain, "preset": preset, "rows": condition_rows(domain, conditions, eval_actions[0]),
-                 "scripted": scripted_references(domain, [r for s in conditions.values() for r in s[eval_actions[0]]])}
+        block = {
+            "domain": domain,
+            "preset": preset,
+            "rows": condition_rows(domain, conditions, eval_actions[0]),
+            "scripted": scripted_references(domain, [r for s in conditions.values() for r in s[eval_actions[0]]]),
+        }
         block.update({f"rows_{actions}": condition_rows(domain, conditions, actions) for actions in eval_actions[1:]})
         table[section] = {**block, "paper": paper["table1"][domain]}
     wrong = {domain: derangement(INTENTS[domain]) for _, domain, _ in blocks}
-    return {"messages": messages, "headline_actions": eval_actions[0], "eval_actions": list(eval_actions),
-            "wrong_intent": wrong, "domains": table}
+    return {
+        "messages": messages,
+        "headline_actions": eval_actions[0],
+        "eval_actions": list(eval_actions),
+        "wrong_intent": wrong,
+        "domains": table,
+    }
 
 
 def estimate(interval, digits=2) -> str:
     """A value with its CI, or with the reason it has none (a sample of a single seed)."""
     ci = interval["ci"]
-    return (f"{interval['value']:.{digits}f} [{ci[0]:.{digits}f}, {ci[1]:.{digits}f}]" if ci
-            else f"{interval['value']:.{digits}f} (1 seed, no CI)")
+    return (
+        f"{interval['value']:.{digits}f} [{ci[0]:.{digits}f}, {ci[1]:.{digits}f}]"
+        if ci
+        else f"{interval['value']:.{digits}f} (1 seed, no CI)"
+    )
 
 
 def fact_cell(fact: str, value: float) -> str:
@@ -501,17 +608,27 @@ def cells(row, facts) -> dict[str, str]:
     """The markdown cells of one row, by column name (the wrong message is shown by its first fact)."""
     vs, wrong, lied = row.get("vs_none"), row.get("wrong_message"), row.get("true_vs_wrong")
     budget = "/".join(f"{t / 1e6:g}M" if t >= 1e6 else f"{t / 1e3:g}k" for t in row["total_timesteps"])
-    return {"steps": budget, "seeds x episodes": f"{row['seeds']} x {row['episodes'] // max(row['seeds'], 1)}",
-            "return": f"{row['mean']:.2f} +- {row['se']:.2f}", "IQM [95% CI]": estimate(row["iqm"]),
-            "per-seed means": ", ".join(f"{m:.1f}" for m in row["seed_means"]),
-            **{fact: fact_cell(fact, row[fact]) for fact in facts},
-            "d vs none": f"{vs['cohens_d']:.3f}" if vs else "", "p vs none": f"{vs['p_value']:.2g}" if vs else "",
-            "P(> none) [95% CI]": estimate(vs["probability_of_improvement"]) if vs else "",
-            "gap closed": ("" if "gap_closed" not in row else "n/a (oracle <= none)" if row["gap_closed"] is None
-                           else f"{row['gap_closed']:.0%}"),
-            "wrong msg: return": f"{wrong['mean']:.2f} +- {wrong['se']:.2f}" if wrong else "n/a",
-            f"wrong msg: {facts[0]}": fact_cell(facts[0], wrong[facts[0]]) if wrong else "n/a",
-            "true vs wrong: d (p)": f"{lied['cohens_d']:.3f} ({lied['p_value']:.2g})" if lied else "n/a"}
+    return {
+        "steps": budget,
+        "seeds x episodes": f"{row['seeds']} x {row['episodes'] // max(row['seeds'], 1)}",
+        "return": f"{row['mean']:.2f} +- {row['se']:.2f}",
+        "IQM [95% CI]": estimate(row["iqm"]),
+        "per-seed means": ", ".join(f"{m:.1f}" for m in row["seed_means"]),
+        **{fact: fact_cell(fact, row[fact]) for fact in facts},
+        "d vs none": f"{vs['cohens_d']:.3f}" if vs else "",
+        "p vs none": f"{vs['p_value']:.2g}" if vs else "",
+        "P(> none) [95% CI]": estimate(vs["probability_of_improvement"]) if vs else "",
+        "gap closed": (
+            ""
+            if "gap_closed" not in row
+            else "n/a (oracle <= none)"
+            if row["gap_closed"] is None
+            else f"{row['gap_closed']:.0%}"
+        ),
+        "wrong msg: return": f"{wrong['mean']:.2f} +- {wrong['se']:.2f}" if wrong else "n/a",
+        f"wrong msg: {facts[0]}": fact_cell(facts[0], wrong[facts[0]]) if wrong else "n/a",
+        "true vs wrong: d (p)": f"{lied['cohens_d']:.3f} ({lied['p_value']:.2g})" if lied else "n/a",
+    }
 
 
 def table_lines(rows, columns, facts) -> list[str]:
@@ -529,53 +646,100 @@ def scripted_lines(block, facts) -> list[str]:
     if ref is None:
         return [f"Scripted references: not shipped for this setting ({DOMAINS[block['domain']]['scripted']})", ""]
     blind, informed = ref["best_blind"], ref["informed"]
-    described = [f"{name} ({r['name']}) {r['mean']:.2f} +- {r['se']:.2f}, "
-                 + ", ".join(f"{fact} {r[fact]:.2f}" for fact in facts if fact in r) for name, r in (("best blind", blind),
-                                                                                      ("informed", informed))]
-    where = "".join(f"; `{c}` {block['rows'][c]['mean'] - blind['mean']:+.2f} from the best blind"
-                    for c in ("none", "comm") if c in block["rows"])
+    described = [
+        f"{name} ({r['name']}) {r['mean']:.2f} +- {r['se']:.2f}, "
+        + ", ".join(f"{fact} {r[fact]:.2f}" for fact in facts if fact in r)
+        for name, r in (("best blind", blind), ("informed", informed))
+    ]
+    where = "".join(
+        f"; `{c}` {block['rows'][c]['mean'] - blind['mean']:+.2f} from the best blind"
+        for c in ("none", "comm")
+        if c in block["rows"]
+    )
     penalty = f" at zone_penalty {ref['penalty']:g}" if "penalty" in ref else ""
-    return [f"Scripted, no learning{penalty} (`{ref['command']}`, commit {ref['commit'][:7]}): {described[0]}; "
-            f"{described[1]}: the message is worth {informed['mean'] - blind['mean']:+.2f} to them{where}.", ""]
+    return [
+        f"Scripted, no learning{penalty} (`{ref['command']}`, commit {ref['commit'][:7]}): {described[0]}; "
+        f"{described[1]}: the message is worth {informed['mean'] - blind['mean']:+.2f} to them{where}.",
+        "",
+    ]
 
 
 def markdown(result) -> str:
     headline, others = result["headline_actions"], result["eval_actions"][1:]
-    cycles = "; ".join(f"{domain} " + (" <-> ".join(wrong) if len(wrong) == 2 else " -> ".join([*wrong, next(iter(wrong))]))
-                       for domain, wrong in result["wrong_intent"].items())
+    cycles = "; ".join(
+        f"{domain} " + (" <-> ".join(wrong) if len(wrong) == 2 else " -> ".join([*wrong, next(iter(wrong))]))
+        for domain, wrong in result["wrong_intent"].items()
+    )
     why = " (argmax, as in the shipped agents' recorded evaluations; the paper does not say which it used)"
-    lines = [f"# Table 1, reproduced (messages: {result['messages']})", "",
-             "Evaluation return, mean +- standard error over all episodes of all seeds; Cohen's d (pooled SD) "
-             "and Welch's t-test p-value against `none`. Our reward scales differ from the paper's (its zone "
-             "geometry, penalty and merge road are not published): compare the sign and size of the effect "
-             "and its significance, not the absolute returns.", "",
-             "As deep-RL papers now report them (rliable): IQM, the interquartile mean of all episodes, with a 95% "
-             "stratified bootstrap CI (seeds resampled within each intent, 2000 replicates; none for a single "
-             "seed); P(> none), the probability of improvement over `none` (per intent, the chance that a seed's "
-             "mean return beats a `none` seed's, ties half, averaged over intents), with the same CI. Seeds, not "
-             "episodes, are the unit of both: with 1-2 seeds the intervals are wide and P takes few values.", "",
-             f"Wrong msg: the same episodes with a partner that names a wrong intent every episode ({cycles}); "
-             "true vs wrong: Cohen's d and Welch's p of the true-message return against it. An agent that reads "
-             "the message does clearly worse when lied to (d > 0); `none` hears no message (n/a). Gap closed: "
-             "(condition - `none`) / (`oracle` - `none`), of the mean return. Lander's steps_in_zone (mean steps "
-             "inside the zone) and entered_zone (share of episodes that enter it) are over the episodes that have "
-             "a zone (left, right, center).", "",
-             f"Headline: {headline} actions{why if headline == 'greedy' else ''}"
-             + "".join(f"; {mode} actions (drawn from the policy, seeded per episode) in the second table of each "
-                       f"domain" for mode in others) + ".", ""]
+    lines = [
+        f"# Table 1, reproduced (messages: {result['messages']})",
+        "",
+        "Evaluation return, mean +- standard error over all episodes of all seeds; Cohen's d (pooled SD) "
+        "and Welch's t-test p-value against `none`. Our reward scales differ from the paper's (its zone "
+        "geometry, penalty and merge road are not published): compare the sign and size of the effect "
+        "and its significance, not the absolute returns.",
+        "",
+        "As deep-RL papers now report them (rliable): IQM, the interquartile mean of all episodes, with a 95% "
+        "stratified bootstrap CI (seeds resampled within each intent, 2000 replicates; none for a single "
+        "seed); P(> none), the probability of improvement over `none` (per intent, the chance that a seed's "
+        "mean return beats a `none` seed's, ties half, averaged over intents), with the same CI. Seeds, not "
+        "episodes, are the unit of both: with 1-2 seeds the intervals are wide and P takes few values.",
+        "",
+        f"Wrong msg: the same episodes with a partner that names a wrong intent every episode ({cycles}); "
+        "true vs wrong: Cohen's d and Welch's p of the true-message return against it. An agent that reads "
+        "the message does clearly worse when lied to (d > 0); `none` hears no message (n/a). Gap closed: "
+        "(condition - `none`) / (`oracle` - `none`), of the mean return. Lander's steps_in_zone (mean steps "
+        "inside the zone) and entered_zone (share of episodes that enter it) are over the episodes that have "
+        "a zone (left, right, center).",
+        "",
+        f"Headline: {headline} actions{why if headline == 'greedy' else ''}"
+        + "".join(
+            f"; {mode} actions (drawn from the policy, seeded per episode) in the second table of each domain"
+            for mode in others
+        )
+        + ".",
+        "",
+    ]
     for block in result["domains"].values():
         domain, paper = block["domain"], block["paper"]
         facts = DOMAINS[domain]["facts"]
-        main = ["steps", "seeds x episodes", "return", "IQM [95% CI]", "per-seed means", *facts, "d vs none",
-                "p vs none", "P(> none) [95% CI]", "gap closed", "wrong msg: return", f"wrong msg: {facts[0]}",
-                "true vs wrong: d (p)"]
-        compact = ["return", "IQM [95% CI]", *facts, "d vs none", "p vs none", "P(> none) [95% CI]",
-                   "wrong msg: return", "true vs wrong: d (p)"]
+        main = [
+            "steps",
+            "seeds x episodes",
+            "return",
+            "IQM [95% CI]",
+            "per-seed means",
+            *facts,
+            "d vs none",
+            "p vs none",
+            "P(> none) [95% CI]",
+            "gap closed",
+            "wrong msg: return",
+            f"wrong msg: {facts[0]}",
+            "true vs wrong: d (p)",
+        ]
+        compact = [
+            "return",
+            "IQM [95% CI]",
+            *facts,
+            "d vs none",
+            "p vs none",
+            "P(> none) [95% CI]",
+            "wrong msg: return",
+            "true vs wrong: d (p)",
+        ]
         title = f"{domain}, {PRESETS[block['preset']]['title']}"
-        lines += [f"## {title}", "", *table_lines(block["rows"], main, facts), "", *scripted_lines(block, facts),
-                  f"Paper: w/ comm {paper['comm']['mean']} +- {paper['comm']['se']}, w/o comm "
-                  f"{paper['none']['mean']} +- {paper['none']['se']}, Cohen's d {paper['cohens_d']}, "
-                  f"p < {paper['p_below']}.", ""]
+        lines += [
+            f"## {title}",
+            "",
+            *table_lines(block["rows"], main, facts),
+            "",
+            *scripted_lines(block, facts),
+            f"Paper: w/ comm {paper['comm']['mean']} +- {paper['comm']['se']}, w/o comm "
+            f"{paper['none']['mean']} +- {paper['none']['se']}, Cohen's d {paper['cohens_d']}, "
+            f"p < {paper['p_below']}.",
+            "",
+        ]
         for mode in others:
             lines += [f"### {title}, {mode} actions", "", *table_lines(block[f"rows_{mode}"], compact, facts), ""]
     return "\n".join(lines)
@@ -684,12 +848,16 @@ def ship(args):
                 out = agents_path(args, domain, preset)
                 out.mkdir(parents=True, exist_ok=True)
                 stem = f"{condition}_seed{seed}"
-                torch.save({k: v for k, v in saved.items() if k != "optimizer"} | {"commit": commit, "run": run.name},
-                           out / f"{stem}.pt")
+                torch.save(
+                    {k: v for k, v in saved.items() if k != "optimizer"} | {"commit": commit, "run": run.name},
+                    out / f"{stem}.pt",
+                )
                 steps, returns = read_curve(run)
                 keep = max(1, len(steps) // 2000)  # at most ~2000 points: enough for the plots, small on disk
-                write_json_atomic(out / f"{stem}_curve.json", {"run": run.name, "steps": steps[::keep],
-                                                              "episodic_return": [round(v, 3) for v in returns[::keep]]})
+                write_json_atomic(
+                    out / f"{stem}_curve.json",
+                    {"run": run.name, "steps": steps[::keep], "episodic_return": [round(v, 3) for v in returns[::keep]]},
+                )
                 write_json_atomic(out / f"{stem}_eval.json", json.loads((run / "eval.json").read_text()))
                 shipped += 1
                 print(f"shipped {run.name} -> {out / stem}.pt (commit {commit[:12]})")
@@ -698,11 +866,12 @@ def ship(args):
 
 if __name__ == "__main__":
     args = tyro.cli(Args, description=__doc__)
-    unknown = (set(args.domains) - set(DOMAINS) or set(args.conditions) - set(CONDITIONS)
-               or set(args.presets) - set(PRESETS))
+    unknown = set(args.domains) - set(DOMAINS) or set(args.conditions) - set(CONDITIONS) or set(args.presets) - set(PRESETS)
     if unknown:
-        raise SystemExit(f"unknown domains/conditions/presets {sorted(unknown)}; known: {sorted(DOMAINS)}, "
-                         f"{sorted(CONDITIONS)}, {sorted(PRESETS)}")
+        raise SystemExit(
+            f"unknown domains/conditions/presets {sorted(unknown)}; known: {sorted(DOMAINS)}, "
+            f"{sorted(CONDITIONS)}, {sorted(PRESETS)}"
+        )
     if not args.eval_actions or len(set(args.eval_actions)) < len(args.eval_actions):
         raise SystemExit(f"--eval-actions needs greedy and/or sampled, each once; got {list(args.eval_actions)}")
     with bad_input_exits(args.debug):  # every messages file is read and checked before anything runs
@@ -710,8 +879,12 @@ if __name__ == "__main__":
     if not args.out_dir:  # the tracked results/ holds Table 1 itself: any other table goes under --runs-dir
         tags = list(dict.fromkeys(Path(m).stem for m in messages.values()))
         defaults = Args()
-        partial = [f"{k}_{'_'.join(getattr(args, k))}" for k in ("domains", "presets", "conditions")
-                   if getattr(args, k) != getattr(defaults, k)]
+        partial = [
+            f"{k}_{'_'.join(getattr(args, k))}"
+            for k in ("domains", "presets", "conditions", "eval_actions")
+            if getattr(args, k) != getattr(defaults, k)
+        ]
+        partial += [f"episodes_{args.episodes}"] if args.episodes != defaults.episodes else []
         runs = ["from_runs"] if args.from_runs or args.train else []
         if args.agents_dir != defaults.agents_dir:
             runs.append("agents_" + Path(args.agents_dir).name)
@@ -728,8 +901,10 @@ if __name__ == "__main__":
         train(args)
         args.from_runs = True
         if args.skip_shipped:
-            print(f"the table below has the runs of {args.runs_dir} only; python table1.py --ship, then python table1.py, "
-                  f"tabulates them with the agents already in {args.agents_dir}")
+            print(
+                f"the table below has the runs of {args.runs_dir} only; python table1.py --ship, then python table1.py, "
+                f"tabulates them with the agents already in {args.agents_dir}"
+            )
     start = time.time()
     with bad_input_exits(args.debug):  # and every agent (of its domain, not damaged) before any evaluation
         for _, domain, preset in [] if args.from_runs else sections(args):
@@ -737,16 +912,26 @@ if __name__ == "__main__":
                 read_agent(path, domain)
     evals = collect(args, messages)
     blocks = sections(args)
-    missing = [f"{name}/{c}" for name, domain, _ in blocks for c in args.conditions
-               if c not in evals[name] and condition_spec(c, domain) is not None]
+    missing = [
+        f"{name}/{c}"
+        for name, domain, _ in blocks
+        for c in args.conditions
+        if c not in evals[name] and condition_spec(c, domain) is not None
+    ]
     if not any(evals.values()):
         source = args.runs_dir if args.from_runs else args.agents_dir
         raise SystemExit(f"no agents found in {source} for {args.domains} x {args.conditions}")
     paper = json.loads(Path("seeds/paper.json").read_text())
     result = tabulate(evals, [b for b in blocks if evals[b[0]]], paper, messages_label(messages), args.eval_actions)
-    result.update({"source": args.runs_dir if args.from_runs else args.agents_dir, "missing": missing,
-                   "episodes_per_agent": args.episodes, "commit": git_commit(),
-                   "wall_time_s": round(time.time() - start, 1)})
+    result.update(
+        {
+            "source": args.runs_dir if args.from_runs else args.agents_dir,
+            "missing": missing,
+            "episodes_per_agent": args.episodes,
+            "commit": git_commit(),
+            "wall_time_s": round(time.time() - start, 1),
+        }
+    )
     out = Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     text = markdown(result) + ("\n" + "Not available (no agents): " + ", ".join(missing) + "\n" if missing else "")

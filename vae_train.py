@@ -113,8 +113,9 @@ class Args:
 
 def git_commit() -> str:
     try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True,
-                              cwd=Path(__file__).parent).stdout.strip()
+        return subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True, cwd=Path(__file__).parent
+        ).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
 
@@ -176,9 +177,12 @@ def finetune_sbert(args, sbert_model, pairs, texts, writer):
     optimizer = torch.optim.AdamW(parameters, lr=args.finetune_lr)
     generator = torch.Generator().manual_seed(args.seed)
     labels = torch.tensor([k for _, k in pairs])
-    print(f"fine-tuning SBERT: LoRA rank {args.lora_rank} on {len(wrapped)} layers "
-          f"({sum(p.numel() for p in parameters[:-2]):,} parameters), {len(pairs)} phrasings, "
-          f"{args.finetune_epochs} epochs", flush=True)
+    print(
+        f"fine-tuning SBERT: LoRA rank {args.lora_rank} on {len(wrapped)} layers "
+        f"({sum(p.numel() for p in parameters[:-2]):,} parameters), {len(pairs)} phrasings, "
+        f"{args.finetune_epochs} epochs",
+        flush=True,
+    )
     sbert.train()
     start_time, step = time.time(), 0
     total_steps = args.finetune_epochs * math.ceil(len(pairs) / args.finetune_batch_size)
@@ -201,9 +205,11 @@ def finetune_sbert(args, sbert_model, pairs, texts, writer):
         writer.add_scalar("losses/finetune_intent", total / len(pairs), epoch)
         writer.add_scalar("charts/finetune_train_accuracy", correct / len(pairs), epoch)
         elapsed = time.time() - start_time
-        print(f"  finetune epoch {epoch}/{args.finetune_epochs}  intent loss {total / len(pairs):.4f}  "
-              f"train acc {correct / len(pairs):.3f}  ETA {elapsed / epoch * (args.finetune_epochs - epoch):.0f}s",
-              flush=True)
+        print(
+            f"  finetune epoch {epoch}/{args.finetune_epochs}  intent loss {total / len(pairs):.4f}  "
+            f"train acc {correct / len(pairs):.3f}  ETA {elapsed / epoch * (args.finetune_epochs - epoch):.0f}s",
+            flush=True,
+        )
     sbert.eval()
     adapter = {"scale": args.lora_alpha / args.lora_rank, "state": lora_state(wrapped)}
     unwrap_lora(sbert, wrapped)
@@ -252,8 +258,10 @@ if __name__ == "__main__":
         data = load_embeddings(embeddings_path(args.domain, args.embeddings_dir))
         corpus = load_corpus(args.domain, args.messages_dir, check_sizes=False)
         if data["content_hash"] != embedding_hash(corpus, data["sbert_model"]):
-            raise InputError(f"the embeddings in {args.embeddings_dir} are stale for the corpus in {args.messages_dir}: "
-                             f"run `python gen_messages.py --domain {args.domain}` first")
+            raise InputError(
+                f"the embeddings in {args.embeddings_dir} are stale for the corpus in {args.messages_dir}: "
+                f"run `python gen_messages.py --domain {args.domain}` first"
+            )
         source = load_checkpoint(args.adapter_from)[1] if args.adapter_from else None  # one of our VAE checkpoints
         if source is not None and (not source.get("sbert_adapter") or source["config"]["sbert_model"] != data["sbert_model"]):
             raise InputError(f"{args.adapter_from} has no adapter for SBERT model {data['sbert_model']!r}")
@@ -274,8 +282,19 @@ if __name__ == "__main__":
         sbert = load_adapted_sbert(data["sbert_model"], adapter)
         raw = torch.as_tensor(encode_texts(sbert, [str(t) for t in data["texts"]]))
         baselines["adapted_sbert"] = raw.numpy()
-        keys = ("finetune_epochs", "lora_rank", "lora_alpha", "finetune_lr", "finetune_batch_size",
-                "finetune_temperature", "finetune_mirror", "n_finetune_phrasings", "seed", "git_commit", "run_name")
+        keys = (
+            "finetune_epochs",
+            "lora_rank",
+            "lora_alpha",
+            "finetune_lr",
+            "finetune_batch_size",
+            "finetune_temperature",
+            "finetune_mirror",
+            "n_finetune_phrasings",
+            "seed",
+            "git_commit",
+            "run_name",
+        )
         adapter_source = {"checkpoint": args.adapter_from, **{k: source["config"].get(k) for k in keys}}
         n_finetune = source["config"].get("n_finetune_phrasings", 0)
         print(f"reusing the SBERT adapter of {args.adapter_from}")
@@ -289,8 +308,10 @@ if __name__ == "__main__":
     std = raw[train_mask].std(0) + 1e-6  # statistics of the train split only: test wording stays unseen
     x = (raw - mean) / std
     x_train, y_train = x[train_mask], torch.as_tensor(intent_ids[train_mask])
-    print(f"{args.domain}: {len(x_train)} train / {int((~train_mask).sum())} test phrasings, "
-          f"{data['dim']}-d {data['sbert_model']} embeddings -> {args.latent_dim}-d latent ({variant} VAE)")
+    print(
+        f"{args.domain}: {len(x_train)} train / {int((~train_mask).sum())} test phrasings, "
+        f"{data['dim']}-d {data['sbert_model']} embeddings -> {args.latent_dim}-d latent ({variant} VAE)"
+    )
 
     torch.manual_seed(args.seed)  # the VAE starts alike whether SBERT was fine-tuned in this run or not
     model = MessageVAE(data["dim"], args.latent_dim, args.hidden_sizes)
@@ -326,11 +347,14 @@ if __name__ == "__main__":
             writer.add_scalar("charts/test_intent_accuracy_centroid", metrics["latent_intent_accuracy_centroid"], epoch)
             writer.add_scalar("charts/test_intent_accuracy_logreg", metrics["latent_intent_accuracy_logreg"], epoch)
             elapsed = time.time() - start_time
-            print(f"epoch {epoch:4d}/{args.epochs}  loss {epoch_losses['loss']:8.2f}  recon {epoch_losses['recon']:8.2f}  "
-                  f"kl {epoch_losses['kl']:6.2f}  intent {epoch_losses['intent']:.3f}  "
-                  f"test cos {metrics['test']['recon_cosine']:.3f}  "
-                  f"test acc {metrics['latent_intent_accuracy_centroid']:.3f}/{metrics['latent_intent_accuracy_logreg']:.3f}  "
-                  f"ETA {elapsed / epoch * (args.epochs - epoch):.0f}s", flush=True)
+            print(
+                f"epoch {epoch:4d}/{args.epochs}  loss {epoch_losses['loss']:8.2f}  recon {epoch_losses['recon']:8.2f}  "
+                f"kl {epoch_losses['kl']:6.2f}  intent {epoch_losses['intent']:.3f}  "
+                f"test cos {metrics['test']['recon_cosine']:.3f}  "
+                f"test acc {metrics['latent_intent_accuracy_centroid']:.3f}/{metrics['latent_intent_accuracy_logreg']:.3f}  "
+                f"ETA {elapsed / epoch * (args.epochs - epoch):.0f}s",
+                flush=True,
+            )
     writer.close()
 
     metrics, mu = evaluate(model, x, intent_ids, train_mask, mean, std, raw, baselines)
@@ -371,15 +395,28 @@ if __name__ == "__main__":
     written = [out, metrics_path]
     if args.latent_dim == 2:
         plot_path = out.with_name(f"{out.stem}_latent.png")
-        scatter_plot(plot_path, mu, intents, intent_ids, train_mask,
-                     f"{args.domain} {variant} VAE latent means (o train, x test = unseen wording)\n"
-                     f"held-out intent accuracy: centroid {report['held_out_intent_accuracy_centroid']:.3f}, "
-                     f"logreg {report['held_out_intent_accuracy_logreg']:.3f}")
+        scatter_plot(
+            plot_path,
+            mu,
+            intents,
+            intent_ids,
+            train_mask,
+            f"{args.domain} {variant} VAE latent means (o train, x test = unseen wording)\n"
+            f"held-out intent accuracy: centroid {report['held_out_intent_accuracy_centroid']:.3f}, "
+            f"logreg {report['held_out_intent_accuracy_logreg']:.3f}",
+        )
         written.append(plot_path)
-    print(f"held-out intent accuracy (test split): nearest centroid {report['held_out_intent_accuracy_centroid']:.3f}, "
-          f"logistic regression {report['held_out_intent_accuracy_logreg']:.3f}  "
-          f"(frozen SBERT: {report['sbert_intent_accuracy_centroid']:.3f} / {report['sbert_intent_accuracy_logreg']:.3f}"
-          + (f", fine-tuned SBERT: {report['adapted_sbert_intent_accuracy_centroid']:.3f} / "
-             f"{report['adapted_sbert_intent_accuracy_logreg']:.3f}" if adapter else "") + ")")
+    print(
+        f"held-out intent accuracy (test split): nearest centroid {report['held_out_intent_accuracy_centroid']:.3f}, "
+        f"logistic regression {report['held_out_intent_accuracy_logreg']:.3f}  "
+        f"(frozen SBERT: {report['sbert_intent_accuracy_centroid']:.3f} / {report['sbert_intent_accuracy_logreg']:.3f}"
+        + (
+            f", fine-tuned SBERT: {report['adapted_sbert_intent_accuracy_centroid']:.3f} / "
+            f"{report['adapted_sbert_intent_accuracy_logreg']:.3f}"
+            if adapter
+            else ""
+        )
+        + ")"
+    )
     print(f"reconstruction cosine: train {report['recon_cosine_train']:.3f}, test {report['recon_cosine_test']:.3f}")
     print("wrote " + ", ".join(str(p) for p in written))

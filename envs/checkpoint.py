@@ -73,14 +73,14 @@ def read_checkpoint(path: Path | str, expected: str) -> tuple[dict, bytes]:
             kind = "a PyTorch file of Python objects, not of tensors and plain values"
         else:
             kind = "a truncated or damaged PyTorch file"
-        raise CheckpointError(f"{path}: cannot be read as a checkpoint ({kind}, {len(data)} bytes); expected "
-                              f"{expected}") from None
+        raise CheckpointError(
+            f"{path}: cannot be read as a checkpoint ({kind}, {len(data)} bytes); expected {expected}"
+        ) from None
     if not isinstance(checkpoint, dict):
         raise CheckpointError(f"{path}: holds a {type(checkpoint).__name__}, not a checkpoint; expected {expected}")
     for part, digest in (checkpoint.get("sha256") or {}).items():
         if part in checkpoint and tensor_digest(checkpoint[part]) != digest:
-            raise DamagedFile(f"{path}: its {part!r} tensors do not match the SHA-256 saved with them: the file "
-                              "is damaged")
+            raise DamagedFile(f"{path}: its {part!r} tensors do not match the SHA-256 saved with them: the file is damaged")
     return checkpoint, data
 
 
@@ -110,7 +110,9 @@ def read_agent(path: Path | str, domain: str, *, for_resume: bool = False) -> di
             hint = f" (python {other} {'--resume' if for_resume else '--eval-only --checkpoint'} {path})"
         raise CheckpointError(f"{path} is {describe(saved)}; {script} takes {expected}{hint}")
     if for_resume and "optimizer" not in saved:
-        raise CheckpointError(f"{path} is {describe(saved)}; --resume continues a run from its own checkpoint "
-                              f"(runs/<run>/agent.pt, with the optimizer state); evaluate this one with "
-                              f"python {script} --eval-only --checkpoint {path}")
+        raise CheckpointError(
+            f"{path} is {describe(saved)}; --resume continues a run from its own checkpoint "
+            f"(runs/<run>/agent.pt, with the optimizer state); evaluate this one with "
+            f"python {script} --eval-only --checkpoint {path}"
+        )
     return saved

@@ -47,8 +47,7 @@ class MessageSource:
             raise MessagesError(f"{name}: unknown intents {', '.join(map(quote, unknown))}; {expected}")
         missing = [i for i in INTENTS[domain] if not phrasings.get(i)]
         if missing:
-            raise MessagesError(f"{name}: no phrasings for {', '.join(missing)} ({expected}; each needs at "
-                                "least one)")
+            raise MessagesError(f"{name}: no phrasings for {', '.join(missing)} ({expected}; each needs at least one)")
         for intent, texts in phrasings.items():
             for k, text in enumerate(texts):
                 reason = validate_message(text)
@@ -58,12 +57,12 @@ class MessageSource:
         self.phrasings = {i: list(phrasings[i]) for i in INTENTS[domain]}
 
     @classmethod
-    def from_corpus(cls, domain: str, split: str = "test") -> "MessageSource":
+    def from_corpus(cls, domain: str, split: str = "test") -> MessageSource:
         corpus = load_corpus(domain)
         return cls(domain, {i: s[split] for i, s in corpus["intents"].items()}, f"corpus:{split}")
 
     @classmethod
-    def from_file(cls, path: str | Path, domain: str) -> "MessageSource":
+    def from_file(cls, path: str | Path, domain: str) -> MessageSource:
         """A user file ``{"<intent>": ["...", ...]}`` (every intent of the domain needs at least one), or one
         with a section per domain, ``{"lander": {"<intent>": [...]}, "merge": {...}}``, of which the domain's
         section is read. Any problem is a ``MessagesError`` naming the file."""
@@ -77,8 +76,9 @@ class MessageSource:
         except UnicodeDecodeError:
             raise MessagesError(f"{path}: not UTF-8 text (expected a JSON file {shape})") from None
         except json.JSONDecodeError as exc:
-            raise MessagesError(f"{path}: not JSON ({exc.msg}, line {exc.lineno} column {exc.colno}); expected "
-                                f"{shape}") from None
+            raise MessagesError(
+                f"{path}: not JSON ({exc.msg}, line {exc.lineno} column {exc.colno}); expected {shape}"
+            ) from None
         name = str(path)
         if isinstance(data, dict) and data and set(data) <= set(INTENTS):  # one section per domain
             if domain not in data:
@@ -88,12 +88,13 @@ class MessageSource:
             raise MessagesError(f"{name}: holds a JSON {type(data).__name__}, expected an object {shape}")
         for intent, texts in data.items():
             if not isinstance(texts, list):
-                raise MessagesError(f"{name}: intent {quote(intent)} holds a {type(texts).__name__}, expected a "
-                                    "list of phrasings")
+                raise MessagesError(
+                    f"{name}: intent {quote(intent)} holds a {type(texts).__name__}, expected a list of phrasings"
+                )
         return cls(domain, data, name)
 
     @classmethod
-    def resolve(cls, spec: str, domain: str) -> "MessageSource":
+    def resolve(cls, spec: str, domain: str) -> MessageSource:
         """``"train"`` / ``"test"`` (corpus splits) or a path to a JSON file."""
         return cls.from_corpus(domain, spec) if spec in ("train", "test") else cls.from_file(spec, domain)
 
@@ -138,11 +139,27 @@ class CommWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     it name a wrong intent every episode; ``None`` is the truthful partner.
     """
 
-    def __init__(self, env: gym.Env, mode: str, source: MessageSource, encoder=None, message_every: int = 0,
-                 intent_key: str = "zone", message_dim: int | None = None, partner=None):
-        gym.utils.RecordConstructorArgs.__init__(self, mode=mode, source=source, encoder=encoder,
-                                                 message_every=message_every, intent_key=intent_key,
-                                                 message_dim=message_dim, partner=partner)
+    def __init__(
+        self,
+        env: gym.Env,
+        mode: str,
+        source: MessageSource,
+        encoder=None,
+        message_every: int = 0,
+        intent_key: str = "zone",
+        message_dim: int | None = None,
+        partner=None,
+    ):
+        gym.utils.RecordConstructorArgs.__init__(
+            self,
+            mode=mode,
+            source=source,
+            encoder=encoder,
+            message_every=message_every,
+            intent_key=intent_key,
+            message_dim=message_dim,
+            partner=partner,
+        )
         gym.Wrapper.__init__(self, env)
         if mode not in COMM_MODES:
             raise ValueError(f"mode must be one of {COMM_MODES}, got {mode!r}")
@@ -164,8 +181,7 @@ class CommWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         # every phrasing of the source encoded once, up front, one intent at a time
         if mode == "comm":
             check_source(encoder, source)
-        self.latents = ({i: encode_cached(encoder, source.phrasings[i]) for i in self.intents} if mode == "comm"
-                        else None)
+        self.latents = {i: encode_cached(encoder, source.phrasings[i]) for i in self.intents} if mode == "comm" else None
         base = env.observation_space
         if not isinstance(base, gym.spaces.Box) or len(base.shape) != 1:
             raise TypeError("CommWrapper needs a 1-d Box observation space")
@@ -174,8 +190,11 @@ class CommWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             if largest > LATENT_BOUND:
                 raise ValueError(f"a message latent of {source.name} reaches {largest:.1f}, beyond +-{LATENT_BOUND}")
         bound = np.full(self.message_dim, LATENT_BOUND, dtype=np.float32)
-        self.observation_space = gym.spaces.Box(np.concatenate([base.low, -bound]).astype(np.float32),
-                                                np.concatenate([base.high, bound]).astype(np.float32), dtype=np.float32)
+        self.observation_space = gym.spaces.Box(
+            np.concatenate([base.low, -bound]).astype(np.float32),
+            np.concatenate([base.high, bound]).astype(np.float32),
+            dtype=np.float32,
+        )
         self.message_vector = np.zeros(self.message_dim, dtype=np.float32)
         self.message, self.intent, self.named_intent, self.t = "", "", "", 0
         self.partner_rng = np.random.default_rng()
@@ -205,8 +224,9 @@ class CommWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if seed is not None:
             self.partner_rng = np.random.default_rng([seed, 7919])  # the partner's own stream, seeded with the env
         self.intent, self.t = info[self.intent_key], 0
-        self.named_intent = (self.intent if self.partner is None
-                             else self.partner.episode_intent(self.intent, self.intents, self.partner_rng))
+        self.named_intent = (
+            self.intent if self.partner is None else self.partner.episode_intent(self.intent, self.intents, self.partner_rng)
+        )
         self._speak()
         return self._observe(obs, info)
 

@@ -239,8 +239,12 @@ class MessageEncoder(CachedEncoder):
     def cache_identity(self) -> dict:
         """The checkpoint's bytes (weights, standardisation, LoRA adapter, config), the SBERT model and its
         batch size (batches change the last bits of an embedding)."""
-        return {"encoder": "vae", "checkpoint_sha256": self.checkpoint_sha256, "sbert": sbert_identity(self.sbert_model),
-                "batch_size": self.batch_size}
+        return {
+            "encoder": "vae",
+            "checkpoint_sha256": self.checkpoint_sha256,
+            "sbert": sbert_identity(self.sbert_model),
+            "batch_size": self.batch_size,
+        }
 
     def compute_latents(self, messages: list[str]) -> np.ndarray:
         new = self._new(messages)
@@ -271,8 +275,9 @@ class SbertEncoder(CachedEncoder):
     coordinate would be ~0.05 and the policy network would start out all but blind to the message.
     """
 
-    def __init__(self, sbert_model: str = DEFAULT_SBERT, *, batch_size: int = 64, cache_size: int = 100_000,
-                 on_unknown: str = "error"):
+    def __init__(
+        self, sbert_model: str = DEFAULT_SBERT, *, batch_size: int = 64, cache_size: int = 100_000, on_unknown: str = "error"
+    ):
         self.sbert_model = sbert_model
         self.batch_size = batch_size
         super().__init__(sbert_dimension_from_files(sbert_model) or sbert_dimension(self.sbert), cache_size, on_unknown)
@@ -284,19 +289,26 @@ class SbertEncoder(CachedEncoder):
         sbert = load_sbert(self.sbert_model)
         # no latent_dim yet while __init__ loads the model to learn its size (files that do not say it)
         if hasattr(self, "latent_dim") and sbert_dimension(sbert) != self.latent_dim:
-            raise ValueError(f"SBERT model {self.sbert_model!r} gives {sbert_dimension(sbert)}-d embeddings, but "
-                             f"its files say {self.latent_dim}")
+            raise ValueError(
+                f"SBERT model {self.sbert_model!r} gives {sbert_dimension(sbert)}-d embeddings, but "
+                f"its files say {self.latent_dim}"
+            )
         return sbert
 
     def cache_identity(self) -> dict:
-        return {"encoder": "sbert", "sbert": sbert_identity(self.sbert_model), "batch_size": self.batch_size,
-                "scale": "sqrt(dim)"}
+        return {
+            "encoder": "sbert",
+            "sbert": sbert_identity(self.sbert_model),
+            "batch_size": self.batch_size,
+            "scale": "sqrt(dim)",
+        }
 
     def compute_latents(self, messages: list[str]) -> np.ndarray:
         new = self._new(messages)
         if new:
-            embeddings = encode_cached(SbertEmbeddings(self.sbert_model, batch_size=self.batch_size,
-                                                       on_unknown="ignore"), new)  # checked by check_messages
+            embeddings = encode_cached(
+                SbertEmbeddings(self.sbert_model, batch_size=self.batch_size, on_unknown="ignore"), new
+            )  # checked by check_messages
             self.remember(new, embeddings * np.float32(np.sqrt(self.latent_dim)))
         return self.encode(messages)
 
@@ -341,6 +353,8 @@ def load_encoder(spec: str, domain: str, *, latent_dim: int | None = None, on_un
     else:
         encoder = MessageEncoder(spec, on_unknown=on_unknown)
     if latent_dim is not None and latent_dim != encoder.latent_dim:
-        raise InputError(f"encoder {spec!r} gives {encoder.latent_dim}-d message vectors, but the message slot "
-                         f"has {latent_dim} (pass --message-dim {encoder.latent_dim})")
+        raise InputError(
+            f"encoder {spec!r} gives {encoder.latent_dim}-d message vectors, but the message slot "
+            f"has {latent_dim} (pass --message-dim {encoder.latent_dim})"
+        )
     return encoder

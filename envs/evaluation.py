@@ -15,8 +15,18 @@ ACTIONS = ("greedy", "sampled")  # how evaluate_policy picks an action from the 
 
 
 @torch.no_grad()
-def evaluate_policy(env, agent, intents, n_episodes: int, seed: int, intent_option: str, episode_facts=None,
-                    device="cpu", record_first: bool = False, actions: Literal["greedy", "sampled"] = "greedy"):
+def evaluate_policy(
+    env,
+    agent,
+    intents,
+    n_episodes: int,
+    seed: int,
+    intent_option: str,
+    episode_facts=None,
+    device="cpu",
+    record_first: bool = False,
+    actions: Literal["greedy", "sampled"] = "greedy",
+):
     """Run ``n_episodes`` episodes, balanced over ``intents`` (episode k has intent k mod n and seed
     ``seed + k``), on one (Comm-wrapped) env. ``actions``: ``greedy`` takes the actor's argmax; ``sampled``
     draws from its softmax (as CleanRL's ``ppo_eval.py``) with a ``torch.Generator`` seeded with the
@@ -44,8 +54,14 @@ def evaluate_policy(env, agent, intents, n_episodes: int, seed: int, intent_opti
             total += float(reward)
             length += 1
             done = terminated or truncated
-        episode = {"episode": k, "seed": seed + k, "intent": intent, "return": total, "length": length,
-                   "message": info.get("message", "")}
+        episode = {
+            "episode": k,
+            "seed": seed + k,
+            "intent": intent,
+            "return": total,
+            "length": length,
+            "message": info.get("message", ""),
+        }
         if episode_facts is not None:
             episode.update({key: _plain(value) for key, value in episode_facts(info).items()})
         episodes.append(episode)
@@ -58,12 +74,16 @@ def _plain(value):
 
 def info_at(infos: dict, i: int) -> dict:
     """The ``i``-th environment's entries of a vector env's info dict (nested dicts too; masks dropped)."""
-    return {key: info_at(value, i) if isinstance(value, dict) else value[i]
-            for key, value in infos.items() if not key.startswith("_")}
+    return {
+        key: info_at(value, i) if isinstance(value, dict) else value[i]
+        for key, value in infos.items()
+        if not key.startswith("_")
+    }
 
 
 def summarise(episodes, flags=()) -> dict:
     """Mean and standard error of the return (overall and per intent) and the mean of each flag."""
+
     def stats(rows):
         returns = np.array([r["return"] for r in rows], dtype=np.float64)
         se = float(returns.std(ddof=1) / math.sqrt(len(returns))) if len(returns) > 1 else float("nan")
@@ -73,8 +93,9 @@ def summarise(episodes, flags=()) -> dict:
         return out
 
     summary = stats(episodes)
-    summary["per_intent"] = {i: stats([r for r in episodes if r["intent"] == i])
-                             for i in dict.fromkeys(r["intent"] for r in episodes)}
+    summary["per_intent"] = {
+        i: stats([r for r in episodes if r["intent"] == i]) for i in dict.fromkeys(r["intent"] for r in episodes)
+    }
     return summary
 
 
@@ -83,9 +104,13 @@ def pool_seeds(episodes_per_seed, facts=()) -> tuple[dict, np.ndarray]:
     standard error of the return over all episodes, each seed's mean and the mean of each fact. Returns
     (that summary, the pooled returns for ``compare``)."""
     returns = np.array([e["return"] for episodes in episodes_per_seed for e in episodes], dtype=np.float64)
-    pooled = {"seeds": len(episodes_per_seed), "episodes": len(returns), "mean": float(returns.mean()),
-              "se": float(returns.std(ddof=1) / math.sqrt(len(returns))) if len(returns) > 1 else float("nan"),
-              "seed_means": [float(np.mean([e["return"] for e in episodes])) for episodes in episodes_per_seed]}
+    pooled = {
+        "seeds": len(episodes_per_seed),
+        "episodes": len(returns),
+        "mean": float(returns.mean()),
+        "se": float(returns.std(ddof=1) / math.sqrt(len(returns))) if len(returns) > 1 else float("nan"),
+        "seed_means": [float(np.mean([e["return"] for e in episodes])) for episodes in episodes_per_seed],
+    }
     for fact in facts:
         pooled[fact] = float(np.mean([float(e[fact]) for episodes in episodes_per_seed for e in episodes]))
     return pooled, returns
@@ -95,8 +120,13 @@ def returns_by_intent(episodes_per_seed) -> dict[str, list[np.ndarray]]:
     """``{intent: [the returns of that intent's episodes, one array per seed]}``: the layout of
     ``envs.rl_statistics``, where intents are the strata (rliable's tasks) and seeds the runs."""
     intents = dict.fromkeys(e["intent"] for episodes in episodes_per_seed for e in episodes)
-    return {intent: [np.array([e["return"] for e in episodes if e["intent"] == intent], dtype=np.float64)
-                     for episodes in episodes_per_seed] for intent in intents}
+    return {
+        intent: [
+            np.array([e["return"] for e in episodes if e["intent"] == intent], dtype=np.float64)
+            for episodes in episodes_per_seed
+        ]
+        for intent in intents
+    }
 
 
 def compare(a, b) -> dict:
@@ -107,9 +137,15 @@ def compare(a, b) -> dict:
     a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
     test = stats.ttest_ind(a, b, equal_var=False)
     pooled = math.sqrt(((len(a) - 1) * a.var(ddof=1) + (len(b) - 1) * b.var(ddof=1)) / (len(a) + len(b) - 2))
-    return {"n_a": len(a), "n_b": len(b), "mean_difference": float(a.mean() - b.mean()),
-            "welch_t": float(test.statistic), "welch_df": float(test.df), "p_value": float(test.pvalue),
-            "cohens_d": float((a.mean() - b.mean()) / pooled) if pooled > 0 else float("nan")}
+    return {
+        "n_a": len(a),
+        "n_b": len(b),
+        "mean_difference": float(a.mean() - b.mean()),
+        "welch_t": float(test.statistic),
+        "welch_df": float(test.df),
+        "p_value": float(test.pvalue),
+        "cohens_d": float((a.mean() - b.mean()) / pooled) if pooled > 0 else float("nan"),
+    }
 
 
 def write_eval(path, episodes, summary, meta: dict) -> None:
@@ -132,4 +168,3 @@ def save_gif(frames, path, fps: int = 25, caption_prefix: str = "partner: ") -> 
         raise ValueError("no frames to write")
     with atomic_path(path) as tmp:
         images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=int(2000 / fps), loop=0)
-

@@ -65,10 +65,16 @@ class ParallelLanesNetwork(RoadNetwork):
             raise ValueError("a ParallelLanesNetwork has a single edge")
         lanes = self.graph.get(_from, {}).get(_to, [])
         y = len(lanes) * LANE_WIDTH
-        if not (type(lane) is StraightLane and lane.start.tolist() == [0.0, y] and lane.direction.tolist() == [1.0, 0.0]
-                and lane.width == LANE_WIDTH and all(lane.length == other.length for other in lanes)):
-            raise ValueError(f"lane {len(lanes)} must be a StraightLane from (0, {y}) along +x, {LANE_WIDTH} m wide, "
-                             "as long as the others")
+        if not (
+            type(lane) is StraightLane
+            and lane.start.tolist() == [0.0, y]
+            and lane.direction.tolist() == [1.0, 0.0]
+            and lane.width == LANE_WIDTH
+            and all(lane.length == other.length for other in lanes)
+        ):
+            raise ValueError(
+                f"lane {len(lanes)} must be a StraightLane from (0, {y}) along +x, {LANE_WIDTH} m wide, as long as the others"
+            )
         super().add_lane(_from, _to, lane)
         self.edge, self.lanes_count = (_from, _to), len(self.graph[_from][_to])
 
@@ -96,8 +102,11 @@ class ParallelLanesRoad(Road):
                 return squared < distance * distance
             return np.linalg.norm(o.position - vehicle.position) < distance
 
-        vehicles = [v for v in self.vehicles if within(v) and v is not vehicle
-                    and (see_behind or -2 * vehicle.LENGTH < float(v.position[0]) - x)]
+        vehicles = [
+            v
+            for v in self.vehicles
+            if within(v) and v is not vehicle and (see_behind or -2 * vehicle.LENGTH < float(v.position[0]) - x)
+        ]
         obstacles = [o for o in self.objects if within(o) and -2 * vehicle.LENGTH < float(o.position[0]) - x]
         objects_ = vehicles if vehicles_only else vehicles + obstacles
         if sort:
@@ -128,8 +137,10 @@ class ParallelLanesVehicle(ControlledVehicle):
             if self.road.network.get_lane(target_lane_index).is_reachable_from(self.position):
                 self.target_lane_index = target_lane_index
         # highway-env clips the steering a second time here, which changes nothing
-        self.action = {"steering": self.steering_control(self.target_lane_index),
-                       "acceleration": self.speed_control(self.target_speed)}
+        self.action = {
+            "steering": self.steering_control(self.target_lane_index),
+            "acceleration": self.speed_control(self.target_speed),
+        }
 
     def steering_control(self, target_lane_index) -> float:
         """``ControlledVehicle.steering_control`` with the lateral offset ``y - y0`` of the straight lane."""
@@ -179,8 +190,14 @@ class ParallelLanesVehicle(ControlledVehicle):
         if abs(dx) > reach or abs(dy) > reach:
             return False, False, np.zeros(2)
         h, d = float(self.heading), float(other.heading - self.heading)
-        gap = (abs(dy) * (1 - h * h / 2) - abs(dx) * abs(h) - self.WIDTH / 2 - other.WIDTH / 2 - other.LENGTH / 2 * abs(d)
-               - abs(other.speed) * abs(d) * dt)
+        gap = (
+            abs(dy) * (1 - h * h / 2)
+            - abs(dx) * abs(h)
+            - self.WIDTH / 2
+            - other.WIDTH / 2
+            - other.LENGTH / 2 * abs(d)
+            - abs(other.speed) * abs(d) * dt
+        )
         if gap > 0.01:  # 1 cm: far beyond any rounding
             return False, False, np.zeros(2)
         return super()._is_colliding(other, dt)
@@ -226,8 +243,16 @@ class NumpyKinematicObservation(KinematicObservation):
             ox, oy = origin.position.tolist()
             ovx, ovy = origin.speed * np.cos(origin.heading), origin.speed * np.sin(origin.heading)
             x, y, vx, vy = x - ox, y - oy, vx - ovx, vy - ovy
-        values = {"presence": 1.0, "x": x, "y": y, "vx": vx, "vy": vy, "heading": vehicle.heading,
-                  "cos_h": cos_h, "sin_h": sin_h}
+        values = {
+            "presence": 1.0,
+            "x": x,
+            "y": y,
+            "vx": vx,
+            "vy": vy,
+            "heading": vehicle.heading,
+            "cos_h": cos_h,
+            "sin_h": sin_h,
+        }
         return [values[f] for f in self.features]
 
     def observe(self) -> np.ndarray:
@@ -235,11 +260,16 @@ class NumpyKinematicObservation(KinematicObservation):
             return np.zeros(self.space().shape)
         ego = self.observer_vehicle
         rows = [self._row(ego)]
-        close = self.env.road.close_objects_to(ego, self.env.PERCEPTION_DISTANCE, count=self.vehicles_count - 1,
-                                               see_behind=self.see_behind, sort=self.order == "sorted",
-                                               vehicles_only=not self.include_obstacles)
+        close = self.env.road.close_objects_to(
+            ego,
+            self.env.PERCEPTION_DISTANCE,
+            count=self.vehicles_count - 1,
+            see_behind=self.see_behind,
+            sort=self.order == "sorted",
+            vehicles_only=not self.include_obstacles,
+        )
         origin = ego if not self.absolute else None
-        rows += [self._row(v, origin) for v in close[-self.vehicles_count + 1:]]
+        rows += [self._row(v, origin) for v in close[-self.vehicles_count + 1 :]]
         if self.normalize:
             if not self.features_range:  # as KinematicObservation.normalize_obs: fixed at the first observation
                 side_lanes = self.env.road.network.all_side_lanes(ego.lane_index)

@@ -19,17 +19,35 @@ from envs.messages import INTENTS
 
 # domain -> (default intent, [(intent, keywords)]) in priority order; keywords match whole words
 RULES = {
-    "lander": ("none", [
-        ("none", ["all clear", "clear", "no danger", "no hazard", "no zone", "nothing", "safe everywhere",
-                  "all green", "no threat"]),
-        ("center", ["center", "centre", "central", "middle", "pad", "straight down", "overhead"]),
-        ("left", ["left", "port"]),
-        ("right", ["right", "starboard"]),
-    ]),
-    "merge": ("left", [
-        ("left", ["left", "driver side", "driver's side"]),
-        ("right", ["right", "passenger side", "ramp", "on-ramp"]),
-    ]),
+    "lander": (
+        "none",
+        [
+            (
+                "none",
+                [
+                    "all clear",
+                    "clear",
+                    "no danger",
+                    "no hazard",
+                    "no zone",
+                    "nothing",
+                    "safe everywhere",
+                    "all green",
+                    "no threat",
+                ],
+            ),
+            ("center", ["center", "centre", "central", "middle", "pad", "straight down", "overhead"]),
+            ("left", ["left", "port"]),
+            ("right", ["right", "starboard"]),
+        ],
+    ),
+    "merge": (
+        "left",
+        [
+            ("left", ["left", "driver side", "driver's side"]),
+            ("right", ["right", "passenger side", "ramp", "on-ramp"]),
+        ],
+    ),
 }
 
 
@@ -40,8 +58,10 @@ class KeywordIntentClassifier:
         self.domain = domain
         self.default, rules = RULES[domain]
         self.intents = list(INTENTS[domain])
-        self.rules = [(intent, re.compile(r"\b(" + "|".join(re.escape(k) for k in words) + r")\b", re.IGNORECASE))
-                      for intent, words in rules]
+        self.rules = [
+            (intent, re.compile(r"\b(" + "|".join(re.escape(k) for k in words) + r")\b", re.IGNORECASE))
+            for intent, words in rules
+        ]
 
     def predict(self, messages: list[str]) -> list[str]:
         if isinstance(messages, str):

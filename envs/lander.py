@@ -106,8 +106,14 @@ class DangerZoneLander(LunarLander):
     - `render_mode`: `"rgb_array"` frames show the zone as a translucent red rectangle.
     """
 
-    def __init__(self, render_mode: str | None = None, zone_penalty: float = 8.0, zones=ZONE_CONFIGS,
-                 zone_geometry: dict | None = None, **kwargs):
+    def __init__(
+        self,
+        render_mode: str | None = None,
+        zone_penalty: float = 8.0,
+        zones=ZONE_CONFIGS,
+        zone_geometry: dict | None = None,
+        **kwargs,
+    ):
         super().__init__(render_mode=render_mode, continuous=False, **kwargs)
         unknown = set(zones) - set(ZONE_CONFIGS)
         if unknown or not zones:
@@ -148,8 +154,13 @@ class DangerZoneLander(LunarLander):
 
     def _info(self, inside: bool, landed: bool) -> dict:
         on_pad = landed and self.helipad_x1 <= self.lander.position.x <= self.helipad_x2
-        return {"zone": self.zone, "in_zone": inside, "steps_in_zone": self.steps_in_zone, "landed": landed,
-                "landed_on_pad": bool(on_pad)}
+        return {
+            "zone": self.zone,
+            "in_zone": inside,
+            "steps_in_zone": self.steps_in_zone,
+            "landed": landed,
+            "landed_on_pad": bool(on_pad),
+        }
 
     def render(self):
         frame = super().render()
@@ -165,4 +176,3 @@ class DangerZoneLander(LunarLander):
         region = frame[rows[0] : rows[1], cols[0] : cols[1]].astype(np.float32)
         frame[rows[0] : rows[1], cols[0] : cols[1]] = (0.6 * region + 0.4 * np.array([220, 30, 30])).astype(np.uint8)
         return frame
-

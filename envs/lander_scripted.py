@@ -50,8 +50,7 @@ class Plan:
         return f"descend at x={self.descend_x:+.2f} from y={self.cruise_y:.2f}" + (", hover" if self.hover else "")
 
 
-def steer(s, target_x: float, target_y: float, gain: float = 0.5, max_speed: float = np.inf,
-          attitude: float = 1.0) -> int:
+def steer(s, target_x: float, target_y: float, gain: float = 0.5, max_speed: float = np.inf, attitude: float = 1.0) -> int:
     """Gymnasium's ``heuristic`` (discrete) with its set points freed: aim for ``target_x`` at up to
     ``max_speed`` and hold ``target_y``. With the defaults, ``target_x=0`` and ``target_y=0.55 |x|`` it is the
     heuristic, action for action."""
@@ -83,8 +82,12 @@ def fly(plan: Plan, seed: int, env: DangerZoneLander | None = None, zone: str = 
             phase = "to pad"
         elif phase == "to pad" and abs(s[0]) < ARRIVED_X and abs(s[2]) < ARRIVED_VX and not plan.hover:
             phase = "land"
-        waypoint = {"cruise": (0.0, plan.cruise_y), "to descent": (plan.descend_x, plan.cruise_y),
-                    "descend": (plan.descend_x, 0.0), "to pad": (0.0, LOW_Y)}.get(phase)
+        waypoint = {
+            "cruise": (0.0, plan.cruise_y),
+            "to descent": (plan.descend_x, plan.cruise_y),
+            "descend": (plan.descend_x, 0.0),
+            "to pad": (0.0, LOW_Y),
+        }.get(phase)
         if waypoint is None:
             action = steer(s, 0.0, 0.55 * abs(s[0]))  # land: the heuristic itself
         else:
@@ -95,8 +98,13 @@ def fly(plan: Plan, seed: int, env: DangerZoneLander | None = None, zone: str = 
         rewards.append(reward)
         if terminated:
             break
-    return {"x": np.array(xs, np.float64), "y": np.array(ys, np.float64), "rewards": np.array(rewards),
-            "landed": info["landed"], "steps_in_zone": info["steps_in_zone"]}
+    return {
+        "x": np.array(xs, np.float64),
+        "y": np.array(ys, np.float64),
+        "rewards": np.array(rewards),
+        "landed": info["landed"],
+        "steps_in_zone": info["steps_in_zone"],
+    }
 
 
 def steps_in_zones(record: dict, zones: dict = ZONES) -> dict:
@@ -115,9 +123,11 @@ def fly_all(plans, seeds) -> dict:
     for plan in plans:
         records = [fly(plan, seed, env) for seed in seeds]
         counts = [steps_in_zones(r) for r in records]
-        flights[plan] = {"lander": np.array([r["rewards"].sum() for r in records]),
-                         "inside": {z: np.array([c[z] for c in counts]) for z in ZONE_CONFIGS},
-                         "landed": np.array([r["landed"] for r in records])}
+        flights[plan] = {
+            "lander": np.array([r["rewards"].sum() for r in records]),
+            "inside": {z: np.array([c[z] for c in counts]) for z in ZONE_CONFIGS},
+            "landed": np.array([r["landed"] for r in records]),
+        }
     return flights
 
 
@@ -168,27 +178,42 @@ def value_of_information(penalties, tune: dict, evaluate: dict) -> list[dict]:
         hover_r = zone_mean(evaluate, informed_hover, penalty)
         value, value_se = mean_and_se(informed_r - blind_r)
         land_gain, land_gain_se = mean_and_se(informed_r - hover_r)
-        rows.append({
-            "penalty": penalty, "straight": zone_mean(evaluate, dict.fromkeys(ZONE_CONFIGS, Plan()), penalty).mean(),
-            "blind": blind_r.mean(), "blind_se": mean_and_se(blind_r)[1], "blind_plan": blind["none"].name,
-            "blind_entered": entry_rate(evaluate, blind), "blind_landed": landing_rate(evaluate, blind),
-            "informed": informed_r.mean(), "informed_se": mean_and_se(informed_r)[1],
-            "informed_plans": {z: p.name for z, p in informed.items()},
-            "informed_entered": entry_rate(evaluate, informed),
-            "value": value, "value_se": value_se,
-            "blind_hover": zone_mean(evaluate, blind_hover, penalty).mean(), "blind_hover_plan": blind_hover["none"].name,
-            "informed_hover": hover_r.mean(), "informed_hover_plans": {z: p.name for z, p in informed_hover.items()},
-            "land_gain": land_gain, "land_gain_se": land_gain_se,
-            "informed_landed": landing_rate(evaluate, informed),
-        })
+        rows.append(
+            {
+                "penalty": penalty,
+                "straight": zone_mean(evaluate, dict.fromkeys(ZONE_CONFIGS, Plan()), penalty).mean(),
+                "blind": blind_r.mean(),
+                "blind_se": mean_and_se(blind_r)[1],
+                "blind_plan": blind["none"].name,
+                "blind_entered": entry_rate(evaluate, blind),
+                "blind_landed": landing_rate(evaluate, blind),
+                "informed": informed_r.mean(),
+                "informed_se": mean_and_se(informed_r)[1],
+                "informed_plans": {z: p.name for z, p in informed.items()},
+                "informed_entered": entry_rate(evaluate, informed),
+                "value": value,
+                "value_se": value_se,
+                "blind_hover": zone_mean(evaluate, blind_hover, penalty).mean(),
+                "blind_hover_plan": blind_hover["none"].name,
+                "informed_hover": hover_r.mean(),
+                "informed_hover_plans": {z: p.name for z, p in informed_hover.items()},
+                "land_gain": land_gain,
+                "land_gain_se": land_gain_se,
+                "informed_landed": landing_rate(evaluate, informed),
+            }
+        )
     return rows
 
 
 # The plan library: a descent at every x from -0.5 to 0.5 (beyond, the terrain rises above the zone floor)
 # at two cruise heights, the straight heuristic, and hovers: over the pad after a descent an informed lander
 # might pick, or above the zones (where no zone is ever entered).
-PLANS = ([Plan()] + [Plan(round(x, 2), cruise_y) for x in np.arange(-0.5, 0.51, 0.05) for cruise_y in (1.15, 1.35)]
-         + [Plan(x, hover=True) for x in (-0.4, -0.3, -0.2, 0.0, 0.2, 0.3, 0.4)] + [Plan(None, 1.25, hover=True)])
+PLANS = (
+    [Plan()]
+    + [Plan(round(x, 2), cruise_y) for x in np.arange(-0.5, 0.51, 0.05) for cruise_y in (1.15, 1.35)]
+    + [Plan(x, hover=True) for x in (-0.4, -0.3, -0.2, 0.0, 0.2, 0.3, 0.4)]
+    + [Plan(None, 1.25, hover=True)]
+)
 TUNE_SEEDS, EVAL_SEEDS = range(50), range(1000, 1200)
 PENALTIES = (1, 3, 4, 5, 6, 7, 8, 10)
 
@@ -201,25 +226,39 @@ def main(out: str = "") -> None:
             results/scripted_lander.json beside the agents)
     """
     rows = value_of_information(PENALTIES, fly_all(PLANS, TUNE_SEEDS), fly_all(PLANS, EVAL_SEEDS))
-    print(f"{len(PLANS)} plans, chosen on seeds {TUNE_SEEDS.start}-{TUNE_SEEDS.stop - 1}, scored on seeds "
-          f"{EVAL_SEEDS.start}-{EVAL_SEEDS.stop - 1} x {len(ZONE_CONFIGS)} zones (mean return; +- is one SE)\n")
-    print("| penalty per step | straight heuristic | best blind plan | informed | value of the message "
-          "| blind hover | informed hover | informed: landing - hovering | informed landed | zone entered: blind, informed |")
+    print(
+        f"{len(PLANS)} plans, chosen on seeds {TUNE_SEEDS.start}-{TUNE_SEEDS.stop - 1}, scored on seeds "
+        f"{EVAL_SEEDS.start}-{EVAL_SEEDS.stop - 1} x {len(ZONE_CONFIGS)} zones (mean return; +- is one SE)\n"
+    )
+    print(
+        "| penalty per step | straight heuristic | best blind plan | informed | value of the message "
+        "| blind hover | informed hover | informed: landing - hovering | informed landed | zone entered: blind, informed |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['penalty']:g} | {r['straight']:.1f} | {r['blind']:.1f} ({r['blind_plan']}) | {r['informed']:.1f} "
-              f"| {r['value']:+.1f} +- {r['value_se']:.1f} | {r['blind_hover']:.1f} | {r['informed_hover']:.1f} "
-              f"| {r['land_gain']:+.1f} +- {r['land_gain_se']:.1f} | {r['informed_landed']:.2f} "
-              f"| {r['blind_entered']:.2f}, {r['informed_entered']:.2f} |")
+        print(
+            f"| {r['penalty']:g} | {r['straight']:.1f} | {r['blind']:.1f} ({r['blind_plan']}) | {r['informed']:.1f} "
+            f"| {r['value']:+.1f} +- {r['value_se']:.1f} | {r['blind_hover']:.1f} | {r['informed_hover']:.1f} "
+            f"| {r['land_gain']:+.1f} +- {r['land_gain_se']:.1f} | {r['informed_landed']:.2f} "
+            f"| {r['blind_entered']:.2f}, {r['informed_entered']:.2f} |"
+        )
     print()
     for r in rows:
         print(f"penalty {r['penalty']:g}: informed {r['informed_plans']}\n    hover {r['informed_hover_plans']}")
     if out:
         from envs.messages import git_commit, write_json_atomic
 
-        write_json_atomic(out, {"command": "python -m envs.lander_scripted --out " + out, "commit": git_commit(),
-                                "plans": [plan.name for plan in PLANS], "tune_seeds": [TUNE_SEEDS.start, TUNE_SEEDS.stop],
-                                "eval_seeds": [EVAL_SEEDS.start, EVAL_SEEDS.stop], "rows": rows})
+        write_json_atomic(
+            out,
+            {
+                "command": "python -m envs.lander_scripted --out " + out,
+                "commit": git_commit(),
+                "plans": [plan.name for plan in PLANS],
+                "tune_seeds": [TUNE_SEEDS.start, TUNE_SEEDS.stop],
+                "eval_seeds": [EVAL_SEEDS.start, EVAL_SEEDS.stop],
+                "rows": rows,
+            },
+        )
         print(f"wrote {out}")
 
 

@@ -39,8 +39,7 @@ def cache_dir() -> Path:
 
 
 def cache_key(identity: dict, texts: list[str]) -> str:
-    payload = json.dumps({"format": FORMAT, "encoder": identity, "texts": list(texts)}, ensure_ascii=False,
-                         sort_keys=True)
+    payload = json.dumps({"format": FORMAT, "encoder": identity, "texts": list(texts)}, ensure_ascii=False, sort_keys=True)
     return hashlib.sha256(payload.encode("utf-8")).hexdigest()
 
 
@@ -79,11 +78,20 @@ def write_entry(path: Path, key: str, identity: dict, latents: np.ndarray) -> No
     try:
         with atomic_path(path) as tmp:
             with open(tmp, "wb") as f:  # np.savez on a file object keeps the temporary name (no ".npz" added)
-                np.savez(f, latents=latents, key=np.array(key), digest=np.array(digest(latents)),
-                         identity=np.array(json.dumps(identity, sort_keys=True)))
+                np.savez(
+                    f,
+                    latents=latents,
+                    key=np.array(key),
+                    digest=np.array(digest(latents)),
+                    identity=np.array(json.dumps(identity, sort_keys=True)),
+                )
     except OSError as exc:
-        warnings.warn(f"could not write the latent cache entry {path} ({exc}); set {CACHE_DIR_ENV} to a "
-                      "writable directory to keep latents between runs", UserWarning, stacklevel=3)
+        warnings.warn(
+            f"could not write the latent cache entry {path} ({exc}); set {CACHE_DIR_ENV} to a "
+            "writable directory to keep latents between runs",
+            UserWarning,
+            stacklevel=3,
+        )
 
 
 def encode_cached(encoder, texts: list[str]) -> np.ndarray:

@@ -45,18 +45,31 @@ def sha256(data: bytes) -> str:
 def shipped_files(root: Path | str = DATA_DIR) -> list[Path]:
     """Every file under ``root`` but the manifest and hidden ones (``.tmp-*`` files of an interrupted write)."""
     root = Path(root)
-    return sorted(p for p in root.rglob("*") if p.is_file() and p.name != MANIFEST_NAME
-                  and not any(part.startswith(".") or part == "__pycache__" for part in p.relative_to(root).parts))
+    return sorted(
+        p
+        for p in root.rglob("*")
+        if p.is_file()
+        and p.name != MANIFEST_NAME
+        and not any(part.startswith(".") or part == "__pycache__" for part in p.relative_to(root).parts)
+    )
 
 
 def write_manifest(root: Path | str = DATA_DIR) -> Path:
     """``<root>/MANIFEST.json``: the path (relative to ``root``), size and SHA-256 of every shipped file."""
     root = Path(root)
-    files = {p.relative_to(root).as_posix(): {"bytes": p.stat().st_size, "sha256": sha256(p.read_bytes())}
-             for p in shipped_files(root)}
+    files = {
+        p.relative_to(root).as_posix(): {"bytes": p.stat().st_size, "sha256": sha256(p.read_bytes())}
+        for p in shipped_files(root)
+    }
     path = root / MANIFEST_NAME
-    write_json_atomic(path, {"format": FORMAT, "about": f"SHA-256 of every file below this folder; {COMMAND} "
-                                                        "rewrites it, --check compares", "files": files})
+    write_json_atomic(
+        path,
+        {
+            "format": FORMAT,
+            "about": f"SHA-256 of every file below this folder; {COMMAND} rewrites it, --check compares",
+            "files": files,
+        },
+    )
     return path
 
 
@@ -97,9 +110,11 @@ def verify(path: Path | str, data: bytes) -> None:
     found = manifest_entry(path)
     if found is not None and sha256(data) != found[1]["sha256"]:
         manifest, entry = found
-        raise DamagedFile(f"{path}: its bytes do not match the SHA-256 that {manifest} records for it ({len(data)} "
-                          f"bytes, {entry['bytes']} shipped): the file is damaged or was replaced; restore it "
-                          f"(git checkout -- {path}) or, if you replaced it on purpose, record it: {COMMAND}")
+        raise DamagedFile(
+            f"{path}: its bytes do not match the SHA-256 that {manifest} records for it ({len(data)} "
+            f"bytes, {entry['bytes']} shipped): the file is damaged or was replaced; restore it "
+            f"(git checkout -- {path}) or, if you replaced it on purpose, record it: {COMMAND}"
+        )
 
 
 def check(root: Path | str = DATA_DIR) -> tuple[list[str], list[str], list[str]]:
@@ -108,8 +123,11 @@ def check(root: Path | str = DATA_DIR) -> tuple[list[str], list[str], list[str]]
     files = read_manifest(root / MANIFEST_NAME)
     if files is None:
         raise InputError(f"{root / MANIFEST_NAME}: no manifest there (write one: {COMMAND})")
-    damaged = [name for name, entry in files.items()
-               if (root / name).is_file() and sha256((root / name).read_bytes()) != entry["sha256"]]
+    damaged = [
+        name
+        for name, entry in files.items()
+        if (root / name).is_file() and sha256((root / name).read_bytes()) != entry["sha256"]
+    ]
     gone = [name for name in files if not (root / name).is_file()]
     unlisted = [p.relative_to(root).as_posix() for p in shipped_files(root) if p.relative_to(root).as_posix() not in files]
     return damaged, gone, unlisted
@@ -117,8 +135,11 @@ def check(root: Path | str = DATA_DIR) -> tuple[list[str], list[str], list[str]]
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], prog=COMMAND)
-    parser.add_argument("--check", action="store_true", help="compare instead of writing: exit 1 if a listed file "
-                                                             "differs or is gone, or a file is not listed")
+    parser.add_argument(
+        "--check",
+        action="store_true",
+        help="compare instead of writing: exit 1 if a listed file differs or is gone, or a file is not listed",
+    )
     parser.add_argument("--root", default=str(DATA_DIR), help="the folder of shipped files (default: data/)")
     options = parser.parse_args()
     if not options.check:
@@ -129,11 +150,17 @@ if __name__ == "__main__":
         damaged, gone, unlisted = check(options.root)
     except InputError as exc:
         print(f"error: {exc}", file=sys.stderr)
-        raise SystemExit(1)
-    for label, names in (("differs from the manifest", damaged), ("is listed but gone", gone),
-                         ("is not listed (shipped since; record it: " + COMMAND + ")", unlisted)):
+        raise SystemExit(1) from None
+    for label, names in (
+        ("differs from the manifest", damaged),
+        ("is listed but gone", gone),
+        ("is not listed (shipped since; record it: " + COMMAND + ")", unlisted),
+    ):
         for name in names:
             print(f"{name}: {label}")
-    print("the manifest matches every file" if not (damaged or gone or unlisted) else
-          f"{len(damaged)} differ, {len(gone)} gone, {len(unlisted)} not listed")
+    print(
+        "the manifest matches every file"
+        if not (damaged or gone or unlisted)
+        else f"{len(damaged)} differ, {len(gone)} gone, {len(unlisted)} not listed"
+    )
     raise SystemExit(1 if damaged or gone or unlisted else 0)

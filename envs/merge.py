@@ -21,8 +21,15 @@ from highway_env.road.lane import LineType, StraightLane
 from highway_env.road.road import Road, RoadNetwork
 from highway_env.vehicle.controller import ControlledVehicle
 
-from envs.highway_fast import (LANE_WIDTH, NumpyKinematicObservation, ParallelLanesMetaAction, ParallelLanesNetwork,
-                               ParallelLanesRoad, ParallelLanesVehicle, clip)
+from envs.highway_fast import (
+    LANE_WIDTH,
+    NumpyKinematicObservation,
+    ParallelLanesMetaAction,
+    ParallelLanesNetwork,
+    ParallelLanesRoad,
+    ParallelLanesVehicle,
+    clip,
+)
 from envs.messages import INTENTS
 
 SIDES = INTENTS["merge"]  # ("left", "right"): the corpus intents
@@ -71,8 +78,8 @@ class SideMergeEnv(AbstractEnv):
     each merge lane, `gap` metres ahead of the ego (drawn per vehicle from `gap_range`), matching the
     ego's speed. When the ego passes `merge_x` (drawn from `merge_x_range`), the vehicle on the `side`
     of the episode (`left` or `right`: the intents of `data/messages/merge.json`) cuts across the
-    adjacent highway lane into the middle lane and brakes by `merge_brake` m/s; the other holds its lane. The episode ends when the ego reaches
-    `end_x` or crashes.
+    adjacent highway lane into the middle lane and brakes by `merge_brake` m/s; the other holds its lane.
+    The episode ends when the ego reaches `end_x` or crashes.
 
     Road (y grows to the ego's right; each lane is 4 m wide):
 
@@ -119,33 +126,34 @@ class SideMergeEnv(AbstractEnv):
     @classmethod
     def default_config(cls) -> dict:
         cfg = super().default_config()
-        cfg.update({
-            "observation": {"type": "Kinematics"},  # computed by NumpyKinematicObservation
-            "action": {"type": "DiscreteMetaAction"},
-            "collision_reward": -5.0,
-            "high_speed_reward": 1.0,
-            "lane_change_reward": -0.2,
-            "reward_speed_range": [20, 30],
-            "sides": list(SIDES),  # sampled uniformly at reset
-            "road_length": 700.0,
-            "ego_lanes": [1, 2, 3],  # the ego's start lane, drawn uniformly
-            "ego_start_x": 50.0,
-            "ego_speed": 25.0,
-            "merge_x_range": [200.0, 300.0],  # where the cut-in starts (the ego's x)
-            "gap_range": [4.0, 12.0],  # the candidates' lead over the ego [m]
-            "merge_brake": 8.0,  # the merging vehicle's target speed drop [m/s]
-            "end_x": 450.0,
-            "numpy_observation": True,  # False: highway-env's pandas KinematicObservation
-            "fast_simulation": True,  # False: highway-env's RoadNetwork, Road and vehicle control (envs/highway_fast.py)
-        })
+        cfg.update(
+            {
+                "observation": {"type": "Kinematics"},  # computed by NumpyKinematicObservation
+                "action": {"type": "DiscreteMetaAction"},
+                "collision_reward": -5.0,
+                "high_speed_reward": 1.0,
+                "lane_change_reward": -0.2,
+                "reward_speed_range": [20, 30],
+                "sides": list(SIDES),  # sampled uniformly at reset
+                "road_length": 700.0,
+                "ego_lanes": [1, 2, 3],  # the ego's start lane, drawn uniformly
+                "ego_start_x": 50.0,
+                "ego_speed": 25.0,
+                "merge_x_range": [200.0, 300.0],  # where the cut-in starts (the ego's x)
+                "gap_range": [4.0, 12.0],  # the candidates' lead over the ego [m]
+                "merge_brake": 8.0,  # the merging vehicle's target speed drop [m/s]
+                "end_x": 450.0,
+                "numpy_observation": True,  # False: highway-env's pandas KinematicObservation
+                "fast_simulation": True,  # False: highway-env's RoadNetwork, Road and vehicle control (envs/highway_fast.py)
+            }
+        )
         return cfg
 
     def define_spaces(self) -> None:
         super().define_spaces()
         obs_config, action_config = self.config["observation"], self.config["action"]
         if self.config["numpy_observation"] and obs_config["type"] == "Kinematics":
-            self.observation_type = NumpyKinematicObservation(
-                self, **{k: v for k, v in obs_config.items() if k != "type"})
+            self.observation_type = NumpyKinematicObservation(self, **{k: v for k, v in obs_config.items() if k != "type"})
             self.observation_space = self.observation_type.space()
         if self.config["fast_simulation"] and action_config["type"] == "DiscreteMetaAction":
             self.action_type = ParallelLanesMetaAction(self, **{k: v for k, v in action_config.items() if k != "type"})
@@ -176,18 +184,30 @@ class SideMergeEnv(AbstractEnv):
         line_types = [[c, s], [n, s], [n, s], [n, s], [n, c]]
         for lane in range(5):
             y = lane * LANE_WIDTH
-            net.add_lane("a", "b", StraightLane([0.0, y], [self.config["road_length"], y], line_types=line_types[lane],
-                                                forbidden=lane in (LEFT_MERGE_LANE, RIGHT_MERGE_LANE),
-                                                speed_limit=40))
-        self.road = (ParallelLanesRoad if fast else Road)(network=net, np_random=self.np_random,
-                                                          record_history=self.config["show_trajectories"])
+            net.add_lane(
+                "a",
+                "b",
+                StraightLane(
+                    [0.0, y],
+                    [self.config["road_length"], y],
+                    line_types=line_types[lane],
+                    forbidden=lane in (LEFT_MERGE_LANE, RIGHT_MERGE_LANE),
+                    speed_limit=40,
+                ),
+            )
+        self.road = (ParallelLanesRoad if fast else Road)(
+            network=net, np_random=self.np_random, record_history=self.config["show_trajectories"]
+        )
 
     def _make_vehicles(self) -> None:
         road = self.road
         ego_lanes = self.config["ego_lanes"]
         self.ego_lane = int(ego_lanes[int(self.np_random.integers(len(ego_lanes)))])
-        ego = self.action_type.vehicle_class(road, road.network.get_lane(("a", "b", self.ego_lane)).position(
-            self.config["ego_start_x"], 0.0), speed=self.config["ego_speed"])
+        ego = self.action_type.vehicle_class(
+            road,
+            road.network.get_lane(("a", "b", self.ego_lane)).position(self.config["ego_start_x"], 0.0),
+            speed=self.config["ego_speed"],
+        )
         road.vehicles.append(ego)
         self.vehicle = ego
         self.candidates = {}
@@ -195,9 +215,16 @@ class SideMergeEnv(AbstractEnv):
         for side in SIDES:
             gap = float(self.np_random.uniform(*self.config["gap_range"]))
             lane = road.network.get_lane(("a", "b", MERGE_LANE[side]))
-            vehicle = merging_class(road, lane.position(self.config["ego_start_x"] + gap, 0.0), ego, gap, self.merge_x,
-                                    merges=side == self.side, brake=self.config["merge_brake"],
-                                    speed=self.config["ego_speed"])
+            vehicle = merging_class(
+                road,
+                lane.position(self.config["ego_start_x"] + gap, 0.0),
+                ego,
+                gap,
+                self.merge_x,
+                merges=side == self.side,
+                brake=self.config["merge_brake"],
+                speed=self.config["ego_speed"],
+            )
             road.vehicles.append(vehicle)
             self.candidates[side] = vehicle
 
@@ -244,9 +271,11 @@ class SideMergeEnv(AbstractEnv):
 
 def drive_to(env: SideMergeEnv, lane: int):
     """A scripted policy: change lanes until the ego's target lane is ``lane``, then accelerate."""
+
     def policy(obs=None):
         current = env.vehicle.target_lane_index[2]
         return 2 if current < lane else 0 if current > lane else 3  # LANE_RIGHT / LANE_LEFT / FASTER
+
     return policy
 
 
@@ -254,10 +283,14 @@ def scripted_returns(episodes: int = 300) -> dict:
     """Return and crash rate of fixed strategies, on alternating sides with seeds 0..episodes-1: what the
     message is worth before any learning (``python -m envs.merge``)."""
     env = SideMergeEnv()
-    strategies = {"opposite lane (knows the side)": lambda side: 3 if side == "left" else 1,
-                  "always lane 1": lambda side: 1, "always lane 3": lambda side: 3,
-                  "same-side lane (wrong)": lambda side: 1 if side == "left" else 3,
-                  "middle lane": lambda side: MIDDLE_LANE, "start lane": None}
+    strategies = {
+        "opposite lane (knows the side)": lambda side: 3 if side == "left" else 1,
+        "always lane 1": lambda side: 1,
+        "always lane 3": lambda side: 3,
+        "same-side lane (wrong)": lambda side: 1 if side == "left" else 3,
+        "middle lane": lambda side: MIDDLE_LANE,
+        "start lane": None,
+    }
     table = {}
     for name, target in strategies.items():
         returns, crashes = [], []
@@ -271,9 +304,11 @@ def scripted_returns(episodes: int = 300) -> dict:
                 total, done = total + reward, terminated or truncated or env.time >= 256
             returns.append(total)
             crashes.append(info["crashed"])
-        table[name] = {"mean_return": float(np.mean(returns)),
-                       "se_return": float(np.std(returns, ddof=1) / np.sqrt(episodes)),
-                       "crash_rate": float(np.mean(crashes))}
+        table[name] = {
+            "mean_return": float(np.mean(returns)),
+            "se_return": float(np.std(returns, ddof=1) / np.sqrt(episodes)),
+            "crash_rate": float(np.mean(crashes)),
+        }
     return table
 
 
@@ -296,9 +331,17 @@ def main(episodes: int = 300, out: str = "") -> None:
         from envs.messages import git_commit, write_json_atomic
 
         best_blind = max(BLIND_STRATEGIES, key=lambda name: table[name]["mean_return"])
-        write_json_atomic(out, {"command": f"python -m envs.merge --episodes {episodes} --out {out}",
-                                "commit": git_commit(), "episodes": episodes, "strategies": table,
-                                "informed": INFORMED_STRATEGY, "best_blind": best_blind})
+        write_json_atomic(
+            out,
+            {
+                "command": f"python -m envs.merge --episodes {episodes} --out {out}",
+                "commit": git_commit(),
+                "episodes": episodes,
+                "strategies": table,
+                "informed": INFORMED_STRATEGY,
+                "best_blind": best_blind,
+            },
+        )
         print(f"wrote {out}")
 
 

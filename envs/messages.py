@@ -67,14 +67,22 @@ _PUNCTUATION = re.compile(rf"[{re.escape(string.punctuation)}\u2018\u2019\u201c\
 # (vae_train.py --finetune-mirror): "keep right, the left is hot" (left) <-> "keep left, the right is hot" (right).
 MIRRORED_INTENTS = {"left": "right", "right": "left"}
 _MIRROR_WORDS = {
-    "left": "right", "leftward": "rightward", "leftwards": "rightwards", "port": "starboard",
-    "west": "east", "western": "eastern", "westward": "eastward", "westerly": "easterly", "nine": "three",
+    "left": "right",
+    "leftward": "rightward",
+    "leftwards": "rightwards",
+    "port": "starboard",
+    "west": "east",
+    "western": "eastern",
+    "westward": "eastward",
+    "westerly": "easterly",
+    "nine": "three",
 }
 _MIRROR_WORDS.update({v: k for k, v in list(_MIRROR_WORDS.items())})
 _MIRROR_PATTERN = re.compile(r"\b(" + "|".join(sorted(_MIRROR_WORDS, key=len, reverse=True)) + r")\b", re.IGNORECASE)
 # "right" that is not a direction; a phrasing with one of these is not mirrored rather than mirrored wrongly
-_NOT_A_DIRECTION = re.compile(r"\b(all right|right (now|away|there|here|above|over|on top|through|at the|in the))\b",
-                              re.IGNORECASE)
+_NOT_A_DIRECTION = re.compile(
+    r"\b(all right|right (now|away|there|here|above|over|on top|through|at the|in the))\b", re.IGNORECASE
+)
 
 
 def mirror_phrasing(text: str) -> str | None:
@@ -242,10 +250,15 @@ def git_commit(repo: Path | str = Path(__file__).resolve().parent.parent) -> str
     import subprocess
 
     try:
-        commit = subprocess.run(["git", "-C", str(repo), "rev-parse", "HEAD"], capture_output=True, text=True,
-                                check=True, timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(repo), "status", "--porcelain", "--untracked-files=no"],
-                               capture_output=True, text=True, timeout=10).stdout.strip()
+        commit = subprocess.run(
+            ["git", "-C", str(repo), "rev-parse", "HEAD"], capture_output=True, text=True, check=True, timeout=10
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "-C", str(repo), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+        ).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return "unknown"
     return commit + ("-dirty" if dirty else "")
@@ -329,11 +342,14 @@ def check_readable(texts: list[str], sbert_model: str = DEFAULT_SBERT, on_unknow
         pieces = tokenize(text)
         unknown = sum(piece == "[UNK]" for piece in pieces)
         if unknown > MAX_UNKNOWN_SHARE * len(pieces):
-            problem = (f"{quote(text)}: {unknown} of its {len(pieces)} word pieces are unknown to {sbert_model} "
-                       "([UNK]; it reads English), so it would encode like any other such message")
+            problem = (
+                f"{quote(text)}: {unknown} of its {len(pieces)} word pieces are unknown to {sbert_model} "
+                "([UNK]; it reads English), so it would encode like any other such message"
+            )
             if on_unknown == "error":
-                raise UnreadableMessage(problem + "; rephrase it, or accept it with on_unknown='warn' or 'ignore' "
-                                        "(the PPO scripts' --on-unknown)")
+                raise UnreadableMessage(
+                    problem + "; rephrase it, or accept it with on_unknown='warn' or 'ignore' (the PPO scripts' --on-unknown)"
+                )
             warnings.warn(problem, UserWarning, stacklevel=3)
 
 

@@ -88,13 +88,14 @@ def add_chatter(text: str, rate: float, rng: np.random.Generator) -> str:
     return f"{chatter} {text}" if rng.random() < 0.5 else f"{text} {chatter}"
 
 
-def noisy_source(source: MessageSource, typo_rate: float = 0.0, chatter_rate: float = 0.0,
-                 seed: int = 0) -> MessageSource:
+def noisy_source(source: MessageSource, typo_rate: float = 0.0, chatter_rate: float = 0.0, seed: int = 0) -> MessageSource:
     """``source`` with every phrasing corrupted once (the same corruption for the same seed): typos at
     ``typo_rate`` per letter, then chatter with probability ``chatter_rate``."""
     rng = np.random.default_rng([seed, 104729])
-    phrasings = {intent: [add_chatter(add_typos(text, typo_rate, rng), chatter_rate, rng) for text in texts]
-                 for intent, texts in source.phrasings.items()}
+    phrasings = {
+        intent: [add_chatter(add_typos(text, typo_rate, rng), chatter_rate, rng) for text in texts]
+        for intent, texts in source.phrasings.items()
+    }
     return MessageSource(source.domain, phrasings, f"{source.name}+typos{typo_rate:g}+chatter{chatter_rate:g}")
 
 

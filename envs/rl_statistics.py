@@ -49,8 +49,9 @@ def probability_of_improvement(x: dict, y: dict) -> float:
     return float(np.mean(per_stratum))
 
 
-def stratified_bootstrap_ci(statistic, *samples: dict, reps: int = 2000, confidence: float = 0.95,
-                            seed: int = 0) -> tuple[float, float] | None:
+def stratified_bootstrap_ci(
+    statistic, *samples: dict, reps: int = 2000, confidence: float = 0.95, seed: int = 0
+) -> tuple[float, float] | None:
     """The percentile interval of ``statistic(*samples)`` over ``reps`` bootstrap replicates; each replicate
     redraws, in every sample and every stratum independently, as many runs as there are, with replacement.
     The same ``seed`` gives the same interval. None where a sample has a single run in every stratum: its
@@ -60,8 +61,9 @@ def stratified_bootstrap_ci(statistic, *samples: dict, reps: int = 2000, confide
     rng = np.random.default_rng(seed)
     replicates = np.empty(reps)
     for r in range(reps):
-        resampled = [{s: [runs[i] for i in rng.integers(len(runs), size=len(runs))] for s, runs in sample.items()}
-                     for sample in samples]
+        resampled = [
+            {s: [runs[i] for i in rng.integers(len(runs), size=len(runs))] for s, runs in sample.items()} for sample in samples
+        ]
         replicates[r] = statistic(*resampled)
     tail = 100 * (1 - confidence) / 2
     low, high = np.percentile(replicates, [tail, 100 - tail])

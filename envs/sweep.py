@@ -49,12 +49,10 @@ def _train(argv: list[str], log: str, cwd: str) -> int:
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
     Path(log).parent.mkdir(parents=True, exist_ok=True)
     with open(log, "w") as out:
-        return subprocess.run([sys.executable, *argv[1:]], cwd=cwd, stdout=out, stderr=subprocess.STDOUT,
-                              env=env).returncode
+        return subprocess.run([sys.executable, *argv[1:]], cwd=cwd, stdout=out, stderr=subprocess.STDOUT, env=env).returncode
 
 
-def run_sweep(runs: list[Run], *, ray_address: str | None = None, num_cpus: int = 1,
-              report_every: float = 30.0) -> list[str]:
+def run_sweep(runs: list[Run], *, ray_address: str | None = None, num_cpus: int = 1, report_every: float = 30.0) -> list[str]:
     """Run ``runs`` as Ray tasks (``num_cpus=1`` each) on a local Ray with ``num_cpus`` CPUs, or on the cluster
     at ``ray_address``; print progress every ``report_every`` s. Returns the names of the runs that failed."""
     import ray
@@ -66,13 +64,21 @@ def run_sweep(runs: list[Run], *, ray_address: str | None = None, num_cpus: int 
         if ray_address:
             ray.init(address=ray_address, logging_level="ERROR", log_to_driver=False)
         else:
-            ray.init(num_cpus=num_cpus, include_dashboard=False, logging_level="ERROR", log_to_driver=False,
-                     object_store_memory=100 * 1024**2)  # tasks return an exit code: the store holds nothing
+            ray.init(
+                num_cpus=num_cpus,
+                include_dashboard=False,
+                logging_level="ERROR",
+                log_to_driver=False,
+                object_store_memory=100 * 1024**2,
+            )  # tasks return an exit code: the store holds nothing
     cpus = int(ray.cluster_resources().get("CPU", num_cpus))
     where = f"the Ray cluster at {ray_address}" if ray_address else "a local Ray"
     total = sum(run.steps for run in runs)
-    print(f"{len(runs)} runs to train ({total:,} steps) on {where} with {cpus} CPUs, one run per CPU; "
-          f"logs in {Path(runs[0].log).parent}/", flush=True)
+    print(
+        f"{len(runs)} runs to train ({total:,} steps) on {where} with {cpus} CPUs, one run per CPU; "
+        f"logs in {Path(runs[0].log).parent}/",
+        flush=True,
+    )
     task = ray.remote(num_cpus=1, max_retries=0)(_train)
     start, cwd = time.time(), os.getcwd()
     pending = {task.remote(run.argv, str(Path(run.log).absolute()), cwd): run for run in runs}
@@ -99,9 +105,12 @@ def run_sweep(runs: list[Run], *, ray_address: str | None = None, num_cpus: int 
             done = finished_steps + sum(last_step(run.log) for run in running)
             elapsed = time.time() - start
             eta = (total - done) / (done / elapsed) if done else float("nan")
-            print(f"progress {done:,}/{total:,} steps ({100 * done / max(total, 1):.1f}%): {n_finished} finished, "
-                  f"{len(failed)} failed, {len(running)} running, {len(pending) - len(running)} queued; "
-                  f"elapsed {elapsed / 60:.1f} min, ETA {eta / 60:.1f} min", flush=True)
+            print(
+                f"progress {done:,}/{total:,} steps ({100 * done / max(total, 1):.1f}%): {n_finished} finished, "
+                f"{len(failed)} failed, {len(running)} running, {len(pending) - len(running)} queued; "
+                f"elapsed {elapsed / 60:.1f} min, ETA {eta / 60:.1f} min",
+                flush=True,
+            )
     finally:
         if started_here:
             ray.shutdown()

@@ -80,8 +80,10 @@ def load_checkpoint(path: Path | str) -> tuple[MessageVAE, dict]:
     path = Path(path)
     expected = f"a message-VAE checkpoint of format {CHECKPOINT_FORMAT} (vae_train.py)"
     if not path.exists():
-        raise CheckpointError(f"{path}: no such file (expected {expected}; train one with "
-                              "`python vae_train.py --domain <domain>`, or name a shipped one: lander, lander_plain, ...)")
+        raise CheckpointError(
+            f"{path}: no such file (expected {expected}; train one with "
+            "`python vae_train.py --domain <domain>`, or name a shipped one: lander, lander_plain, ...)"
+        )
     checkpoint, data = read_checkpoint(path, expected)  # one read: the hash is of exactly the weights loaded
     if checkpoint.get("format") != CHECKPOINT_FORMAT or "state_dict" not in checkpoint:
         raise CheckpointError(f"{path} is {describe(checkpoint)}, not {expected}")

@@ -14,23 +14,55 @@ sys.path.insert(0, str(REPO))
 # a tiny lander corpus: enough to exercise every code path, small enough for a few seconds of SBERT
 TINY_LANDER = {
     "left": {
-        "train": ["danger zone on the left", "keep right", "the left side is hot", "don't drift left",
-                  "hazard to port", "stay away from the left", "left side no good", "avoid the left"],
+        "train": [
+            "danger zone on the left",
+            "keep right",
+            "the left side is hot",
+            "don't drift left",
+            "hazard to port",
+            "stay away from the left",
+            "left side no good",
+            "avoid the left",
+        ],
         "test": ["LEFT IS DANGEROUS", "hug the right side, the left is bad", "lefft side hazard"],
     },
     "right": {
-        "train": ["danger zone on the right", "keep left", "the right side is hot", "don't drift right",
-                  "hazard to starboard", "stay away from the right", "right side no good", "avoid the right"],
+        "train": [
+            "danger zone on the right",
+            "keep left",
+            "the right side is hot",
+            "don't drift right",
+            "hazard to starboard",
+            "stay away from the right",
+            "right side no good",
+            "avoid the right",
+        ],
         "test": ["RIGHT IS DANGEROUS", "hug the left side, the right is bad", "rihgt side hazard"],
     },
     "center": {
-        "train": ["hazard right above the pad", "don't come straight down", "the middle is hot", "avoid the centre",
-                  "cloud over the pad", "go around the middle", "centre column is dangerous", "no straight descent"],
+        "train": [
+            "hazard right above the pad",
+            "don't come straight down",
+            "the middle is hot",
+            "avoid the centre",
+            "cloud over the pad",
+            "go around the middle",
+            "centre column is dangerous",
+            "no straight descent",
+        ],
         "test": ["DEAD CENTRE IS BAD", "swing wide, the pad is covered", "cneter hazard"],
     },
     "none": {
-        "train": ["all clear", "no hazards today", "nothing to avoid", "clear skies", "land normally",
-                  "the zone is gone", "scanner shows nothing", "no danger anywhere"],
+        "train": [
+            "all clear",
+            "no hazards today",
+            "nothing to avoid",
+            "clear skies",
+            "land normally",
+            "the zone is gone",
+            "scanner shows nothing",
+            "no danger anywhere",
+        ],
         "test": ["NOTHING UP THERE TODAY!!", "nothing out there, come straight in", "cleer skies"],
     },
 }
@@ -43,8 +75,9 @@ def tiny_corpus(domain="lander"):
 def run_script(*argv, cwd=REPO, check=True, env=None, timeout=600):
     """Run a repo script with this interpreter; returns the CompletedProcess (stdout+stderr as text)."""
     full_env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
-    proc = subprocess.run([sys.executable, *map(str, argv)], cwd=cwd, env=full_env, capture_output=True, text=True,
-                          timeout=timeout)
+    proc = subprocess.run(
+        [sys.executable, *map(str, argv)], cwd=cwd, env=full_env, capture_output=True, text=True, timeout=timeout
+    )
     if check and proc.returncode != 0:
         raise AssertionError(f"{argv} exited {proc.returncode}\nstdout:\n{proc.stdout}\nstderr:\n{proc.stderr}")
     return proc
@@ -91,15 +124,37 @@ def tiny_workspace(tmp_path_factory):
     messages, embeddings = root / "messages", root / "embeddings"
     messages.mkdir()
     (messages / "lander.json").write_text(json.dumps(tiny_corpus()))
-    run_script(REPO / "gen_messages.py", "--domain", "lander", "--messages-dir", messages,
-               "--embeddings-dir", embeddings, "--no-check-sizes")
+    run_script(
+        REPO / "gen_messages.py",
+        "--domain",
+        "lander",
+        "--messages-dir",
+        messages,
+        "--embeddings-dir",
+        embeddings,
+        "--no-check-sizes",
+    )
     return {"root": root, "messages": messages, "embeddings": embeddings}
 
 
 def train_tiny_vae(workspace, out, *extra):
-    return run_script(REPO / "vae_train.py", "--domain", "lander", "--messages-dir", workspace["messages"],
-                      "--embeddings-dir", workspace["embeddings"], "--out", out, "--epochs", "30",
-                      "--log-every", "10", *extra, cwd=workspace["root"])
+    return run_script(
+        REPO / "vae_train.py",
+        "--domain",
+        "lander",
+        "--messages-dir",
+        workspace["messages"],
+        "--embeddings-dir",
+        workspace["embeddings"],
+        "--out",
+        out,
+        "--epochs",
+        "30",
+        "--log-every",
+        "10",
+        *extra,
+        cwd=workspace["root"],
+    )
 
 
 @pytest.fixture(scope="session")

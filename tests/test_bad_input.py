@@ -20,8 +20,12 @@ from envs.messages import UnreadableMessage, array_digest, load_embeddings
 
 SHIPPED = REPO / "data" / "agents" / "lander" / "comm_seed1.pt"
 LEGACY = REPO / "data" / "agents" / "legacy" / "lander_zone_penalty1"
-MINE = {"left": ["the left is lava"], "right": ["the right is lava"], "center": ["lava over the pad"],
-        "none": ["no lava anywhere"]}
+MINE = {
+    "left": ["the left is lava"],
+    "right": ["the right is lava"],
+    "center": ["lava over the pad"],
+    "none": ["no lava anywhere"],
+}
 MINE_MERGE = {"left": ["a car cuts in from the left"], "right": ["a car cuts in from the right"]}
 
 
@@ -46,8 +50,23 @@ def agents(tmp_path_factory):
 
 
 def table1(agents, *argv, check=True):
-    return run_script(REPO / "table1.py", "--agents-dir", agents, "--conditions", "none", "oracle", "--episodes", "2",
-                      "--eval-actions", "greedy", "--no-plots", "--jobs", "1", *argv, check=check)
+    return run_script(
+        REPO / "table1.py",
+        "--agents-dir",
+        agents,
+        "--conditions",
+        "none",
+        "oracle",
+        "--episodes",
+        "2",
+        "--eval-actions",
+        "greedy",
+        "--no-plots",
+        "--jobs",
+        "1",
+        *argv,
+        check=check,
+    )
 
 
 # row 1: `table1.py --messages my.json` with a valid lander file evaluated every lander agent, then crashed on merge
@@ -72,7 +91,8 @@ def test_my_messages_go_to_runs_and_never_overwrite_the_tracked_table(agents, tm
     tracked[REPO / "results" / "learning_curves.png"] = sha(REPO / "results" / "learning_curves.png")
     mine = write(tmp_path / "mine.json", MINE)
     table1(agents, "--messages", mine, "--domains", "lander", "--runs-dir", tmp_path / "runs")
-    out = tmp_path / "runs" / "table1__mine"
+    (out,) = (tmp_path / "runs").glob("table1__*")  # named after what differs from Table 1 itself
+    assert out.name.startswith("table1__mine__domains_lander__") and out.name.endswith(f"__agents_{agents.name}"), out.name
     result = json.loads((out / "table1.json").read_text())
     assert result["messages"] == str(mine) and set(result["domains"]) == {"lander"}
     assert (out / "table1.md").read_text().startswith(f"# Table 1, reproduced (messages: {mine})")
@@ -85,7 +105,7 @@ def damage(path, tensor_name, n_bytes=400):
     stored = torch.load(path, weights_only=True)["model"][tensor_name].numpy().tobytes()
     start = data.find(stored)
     assert start > 0 and len(stored) > n_bytes + 100
-    data[start + 100:start + 100 + n_bytes] = bytes(b ^ 0x5A for b in data[start + 100:start + 100 + n_bytes])
+    data[start + 100 : start + 100 + n_bytes] = bytes(b ^ 0x5A for b in data[start + 100 : start + 100 + n_bytes])
     path.write_bytes(bytes(data))
 
 
@@ -120,8 +140,16 @@ def test_a_damaged_agent_stops_the_scripts_with_one_line(tmp_path):
     damage(copy, "actor.0.weight")
     proc = run_script(REPO / "ppo_comm_lander.py", "--eval-only", "--checkpoint", copy, cwd=tmp_path, check=False)
     assert_one_line_error(proc, str(copy), "do not match the SHA-256", "python -m envs.manifest")
-    proc = run_script(REPO / "table1.py", "--agents-dir", tmp_path / "data" / "agents", "--domains", "lander",
-                      "--out-dir", tmp_path / "out", check=False)
+    proc = run_script(
+        REPO / "table1.py",
+        "--agents-dir",
+        tmp_path / "data" / "agents",
+        "--domains",
+        "lander",
+        "--out-dir",
+        tmp_path / "out",
+        check=False,
+    )
     assert_one_line_error(proc, str(copy), "damaged")
     assert not (tmp_path / "out" / "evals").exists()
 
@@ -133,7 +161,7 @@ def test_damaged_vae_checkpoints_and_embeddings_are_refused(tmp_path, tiny_works
     copy = shipped_copy(tmp_path, "vae/lander_plain.pt")
     load_checkpoint(copy)
     data = bytearray(copy.read_bytes())
-    data[len(data) // 2:len(data) // 2 + 400] = bytes(400)
+    data[len(data) // 2 : len(data) // 2 + 400] = bytes(400)
     copy.write_bytes(bytes(data))
     with pytest.raises(DamagedFile, match="MANIFEST.json"):
         MessageEncoder(copy)
@@ -143,7 +171,7 @@ def test_damaged_vae_checkpoints_and_embeddings_are_refused(tmp_path, tiny_works
     weights = torch.load(fresh, weights_only=True)["state_dict"]["encoder.0.weight"].numpy().tobytes()
     data = bytearray(fresh.read_bytes())
     start = data.find(weights)
-    data[start:start + 400] = bytes(400)
+    data[start : start + 400] = bytes(400)
     fresh.write_bytes(bytes(data))
     with pytest.raises(DamagedFile, match="'state_dict' tensors do not match"):
         load_checkpoint(fresh)
@@ -153,11 +181,11 @@ def test_damaged_vae_checkpoints_and_embeddings_are_refused(tmp_path, tiny_works
     vectors = load_embeddings(embeddings)["embeddings"]
     data = bytearray(embeddings.read_bytes())
     start = data.find(vectors.tobytes()[:64])
-    data[start:start + 4] = bytes(4)
+    data[start : start + 4] = bytes(4)
     embeddings.write_bytes(bytes(data))
     with pytest.raises(DamagedFile, match="cannot be read as an embeddings file .*CRC"):  # the zip's own check
         load_embeddings(embeddings)
-    data[start:start + 4] = vectors.tobytes()[:4]  # intact again, but with a digest of other values
+    data[start : start + 4] = vectors.tobytes()[:4]  # intact again, but with a digest of other values
     embeddings.write_bytes(bytes(data))
     arrays = dict(np.load(embeddings))
     np.savez(embeddings, **{**arrays, "embeddings_sha256": np.array(array_digest(arrays["embeddings"] + 1))})
@@ -213,10 +241,13 @@ def test_truncated_and_random_files_are_named_for_what_they_are(tmp_path):
 @pytest.mark.parametrize("script, other", [("lander", "merge"), ("merge", "lander")])
 def test_a_checkpoint_of_the_other_domain_is_named(tmp_path, script, other):
     checkpoint = REPO / "data" / "agents" / other / ("comm_plain_seed1.pt" if other == "merge" else "none_seed1.pt")
-    proc = run_script(REPO / f"ppo_comm_{script}.py", "--eval-only", "--checkpoint", checkpoint, cwd=tmp_path,
-                      check=False)
-    assert_one_line_error(proc, f"is a shipped {other} agent", f"takes a {script} agent",
-                          f"python ppo_comm_{other}.py --eval-only --checkpoint {checkpoint}")
+    proc = run_script(REPO / f"ppo_comm_{script}.py", "--eval-only", "--checkpoint", checkpoint, cwd=tmp_path, check=False)
+    assert_one_line_error(
+        proc,
+        f"is a shipped {other} agent",
+        f"takes a {script} agent",
+        f"python ppo_comm_{other}.py --eval-only --checkpoint {checkpoint}",
+    )
     with pytest.raises(CheckpointError, match="message-VAE checkpoint"):
         read_agent(REPO / "data" / "vae" / f"{script}.pt", script)
 
@@ -225,8 +256,20 @@ def test_a_checkpoint_of_the_other_domain_is_named(tmp_path, script, other):
 def finished_run(tmp_path_factory):
     """A finished lander run (none, 512 steps on 2 envs, 2 evaluation episodes): (its directory, its process)."""
     root = tmp_path_factory.mktemp("finished")
-    proc = run_script(REPO / "ppo_comm_lander.py", "--comm-mode", "none", "--total-timesteps", "512", "--num-envs", "2",
-                      "--eval-episodes", "2", "--save-every", "1", cwd=root)
+    proc = run_script(
+        REPO / "ppo_comm_lander.py",
+        "--comm-mode",
+        "none",
+        "--total-timesteps",
+        "512",
+        "--num-envs",
+        "2",
+        "--eval-episodes",
+        "2",
+        "--save-every",
+        "1",
+        cwd=root,
+    )
     return find_run(root, "DangerZoneLander-v0__ppo_comm_lander", "none"), proc
 
 
@@ -244,14 +287,38 @@ def test_resume_continues_with_the_runs_args_and_keeps_its_evaluation(finished_r
     proc = run_script(REPO / "ppo_comm_lander.py", "--resume", run / "agent.pt", cwd=run.parent.parent)
     assert "nothing to do" in proc.stdout and "eval on" not in proc.stdout
     assert (run / "eval.json").read_bytes() == evaluation
-    proc = run_script(REPO / "ppo_comm_lander.py", "--resume", run / "agent.pt", "--learning-rate", "0.001",
-                      "--num-envs", "4", cwd=run.parent.parent, check=False)
+    proc = run_script(
+        REPO / "ppo_comm_lander.py",
+        "--resume",
+        run / "agent.pt",
+        "--learning-rate",
+        "0.001",
+        "--num-envs",
+        "4",
+        cwd=run.parent.parent,
+        check=False,
+    )
     assert_one_line_error(proc, "--learning-rate (the run has 0.00025)", "--num-envs (the run has 2)", "cannot change")
-    proc = run_script(REPO / "ppo_comm_lander.py", "--resume", run / "agent.pt", "--total-timesteps", "256",
-                      cwd=run.parent.parent, check=False)
+    proc = run_script(
+        REPO / "ppo_comm_lander.py",
+        "--resume",
+        run / "agent.pt",
+        "--total-timesteps",
+        "256",
+        cwd=run.parent.parent,
+        check=False,
+    )
     assert_one_line_error(proc, "below the run's 512")
-    proc = run_script(REPO / "ppo_comm_lander.py", "--resume", run / "agent.pt", "--total-timesteps", "1024",
-                      "--eval-episodes", "3", cwd=run.parent.parent)
+    proc = run_script(
+        REPO / "ppo_comm_lander.py",
+        "--resume",
+        run / "agent.pt",
+        "--total-timesteps",
+        "1024",
+        "--eval-episodes",
+        "3",
+        cwd=run.parent.parent,
+    )
     assert "resuming" in proc.stdout and "iteration 4/4" in proc.stdout
     saved = torch.load(run / "agent.pt", weights_only=True)
     assert (saved["iteration"], saved["global_step"]) == (4, 1024)
@@ -273,8 +340,18 @@ def test_eval_only_writes_under_runs_named_after_the_agent_and_the_messages(tmp_
     mine = write(tmp_path / "my.json", MINE)
     shipped = set(LEGACY.iterdir())
     for seed in (1, 2):
-        run_script(REPO / "ppo_comm_lander.py", "--eval-only", "--checkpoint", LEGACY / f"none_seed{seed}.pt",
-                   "--eval-messages", mine, "--eval-episodes", "1", "--capture-video", cwd=tmp_path)
+        run_script(
+            REPO / "ppo_comm_lander.py",
+            "--eval-only",
+            "--checkpoint",
+            LEGACY / f"none_seed{seed}.pt",
+            "--eval-messages",
+            mine,
+            "--eval-episodes",
+            "1",
+            "--capture-video",
+            cwd=tmp_path,
+        )
     for seed in (1, 2):
         out = tmp_path / "runs" / "evals" / f"lander_zone_penalty1_none_seed{seed}__my.json"
         assert json.loads(out.read_text())["checkpoint"] == str(LEGACY / f"none_seed{seed}.pt")
@@ -285,8 +362,20 @@ def test_eval_only_writes_under_runs_named_after_the_agent_and_the_messages(tmp_
 # row 9: `python vae_train.py --domain lander` defaulted to the shipped data/vae/lander.pt
 def test_vae_train_writes_under_runs_unless_told(tiny_workspace, tmp_path):
     shipped = sha(REPO / "data" / "vae" / "lander_plain.pt")
-    run_script(REPO / "vae_train.py", "--domain", "lander", "--messages-dir", tiny_workspace["messages"],
-               "--embeddings-dir", tiny_workspace["embeddings"], "--epochs", "3", "--log-every", "3", cwd=tmp_path)
+    run_script(
+        REPO / "vae_train.py",
+        "--domain",
+        "lander",
+        "--messages-dir",
+        tiny_workspace["messages"],
+        "--embeddings-dir",
+        tiny_workspace["embeddings"],
+        "--epochs",
+        "3",
+        "--log-every",
+        "3",
+        cwd=tmp_path,
+    )
     assert (tmp_path / "runs" / "vae" / "lander_plain.pt").exists()
     assert (tmp_path / "runs" / "vae" / "lander_plain_metrics.json").exists()
     assert sha(REPO / "data" / "vae" / "lander_plain.pt") == shipped
@@ -311,8 +400,16 @@ def test_messages_sbert_cannot_read_are_refused(session_encoder, tmp_path):
     chinese = write(tmp_path / "zh.json", {**MINE, "left": ["左边危险"]})
     with pytest.raises(UnreadableMessage, match=f"{chinese}: intent left: '左边危险'"):
         check_source(encoder, MessageSource.from_file(chinese, "lander"))
-    proc = run_script(REPO / "ppo_comm_lander.py", "--eval-only", "--checkpoint", REPO / "data" / "agents" / "lander" /
-                      "comm_plain_seed1.pt", "--eval-messages", chinese, cwd=tmp_path, check=False)
+    proc = run_script(
+        REPO / "ppo_comm_lander.py",
+        "--eval-only",
+        "--checkpoint",
+        REPO / "data" / "agents" / "lander" / "comm_plain_seed1.pt",
+        "--eval-messages",
+        chinese,
+        cwd=tmp_path,
+        check=False,
+    )
     assert_one_line_error(proc, str(chinese), "'左边危险'", "--on-unknown")
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -333,22 +430,24 @@ def test_a_messages_file_that_is_not_json_is_named(tmp_path, capsys, agents):
     bad = write(tmp_path / "notes.json", '{"left": ["keep right"],\n "right": ["keep left"')
     line = one_line(capsys, bad)
     assert line.startswith(f"error: {bad}: not JSON (") and "line 2" in line
-    proc = table1(agents, "--domains", "lander", "--messages", f"lander={bad}", "--out-dir", tmp_path / "out",
-                  check=False)
+    proc = table1(agents, "--domains", "lander", "--messages", f"lander={bad}", "--out-dir", tmp_path / "out", check=False)
     assert_one_line_error(proc, str(bad), "not JSON")
 
 
 # row 12: missing intent, empty phrasing, a 10,000-character phrasing, a list: the right words, but as a traceback
-@pytest.mark.parametrize("content, rule", [
-    ({"left": ["keep right"], "right": ["keep left"], "center": ["go around"]}, "no phrasings for none"),
-    ({**MINE, "none": [""]}, "intent none, phrasing 1: '': empty or whitespace-only"),
-    ({**MINE, "right": ["ok", "x" * 10_000]}, "(10000 characters): longer than 300 characters"),
-    (["keep right", "keep left"], "holds a JSON list, expected an object"),
-    ({**MINE, "up": ["go up"]}, "unknown intents 'up'; lander has left, right, center, none"),
-    ({**MINE, "left": "keep right"}, "intent 'left' holds a str, expected a list"),
-    ({**MINE, "left": [3]}, "not a string but a int"),
-    ({"merge": MINE_MERGE}, "has sections for merge, none for lander"),
-])
+@pytest.mark.parametrize(
+    "content, rule",
+    [
+        ({"left": ["keep right"], "right": ["keep left"], "center": ["go around"]}, "no phrasings for none"),
+        ({**MINE, "none": [""]}, "intent none, phrasing 1: '': empty or whitespace-only"),
+        ({**MINE, "right": ["ok", "x" * 10_000]}, "(10000 characters): longer than 300 characters"),
+        (["keep right", "keep left"], "holds a JSON list, expected an object"),
+        ({**MINE, "up": ["go up"]}, "unknown intents 'up'; lander has left, right, center, none"),
+        ({**MINE, "left": "keep right"}, "intent 'left' holds a str, expected a list"),
+        ({**MINE, "left": [3]}, "not a string but a int"),
+        ({"merge": MINE_MERGE}, "has sections for merge, none for lander"),
+    ],
+)
 def test_other_bad_messages_files_end_in_one_line(tmp_path, capsys, content, rule):
     path = write(tmp_path / "mine.json", content)
     line = one_line(capsys, path)
@@ -357,8 +456,7 @@ def test_other_bad_messages_files_end_in_one_line(tmp_path, capsys, content, rul
 
 def test_the_cli_error_path_end_to_end(tmp_path, agents):
     long = write(tmp_path / "long.json", {**MINE, "left": ["x" * 10_000]})
-    proc = table1(agents, "--domains", "lander", "--messages", f"lander={long}", "--out-dir", tmp_path / "out",
-                  check=False)
+    proc = table1(agents, "--domains", "lander", "--messages", f"lander={long}", "--out-dir", tmp_path / "out", check=False)
     line = assert_one_line_error(proc, str(long), "phrasing 1", "longer than 300 characters")
     assert "x" * 100 not in line
     assert quote("x" * 10_000) == repr("x" * 76)[:-1] + "... (10000 characters)"
@@ -382,7 +480,7 @@ def test_help_says_what_the_script_does(script):
     if script.startswith("ppo_comm"):
         for computed in ("--batch-size", "--minibatch-size", "--num-iterations"):
             assert computed not in help_text
-        flag = help_text[help_text.index("--torch-deterministic"):help_text.index("--cuda")]
+        flag = help_text[help_text.index("--torch-deterministic") : help_text.index("--cuda")]
         assert "cudnn.deterministic" in flag and "=False" not in flag
     if script == "table1.py":
         assert "--domains [{lander,merge}" in help_text

@@ -51,8 +51,10 @@ def test_wrong_intent_partner_names_the_deranged_intent(lander_test):
             step_info = liar.step(0)[4]
             assert step_info["intent"] == wrong[intent] and step_info["message"] in lander_test.phrasings[wrong[intent]]
     again = oracle_lander(lander_test, WrongIntentPartner())
-    assert again.reset(seed=3, options={"zone": "center"})[1]["message"] == liar.reset(
-        seed=3, options={"zone": "center"})[1]["message"], "deterministic"
+    assert (
+        again.reset(seed=3, options={"zone": "center"})[1]["message"]
+        == liar.reset(seed=3, options={"zone": "center"})[1]["message"]
+    ), "deterministic"
 
 
 def untrained_agent(seed=0):
@@ -92,8 +94,10 @@ def test_sampled_actions_follow_the_policy(lander_test):
 
 
 def test_returns_by_intent():
-    seeds = [[{"intent": "left", "return": 1.0}, {"intent": "right", "return": 2.0}, {"intent": "left", "return": 3.0}],
-             [{"intent": "left", "return": 5.0}, {"intent": "right", "return": 6.0}]]
+    seeds = [
+        [{"intent": "left", "return": 1.0}, {"intent": "right", "return": 2.0}, {"intent": "left", "return": 3.0}],
+        [{"intent": "left", "return": 5.0}, {"intent": "right", "return": 6.0}],
+    ]
     scores = returns_by_intent(seeds)
     assert list(scores) == ["left", "right"]
     assert [list(run) for run in scores["left"]] == [[1.0, 3.0], [5.0]]

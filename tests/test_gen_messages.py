@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from conftest import REPO, run_script, tiny_corpus
 
-from gen_messages import parse_reply
 from envs.messages import embed, flatten, load_corpus, load_embeddings, normalise
+from gen_messages import parse_reply
 
 
 def test_embeddings_file_has_every_field(tiny_workspace):
@@ -26,8 +26,15 @@ def test_embeddings_file_has_every_field(tiny_workspace):
 def test_rerun_is_skipped_and_force_is_deterministic(tiny_workspace):
     path = tiny_workspace["embeddings"] / "lander.npz"
     before, mtime = load_embeddings(path)["embeddings"], path.stat().st_mtime_ns
-    args = ("--domain", "lander", "--messages-dir", tiny_workspace["messages"],
-            "--embeddings-dir", tiny_workspace["embeddings"], "--no-check-sizes")
+    args = (
+        "--domain",
+        "lander",
+        "--messages-dir",
+        tiny_workspace["messages"],
+        "--embeddings-dir",
+        tiny_workspace["embeddings"],
+        "--no-check-sizes",
+    )
     start = time.time()
     proc = run_script(REPO / "gen_messages.py", *args)
     assert "up to date" in proc.stdout and path.stat().st_mtime_ns == mtime
@@ -38,7 +45,7 @@ def test_rerun_is_skipped_and_force_is_deterministic(tiny_workspace):
 
 
 def test_embedding_is_deterministic_and_batch_independent():
-    texts = ["keep right", "DANGER LEFT!!", "the zone is gone \u2014 land anywhere \U0001F44D"]
+    texts = ["keep right", "DANGER LEFT!!", "the zone is gone \u2014 land anywhere \U0001f44d"]
     first, second = embed(texts), embed(texts)
     np.testing.assert_array_equal(first, second)
     np.testing.assert_allclose(embed(texts[1:2])[0], first[1], atol=1e-5)
@@ -48,8 +55,9 @@ def test_invalid_corpus_is_a_clear_error(tmp_path):
     corpus = tiny_corpus()
     corpus["intents"]["left"]["test"].append("Keep right.")  # leaks: "keep right" is in train
     (tmp_path / "lander.json").write_text(json.dumps(corpus))
-    proc = run_script(REPO / "gen_messages.py", "--messages-dir", tmp_path, "--embeddings-dir", tmp_path,
-                      "--no-check-sizes", check=False)
+    proc = run_script(
+        REPO / "gen_messages.py", "--messages-dir", tmp_path, "--embeddings-dir", tmp_path, "--no-check-sizes", check=False
+    )
     assert proc.returncode == 2 and "leaks across splits" in proc.stderr
     assert not (tmp_path / "lander.npz").exists()
 
@@ -61,7 +69,10 @@ def test_invalid_corpus_is_a_clear_error(tmp_path):
         ('Sure! Here you go:\n```json\n["keep right",\n "left is hot"]\n```', ["keep right", "left is hot"]),
         ('{"messages": ["keep right"]}', ["keep right"]),
         ('[{"text": "keep right"}, 7]', ["keep right", 7]),
-        ("Here are 3 messages:\n1. keep right\n2) \"left is hot\"\n- stay off the left\n\n", ["keep right", "left is hot", "stay off the left"]),
+        (
+            'Here are 3 messages:\n1. keep right\n2) "left is hot"\n- stay off the left\n\n',
+            ["keep right", "left is hot", "stay off the left"],
+        ),
     ],
 )
 def test_parse_reply_handles_json_and_lines(reply, expected):
@@ -113,9 +124,27 @@ def chat(content):
 
 def run_openai(tmp_path, server, *extra, check=True):
     return run_script(
-        REPO / "gen_messages.py", "--domain", "lander", "--backend", "openai", "--base-url", server.url,
-        "--model", "fake-model", "--messages-dir", tmp_path, "--embeddings-dir", tmp_path, "--no-check-sizes",
-        "--retry-backoff", "0.01", "--timeout", "2", *extra, env={"TEST_LLM_KEY": "sk-test"}, check=check,
+        REPO / "gen_messages.py",
+        "--domain",
+        "lander",
+        "--backend",
+        "openai",
+        "--base-url",
+        server.url,
+        "--model",
+        "fake-model",
+        "--messages-dir",
+        tmp_path,
+        "--embeddings-dir",
+        tmp_path,
+        "--no-check-sizes",
+        "--retry-backoff",
+        "0.01",
+        "--timeout",
+        "2",
+        *extra,
+        env={"TEST_LLM_KEY": "sk-test"},
+        check=check,
     )
 
 
@@ -126,29 +155,55 @@ def corpus_dir(tmp_path):
 
 
 def test_openai_backend_retries_parses_dedups_and_merges(corpus_dir):
-    server = FakeLLM([
-        (500, "overloaded", 0),                        # retried
-        (200, "this is not json", 0),                  # malformed body: retried
-        (200, chat("```json\n" + json.dumps([
-            "Keep right!",                             # duplicate of a train phrasing after normalisation
-            "LEFT IS DANGEROUS",                       # duplicate of a test phrasing
-            "",                                        # invalid: empty
-            "x" * 400,                                 # invalid: too long
-            "the port side is cooking, veer starboard",
-            "stay right of the centre line",
-        ]) + "\n```"), 0),
-        (200, chat("Here are two:\n1. Veer right, the left is a no-go\n2. left flank is a mess"), 0),
-    ])
+    server = FakeLLM(
+        [
+            (500, "overloaded", 0),  # retried
+            (200, "this is not json", 0),  # malformed body: retried
+            (
+                200,
+                chat(
+                    "```json\n"
+                    + json.dumps(
+                        [
+                            "Keep right!",  # duplicate of a train phrasing after normalisation
+                            "LEFT IS DANGEROUS",  # duplicate of a test phrasing
+                            "",  # invalid: empty
+                            "x" * 400,  # invalid: too long
+                            "the port side is cooking, veer starboard",
+                            "stay right of the centre line",
+                        ]
+                    )
+                    + "\n```"
+                ),
+                0,
+            ),
+            (200, chat("Here are two:\n1. Veer right, the left is a no-go\n2. left flank is a mess"), 0),
+        ]
+    )
     try:
-        proc = run_openai(corpus_dir, server, "--intents", "left", "--n-per-intent", "4", "--max-rounds", "2",
-                          "--api-key-env", "TEST_LLM_KEY")
+        proc = run_openai(
+            corpus_dir,
+            server,
+            "--intents",
+            "left",
+            "--n-per-intent",
+            "4",
+            "--max-rounds",
+            "2",
+            "--api-key-env",
+            "TEST_LLM_KEY",
+        )
     finally:
         server.close()
     corpus = load_corpus("lander", corpus_dir, check_sizes=False)
     original = tiny_corpus()["intents"]
-    added = corpus["intents"]["left"]["train"][len(original["left"]["train"]):]
-    assert added == ["the port side is cooking, veer starboard", "stay right of the centre line",
-                     "Veer right, the left is a no-go", "left flank is a mess"]
+    added = corpus["intents"]["left"]["train"][len(original["left"]["train"]) :]
+    assert added == [
+        "the port side is cooking, veer starboard",
+        "stay right of the centre line",
+        "Veer right, the left is a no-go",
+        "left flank is a mess",
+    ]
     assert corpus["intents"]["left"]["test"] == original["left"]["test"], "the other split is not touched"
     assert {k: v for k, v in corpus["intents"].items() if k != "left"} == {k: v for k, v in original.items() if k != "left"}
     assert "HTTP 500" in proc.stdout and "malformed reply" in proc.stdout
@@ -175,8 +230,9 @@ def test_openai_backend_recovers_from_a_timeout(corpus_dir):
 def test_openai_failure_keeps_what_was_already_written(corpus_dir):
     server = FakeLLM([(200, ["Swing wide right, the left is a minefield"], 0)])  # then: 500 for ever
     try:
-        proc = run_openai(corpus_dir, server, "--intents", "left", "right", "--n-per-intent", "1",
-                          "--max-retries", "2", check=False)
+        proc = run_openai(
+            corpus_dir, server, "--intents", "left", "right", "--n-per-intent", "1", "--max-retries", "2", check=False
+        )
     finally:
         server.close()
     assert proc.returncode == 1 and "gave up after 3 attempts" in proc.stderr
@@ -197,18 +253,33 @@ def test_openai_client_error_is_not_retried(corpus_dir):
 
 
 def test_file_backend_splits_by_style(tmp_path):
-    drafts = {intent: [{"text": f"{intent} message number {k}", "style": "terse" if k % 2 else "long"}
-                       for k in range(12)] for intent in ("left", "right", "center", "none")}
+    drafts = {
+        intent: [{"text": f"{intent} message number {k}", "style": "terse" if k % 2 else "long"} for k in range(12)]
+        for intent in ("left", "right", "center", "none")
+    }
     (tmp_path / "drafts.json").write_text(json.dumps(drafts))
-    run_script(REPO / "gen_messages.py", "--backend", "file", "--input", tmp_path / "drafts.json", "--split", "auto",
-               "--messages-dir", tmp_path, "--embeddings-dir", tmp_path, "--no-check-sizes")
+    run_script(
+        REPO / "gen_messages.py",
+        "--backend",
+        "file",
+        "--input",
+        tmp_path / "drafts.json",
+        "--split",
+        "auto",
+        "--messages-dir",
+        tmp_path,
+        "--embeddings-dir",
+        tmp_path,
+        "--no-check-sizes",
+    )
     corpus = load_corpus("lander", tmp_path, check_sizes=False)
     for intent, splits in corpus["intents"].items():
         assert len(splits["train"]) == 8 and len(splits["test"]) == 4
         styles = {int(t.rsplit(" ", 1)[1]) % 2 for t in splits["test"]}
         assert styles == {0, 1}, "each style is held out"
     assert {normalise(t) for s in corpus["intents"].values() for t in s["train"]}.isdisjoint(
-        {normalise(t) for s in corpus["intents"].values() for t in s["test"]})
+        {normalise(t) for s in corpus["intents"].values() for t in s["test"]}
+    )
 
 
 def test_help_lists_options():

@@ -94,8 +94,7 @@ def test_render_draws_the_zone():
 
 
 def make_wrapped(mode, source, encoder=None, message_every=0):
-    return CommWrapper(gym.make("DangerZoneLander-v0"), mode, source, encoder, message_every, "zone",
-                       message_dim=2)
+    return CommWrapper(gym.make("DangerZoneLander-v0"), mode, source, encoder, message_every, "zone", message_dim=2)
 
 
 @pytest.fixture(scope="module")
@@ -113,8 +112,7 @@ def test_message_sources(tmp_path, test_source):
 
     assert test_source.phrasings["left"] == load_corpus("lander")["intents"]["left"]["test"]
     path = tmp_path / "mine.json"
-    path.write_text(json.dumps({"left": ["go right"], "right": ["go left"], "center": ["not the middle"],
-                                "none": ["free"]}))
+    path.write_text(json.dumps({"left": ["go right"], "right": ["go left"], "center": ["not the middle"], "none": ["free"]}))
     assert MessageSource.resolve(str(path), "lander").phrasings["none"] == ["free"]
     path.write_text(json.dumps({"left": ["go right"]}))
     with pytest.raises(ValueError, match="no phrasings for right, center, none"):
@@ -199,9 +197,22 @@ def latest_run(root, mode):
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory):
     root = tmp_path_factory.mktemp("ppo_lander")
-    proc = run_script(REPO / "ppo_comm_lander.py", "--total-timesteps", "1024", "--num-envs", "2",
-                      "--num-steps", "128", "--eval-episodes", "4", "--save-every", "2",
-                      "--vae-checkpoint", PLAIN_VAE, cwd=root)
+    proc = run_script(
+        REPO / "ppo_comm_lander.py",
+        "--total-timesteps",
+        "1024",
+        "--num-envs",
+        "2",
+        "--num-steps",
+        "128",
+        "--eval-episodes",
+        "4",
+        "--save-every",
+        "2",
+        "--vae-checkpoint",
+        PLAIN_VAE,
+        cwd=root,
+    )
     return root, proc
 
 
@@ -229,16 +240,38 @@ def test_eval_only_with_my_messages_and_video(smoke_run, tmp_path):
     root, _ = smoke_run
     run = latest_run(root, "comm")
     mine = tmp_path / "mine.json"
-    mine.write_text(json.dumps({"left": ["the left is lava"], "right": ["the right is lava"],
-                                "center": ["lava over the pad"], "none": ["no lava anywhere"]}))
-    proc = run_script(REPO / "ppo_comm_lander.py", "--eval-only", "--checkpoint", run / "agent.pt",
-                      "--eval-messages", mine, "--eval-episodes", "4", "--capture-video", cwd=root)
+    mine.write_text(
+        json.dumps(
+            {
+                "left": ["the left is lava"],
+                "right": ["the right is lava"],
+                "center": ["lava over the pad"],
+                "none": ["no lava anywhere"],
+            }
+        )
+    )
+    proc = run_script(
+        REPO / "ppo_comm_lander.py",
+        "--eval-only",
+        "--checkpoint",
+        run / "agent.pt",
+        "--eval-messages",
+        mine,
+        "--eval-episodes",
+        "4",
+        "--capture-video",
+        cwd=root,
+    )
     out = root / "runs" / "evals" / f"{run.name}__mine.json"  # named after the agent (its run) and the messages
     result = json.loads(out.read_text())
     assert result["eval_messages"] == str(mine)
     assert json.loads((run / "eval.json").read_text())["eval_messages"] == "corpus:test", "training eval kept"
-    assert {e["message"] for e in result["episodes"]} <= {"the left is lava", "the right is lava", "lava over the pad",
-                                                          "no lava anywhere"}
+    assert {e["message"] for e in result["episodes"]} <= {
+        "the left is lava",
+        "the right is lava",
+        "lava over the pad",
+        "no lava anywhere",
+    }
     assert out.with_suffix(".gif").read_bytes()[:6] == b"GIF89a" and f"{run.name}__mine.gif" in proc.stdout
 
 
@@ -257,8 +290,19 @@ def test_resume_continues_the_run(smoke_run):
 def test_none_and_oracle_runs(tmp_path):
     for mode in ("none", "oracle"):  # the oracle one trained with a population of (sometimes) deceptive partners
         partner = ["--partner-deception", "0", "0.5"] if mode == "oracle" else []
-        run_script(REPO / "ppo_comm_lander.py", "--comm-mode", mode, "--total-timesteps", "512", "--num-envs", "2",
-                   "--eval-episodes", "2", *partner, cwd=tmp_path)
+        run_script(
+            REPO / "ppo_comm_lander.py",
+            "--comm-mode",
+            mode,
+            "--total-timesteps",
+            "512",
+            "--num-envs",
+            "2",
+            "--eval-episodes",
+            "2",
+            *partner,
+            cwd=tmp_path,
+        )
         saved = torch.load(latest_run(tmp_path, mode) / "agent.pt", weights_only=True)
         assert saved["obs_dim"] == (10 if mode == "none" else 12)
         assert tuple(saved["args"]["partner_deception"]) == ((0.0, 0.5) if partner else (0.0, 0.0))
@@ -267,8 +311,11 @@ def test_none_and_oracle_runs(tmp_path):
 def test_summarise_on_known_values():
     from envs.evaluation import summarise
 
-    episodes = [{"intent": "left", "return": 1.0, "landed": True}, {"intent": "left", "return": 3.0, "landed": False},
-                {"intent": "none", "return": 8.0, "landed": True}]
+    episodes = [
+        {"intent": "left", "return": 1.0, "landed": True},
+        {"intent": "left", "return": 3.0, "landed": False},
+        {"intent": "none", "return": 8.0, "landed": True},
+    ]
     summary = summarise(episodes, ("landed",))
     assert summary["n"] == 3 and summary["mean_return"] == pytest.approx(4.0)
     assert summary["se_return"] == pytest.approx(np.std([1, 3, 8], ddof=1) / np.sqrt(3))
@@ -290,7 +337,7 @@ def test_compare_on_known_values():
     a, b = np.array([10.0, 12, 14, 16]), np.array([1.0, 2, 3])
     va, vb = a.var(ddof=1) / 4, b.var(ddof=1) / 3
     result = compare(a, b)
-    assert result["welch_df"] == pytest.approx((va + vb) ** 2 / (va ** 2 / 3 + vb ** 2 / 2))
+    assert result["welch_df"] == pytest.approx((va + vb) ** 2 / (va**2 / 3 + vb**2 / 2))
     assert result["welch_t"] == pytest.approx((13 - 2) / np.sqrt(va + vb))
     pooled = np.sqrt((3 * a.var(ddof=1) + 2 * b.var(ddof=1)) / 5)
     assert result["cohens_d"] == pytest.approx(11 / pooled)

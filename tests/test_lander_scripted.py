@@ -12,8 +12,17 @@ from envs.lander_scripted import Plan, fly, fly_all, steer, steps_in_zones, valu
 
 # the plans the full analysis picks (blind: x=-0.35 from 1.35; informed: +0.25, -0.25, -0.40, straight) and
 # their mirror images, so that the small library does not hand the blind lander its answer
-PLANS = [Plan(), Plan(0.25, 1.15), Plan(-0.25, 1.15), Plan(0.35, 1.35), Plan(-0.35, 1.35), Plan(0.4, 1.35),
-         Plan(-0.4, 1.35), Plan(0.4, hover=True), Plan(-0.4, hover=True)]
+PLANS = [
+    Plan(),
+    Plan(0.25, 1.15),
+    Plan(-0.25, 1.15),
+    Plan(0.35, 1.35),
+    Plan(-0.35, 1.35),
+    Plan(0.4, 1.35),
+    Plan(-0.4, 1.35),
+    Plan(0.4, hover=True),
+    Plan(-0.4, hover=True),
+]
 PENALTY = DangerZoneLander().zone_penalty  # the default: the design under test
 
 

@@ -64,8 +64,9 @@ def test_sources_and_the_comm_wrapper_read_the_cache(cache, monkeypatch):
     import envs  # noqa: F401
     from envs.comm import CommWrapper
 
-    source = MessageSource("lander", {"left": TEXTS[:2], "right": ["keep left"], "center": TEXTS[3:],
-                                      "none": TEXTS[2:3]}, "mine")
+    source = MessageSource(
+        "lander", {"left": TEXTS[:2], "right": ["keep left"], "center": TEXTS[3:], "none": TEXTS[2:3]}, "mine"
+    )
     table = PrecomputedLatents(MessageEncoder(PLAIN_VAE), source).table
     wrapper = CommWrapper(gym.make("DangerZoneLander-v0"), "comm", source, MessageEncoder(PLAIN_VAE), 0, "zone")
     no_sbert(monkeypatch)
@@ -78,8 +79,11 @@ def test_sources_and_the_comm_wrapper_read_the_cache(cache, monkeypatch):
 
 def test_encoders_of_frozen_sbert_share_its_embeddings(cache, monkeypatch):
     # a new plain VAE, or frozen SBERT itself, on phrasings another frozen-SBERT encoder has read: no SBERT pass
-    expected = {"plain": MessageEncoder(PLAIN_VAE).encode(TEXTS), "sbert": SbertEncoder().encode(TEXTS),
-                "intent-aware": MessageEncoder("lander").encode(TEXTS)}
+    expected = {
+        "plain": MessageEncoder(PLAIN_VAE).encode(TEXTS),
+        "sbert": SbertEncoder().encode(TEXTS),
+        "intent-aware": MessageEncoder("lander").encode(TEXTS),
+    }
     encode_cached(MessageEncoder(REPO / "data" / "vae" / "lander_plain_z8.pt"), TEXTS)
     with monkeypatch.context() as m:
         no_sbert(m)
@@ -114,8 +118,9 @@ def test_other_phrasings_or_another_checkpoint_miss(cache, tmp_path):
     retrained = tmp_path / "retrained.pt"
     save_checkpoint(retrained, model, checkpoint["embedding_mean"], checkpoint["embedding_std"], checkpoint["config"])
     assert misses(retrained, TEXTS)
-    np.testing.assert_allclose(encode_cached(MessageEncoder(retrained), TEXTS),
-                               encode_cached(MessageEncoder(PLAIN_VAE), TEXTS) + 0.5, atol=1e-5)
+    np.testing.assert_allclose(
+        encode_cached(MessageEncoder(retrained), TEXTS), encode_cached(MessageEncoder(PLAIN_VAE), TEXTS) + 0.5, atol=1e-5
+    )
 
 
 def test_a_format_bump_or_other_sbert_model_misses(monkeypatch):
@@ -163,9 +168,16 @@ def wrong_shape(path):
         np.savez(f, **arrays)
 
 
-@pytest.mark.parametrize("damage, match", [(truncate, "cannot be read"), (garbage, "cannot be read"),
-                                           (other_latents, "do not match their digest"),
-                                           (other_key, "latents of another key"), (wrong_shape, "shape")])
+@pytest.mark.parametrize(
+    "damage, match",
+    [
+        (truncate, "cannot be read"),
+        (garbage, "cannot be read"),
+        (other_latents, "do not match their digest"),
+        (other_key, "latents of another key"),
+        (wrong_shape, "shape"),
+    ],
+)
 def test_a_damaged_entry_warns_and_is_recomputed(damage, match, cache):
     encoder = MessageEncoder(PLAIN_VAE)
     cold = encode_cached(encoder, TEXTS)
@@ -225,10 +237,8 @@ def test_the_environment_variable_moves_the_cache(tmp_path, monkeypatch):
 def test_keyword_rules_and_latent_tables_are_not_cached(cache):
     from envs.keywords import KeywordEncoder
 
-    np.testing.assert_array_equal(encode_cached(KeywordEncoder("lander"), TEXTS),
-                                  KeywordEncoder("lander").encode(TEXTS))
-    source = MessageSource("lander", {"left": TEXTS[:1], "right": TEXTS[1:2], "center": TEXTS[2:3],
-                                      "none": TEXTS[3:]}, "mine")
+    np.testing.assert_array_equal(encode_cached(KeywordEncoder("lander"), TEXTS), KeywordEncoder("lander").encode(TEXTS))
+    source = MessageSource("lander", {"left": TEXTS[:1], "right": TEXTS[1:2], "center": TEXTS[2:3], "none": TEXTS[3:]}, "mine")
     table = PrecomputedLatents(KeywordEncoder("lander"), source)
     encode_cached(table, TEXTS)
     assert not cache.exists()
@@ -243,14 +253,16 @@ def test_sbert_dimension_from_files(tmp_path):
     model = tmp_path / "model"
     (model / "1_Pooling").mkdir(parents=True)
     (model / "2_Dense").mkdir()
-    modules = [{"path": "", "type": "sentence_transformers.models.Transformer"},
-               {"path": "1_Pooling", "type": "sentence_transformers.models.Pooling"},
-               {"path": "2_Dense", "type": "sentence_transformers.models.Dense"},
-               {"path": "3_Normalize", "type": "sentence_transformers.models.Normalize"}]
+    modules = [
+        {"path": "", "type": "sentence_transformers.models.Transformer"},
+        {"path": "1_Pooling", "type": "sentence_transformers.models.Pooling"},
+        {"path": "2_Dense", "type": "sentence_transformers.models.Dense"},
+        {"path": "3_Normalize", "type": "sentence_transformers.models.Normalize"},
+    ]
     (model / "modules.json").write_text(json.dumps(modules))
-    (model / "1_Pooling" / "config.json").write_text(json.dumps({"word_embedding_dimension": 768,
-                                                                 "pooling_mode_mean_tokens": True,
-                                                                 "pooling_mode_max_tokens": True}))
+    (model / "1_Pooling" / "config.json").write_text(
+        json.dumps({"word_embedding_dimension": 768, "pooling_mode_mean_tokens": True, "pooling_mode_max_tokens": True})
+    )
     (model / "2_Dense" / "config.json").write_text(json.dumps({"in_features": 1536, "out_features": 256}))
     assert sbert_dimension_from_files(str(model)) == 256
     (model / "modules.json").write_text(json.dumps(modules[:2]))
@@ -266,18 +278,46 @@ def test_a_run_with_cached_latents_never_loads_sbert(cache, tmp_path):
     # the PPO script end to end, as a user starts it, after its phrasings were encoded here: training builds its
     # latent table of the training phrasings, evaluation encodes the evaluation ones intent by intent
     mine = tmp_path / "mine.json"
-    mine.write_text(json.dumps({"left": ["the left is lava"], "right": ["the right is lava"],
-                                "center": ["lava over the pad"], "none": ["no lava anywhere"]}))
+    mine.write_text(
+        json.dumps(
+            {
+                "left": ["the left is lava"],
+                "right": ["the right is lava"],
+                "center": ["lava over the pad"],
+                "none": ["no lava anywhere"],
+            }
+        )
+    )
     source = MessageSource.from_file(mine, "lander")
     PrecomputedLatents(MessageEncoder(PLAIN_VAE), source)
     for phrasings in source.phrasings.values():
         encode_cached(MessageEncoder(PLAIN_VAE), phrasings)
     entries = sorted(cache.iterdir())
-    watch = ("import os, runpy, sys; sys.argv = sys.argv[1:]; sys.path.insert(0, os.path.dirname(sys.argv[0])); "
-             "runpy.run_path(sys.argv[0], run_name='__main__'); "
-             "print('SBERT loaded' if 'sentence_transformers' in sys.modules else 'SBERT not loaded')")
-    proc = run_script("-c", watch, REPO / "ppo_comm_lander.py", "--vae-checkpoint", PLAIN_VAE, "--train-messages",
-                      mine, "--eval-messages", mine, "--total-timesteps", "128", "--num-envs", "1", "--num-steps",
-                      "128", "--eval-episodes", "1", cwd=tmp_path, env={latent_cache.CACHE_DIR_ENV: str(cache.parent)})
+    watch = (
+        "import os, runpy, sys; sys.argv = sys.argv[1:]; sys.path.insert(0, os.path.dirname(sys.argv[0])); "
+        "runpy.run_path(sys.argv[0], run_name='__main__'); "
+        "print('SBERT loaded' if 'sentence_transformers' in sys.modules else 'SBERT not loaded')"
+    )
+    proc = run_script(
+        "-c",
+        watch,
+        REPO / "ppo_comm_lander.py",
+        "--vae-checkpoint",
+        PLAIN_VAE,
+        "--train-messages",
+        mine,
+        "--eval-messages",
+        mine,
+        "--total-timesteps",
+        "128",
+        "--num-envs",
+        "1",
+        "--num-steps",
+        "128",
+        "--eval-episodes",
+        "1",
+        cwd=tmp_path,
+        env={latent_cache.CACHE_DIR_ENV: str(cache.parent)},
+    )
     assert proc.stdout.splitlines()[-1] == "SBERT not loaded", proc.stdout
     assert "eval on" in proc.stdout and sorted(cache.iterdir()) == entries, "no other entry was needed"

@@ -17,8 +17,14 @@ from highway_env.vehicle.objects import Obstacle, RoadObject
 
 import envs  # noqa: F401
 from envs.comm import CommWrapper, MessageSource, PrecomputedLatents
-from envs.highway_fast import (NumpyKinematicObservation, ParallelLanesMDPVehicle, ParallelLanesNetwork,
-                               ParallelLanesRoad, ParallelLanesVehicle, clip)
+from envs.highway_fast import (
+    NumpyKinematicObservation,
+    ParallelLanesMDPVehicle,
+    ParallelLanesNetwork,
+    ParallelLanesRoad,
+    ParallelLanesVehicle,
+    clip,
+)
 from envs.merge import MIDDLE_LANE, SIDES, MergingVehicle, ParallelLanesMergingVehicle, SideMergeEnv, drive_to
 
 LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER = range(5)
@@ -131,12 +137,21 @@ def test_numpy_observation_equals_highway_env_kinematics(env_id):
 
 
 def test_numpy_observation_with_other_features_and_shuffled_order():
-    env = SideMergeEnv({"observation": {"type": "Kinematics", "features": ["presence", "x", "y", "cos_h", "long_off"],
-                                        "vehicles_count": 4, "absolute": True}})
+    env = SideMergeEnv(
+        {
+            "observation": {
+                "type": "Kinematics",
+                "features": ["presence", "x", "y", "cos_h", "long_off"],
+                "vehicles_count": 4,
+                "absolute": True,
+            }
+        }
+    )
     env.reset(seed=0)
     config = {k: v for k, v in env.config["observation"].items() if k != "type"}
-    np.testing.assert_array_equal(NumpyKinematicObservation(env, **config).observe(),
-                                  KinematicObservation(env, **config).observe())
+    np.testing.assert_array_equal(
+        NumpyKinematicObservation(env, **config).observe(), KinematicObservation(env, **config).observe()
+    )
     assert env.observation_space.shape == (4, 5)
 
 
@@ -151,15 +166,21 @@ def test_parallel_lanes_network_matches_the_generic_closest_lane():
         position = np.array([rng.choice([rng.uniform(-50, 800), rng.uniform(0, 700)]), y])
         heading = rng.choice([None, 0.0, rng.uniform(-1, 1), rng.uniform(-4, 4)])
         assert network.get_closest_lane_index(position, heading) == RoadNetwork.get_closest_lane_index(
-            network, position, heading)
+            network, position, heading
+        )
 
 
 def test_parallel_lanes_network_refuses_other_layouts():
     network = ParallelLanesNetwork()
     network.add_lane("a", "b", StraightLane([0.0, 0.0], [100.0, 0.0]))
-    for lane in (StraightLane([0.0, 8.0], [100.0, 8.0]), StraightLane([1.0, 4.0], [100.0, 4.0]),
-                 StraightLane([0.0, 4.0], [100.0, 5.0]), StraightLane([0.0, 4.0], [90.0, 4.0]),
-                 StraightLane([0.0, 4.0], [100.0, 4.0], width=3.5), SineLane([0.0, 4.0], [100.0, 4.0], 1.0, 0.1, 0.0)):
+    for lane in (
+        StraightLane([0.0, 8.0], [100.0, 8.0]),
+        StraightLane([1.0, 4.0], [100.0, 4.0]),
+        StraightLane([0.0, 4.0], [100.0, 5.0]),
+        StraightLane([0.0, 4.0], [90.0, 4.0]),
+        StraightLane([0.0, 4.0], [100.0, 4.0], width=3.5),
+        SineLane([0.0, 4.0], [100.0, 4.0], 1.0, 0.1, 0.0),
+    ):
         with pytest.raises(ValueError, match="must be a StraightLane"):
             network.add_lane("a", "b", lane)
     with pytest.raises(ValueError, match="single edge"):
@@ -172,9 +193,16 @@ STOCK = {"fast_simulation": False, "numpy_observation": False}  # highway-env's 
 
 def vehicle_state(vehicle) -> tuple:
     """Everything a vehicle carries from frame to frame, with types (repr tells 0.0 from -0.0, int from np.int64)."""
-    return (vehicle.position.tobytes(), repr(vehicle.heading), repr(vehicle.speed), repr(vehicle.lane_index),
-            repr(getattr(vehicle, "target_lane_index", None)), repr(getattr(vehicle, "target_speed", None)),
-            vehicle.crashed, repr(vehicle.impact))
+    return (
+        vehicle.position.tobytes(),
+        repr(vehicle.heading),
+        repr(vehicle.speed),
+        repr(vehicle.lane_index),
+        repr(getattr(vehicle, "target_lane_index", None)),
+        repr(getattr(vehicle, "target_speed", None)),
+        vehicle.crashed,
+        repr(vehicle.impact),
+    )
 
 
 def assert_same(ours, stock):
@@ -194,11 +222,12 @@ def test_fast_simulation_reproduces_highway_env_bit_for_bit(numpy_observation):
     assert type(stock.road) is Road and type(stock.road.network) is RoadNetwork
     assert type(stock.vehicle) is MDPVehicle and type(stock.road.vehicles[1]) is MergingVehicle
     assert type(stock.observation_type) is KinematicObservation
-    steps, crashes, lane_changes, polygon_tests = 0, 0, 0, 0
+    steps, crashes, lane_changes = 0, 0, 0
     for seed in range(30):
         rng = np.random.default_rng(seed)
-        (obs, info), (stock_obs, stock_info) = (env.reset(seed=seed, options={"side": SIDES[seed % 2]})
-                                                for env in (fast, stock))
+        (obs, info), (stock_obs, stock_info) = (
+            env.reset(seed=seed, options={"side": SIDES[seed % 2]}) for env in (fast, stock)
+        )
         assert_same(obs, stock_obs)
         assert_same({**info, "action": None}, {**stock_info, "action": None})  # reset's "action" is a random sample
         done = False
@@ -241,8 +270,9 @@ def paired_roads():
     return roads
 
 
-@pytest.mark.parametrize("stock_class, fast_class", [(MDPVehicle, ParallelLanesMDPVehicle),
-                                                     (ControlledVehicle, ParallelLanesVehicle)])
+@pytest.mark.parametrize(
+    "stock_class, fast_class", [(MDPVehicle, ParallelLanesMDPVehicle), (ControlledVehicle, ParallelLanesVehicle)]
+)
 def test_parallel_lanes_vehicle_acts_and_steps_as_highway_env(stock_class, fast_class, paired_roads):
     """act (meta-action, controllers) and step (kinematics, impact) from random states, three frames each."""
     rng = np.random.default_rng(2)
@@ -279,8 +309,12 @@ def test_collision_shortcuts_agree_with_highway_env(paired_roads):
     outcomes = {"far": 0, "apart": 0, "touching": 0, "crashed": 0, "impact": 0}
     for _ in range(6000):
         stock_a, fast_a = random_vehicle_pair(rng, ControlledVehicle, ParallelLanesVehicle, paired_roads)
-        offset = np.array([rng.choice([rng.uniform(-12, 12), rng.uniform(-6, 6)]),
-                           rng.choice([rng.uniform(-10, 10), rng.choice([-4.0, 4.0]) + rng.normal(0, 0.3)])])
+        offset = np.array(
+            [
+                rng.choice([rng.uniform(-12, 12), rng.uniform(-6, 6)]),
+                rng.choice([rng.uniform(-10, 10), rng.choice([-4.0, 4.0]) + rng.normal(0, 0.3)]),
+            ]
+        )
         stock_b, fast_b = random_vehicle_pair(rng, ControlledVehicle, ParallelLanesVehicle, paired_roads)
         for vehicle, other in ((stock_b, stock_a), (fast_b, fast_a)):
             vehicle.position, vehicle.crashed, vehicle.impact = other.position + offset, False, None
@@ -314,8 +348,12 @@ def test_close_objects_to_agrees_with_highway_env():
             others.append((Obstacle if rng.random() < 0.2 else Vehicle)(road, position, 0.0, 20.0))
         road.vehicles = [observer] + [o for o in others if isinstance(o, Vehicle)]
         road.objects = [o for o in others if isinstance(o, Obstacle)]
-        options = dict(count=int(rng.integers(0, 5)) or None, see_behind=bool(rng.random() < 0.5),
-                       sort=bool(rng.random() < 0.8), vehicles_only=bool(rng.random() < 0.3))
+        options = dict(
+            count=int(rng.integers(0, 5)) or None,
+            see_behind=bool(rng.random() < 0.5),
+            sort=bool(rng.random() < 0.8),
+            vehicles_only=bool(rng.random() < 0.3),
+        )
         expected = Road.close_objects_to(road, observer, distance, **options)
         assert road.close_objects_to(observer, distance, **options) == expected  # same objects, same order
 
@@ -323,8 +361,21 @@ def test_close_objects_to_agrees_with_highway_env():
 @pytest.mark.parametrize("low, high", [(-1.0, 1.0), (0.0, 1.0), (-0.0, 0.0), (10.0, 40.0), (-np.pi / 3, np.pi / 3)])
 def test_clip_is_np_clip(low, high):
     rng = np.random.default_rng(5)
-    values = [0.0, -0.0, low, high, -low, -high, np.nextafter(low, -9), np.nextafter(high, 99), np.inf, -np.inf,
-              np.nan, *rng.normal(0, 2, 200), *rng.uniform(-50, 50, 200)]
+    values = [
+        0.0,
+        -0.0,
+        low,
+        high,
+        -low,
+        -high,
+        np.nextafter(low, -9),
+        np.nextafter(high, 99),
+        np.inf,
+        -np.inf,
+        np.nan,
+        *rng.normal(0, 2, 200),
+        *rng.uniform(-50, 50, 200),
+    ]
     for x in values:
         assert np.float64(clip(x, low, high)).tobytes() == np.clip(x, low, high).tobytes(), x
 
@@ -350,8 +401,9 @@ def test_wrapped_env_passes_both_checkers(mode, merge_encoder):
 
     source = MessageSource.from_corpus("merge", "test")
     encoder = PrecomputedLatents(merge_encoder, source) if mode == "comm" else None
-    env = CommWrapper(gym.wrappers.FlattenObservation(gym.make("SideMerge-v0")), mode, source, encoder, 1, "side",
-                      message_dim=32)
+    env = CommWrapper(
+        gym.wrappers.FlattenObservation(gym.make("SideMerge-v0")), mode, source, encoder, 1, "side", message_dim=32
+    )
     gym_check_env(env.unwrapped, skip_render_check=True)
     gym_check_env(env, skip_render_check=True)
     sb3_check_env(env, warn=True)
@@ -379,9 +431,22 @@ def latest_run(root, mode):
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory):
     root = tmp_path_factory.mktemp("ppo_merge")
-    proc = run_script(REPO / "ppo_comm_merge.py", "--total-timesteps", "512", "--num-envs", "2",
-                      "--num-steps", "128", "--eval-episodes", "4", "--save-every", "1",
-                      "--vae-checkpoint", PLAIN_VAE, cwd=root)
+    proc = run_script(
+        REPO / "ppo_comm_merge.py",
+        "--total-timesteps",
+        "512",
+        "--num-envs",
+        "2",
+        "--num-steps",
+        "128",
+        "--eval-episodes",
+        "4",
+        "--save-every",
+        "1",
+        "--vae-checkpoint",
+        PLAIN_VAE,
+        cwd=root,
+    )
     return root, proc
 
 
@@ -408,8 +473,18 @@ def test_eval_only_with_my_messages_and_video(smoke_run, tmp_path):
     run = latest_run(root, "comm")
     mine = tmp_path / "mine.json"
     mine.write_text(json.dumps({"left": ["a car cuts in from the left"], "right": ["a car cuts in from the right"]}))
-    proc = run_script(REPO / "ppo_comm_merge.py", "--eval-only", "--checkpoint", run / "agent.pt",
-                      "--eval-messages", mine, "--eval-episodes", "2", "--capture-video", cwd=root)
+    proc = run_script(
+        REPO / "ppo_comm_merge.py",
+        "--eval-only",
+        "--checkpoint",
+        run / "agent.pt",
+        "--eval-messages",
+        mine,
+        "--eval-episodes",
+        "2",
+        "--capture-video",
+        cwd=root,
+    )
     out = root / "runs" / "evals" / f"{run.name}__mine.json"  # named after the agent (its run) and the messages
     result = json.loads(out.read_text())
     assert [e["message"] for e in result["episodes"]] == ["a car cuts in from the left", "a car cuts in from the right"]
@@ -430,7 +505,18 @@ def test_resume_continues_the_run(smoke_run):
 
 def test_none_and_oracle_runs_sync(tmp_path):
     for mode in ("none", "oracle"):
-        run_script(REPO / "ppo_comm_merge.py", "--comm-mode", mode, "--total-timesteps", "256", "--num-envs", "2",
-                   "--no-async-envs", "--eval-episodes", "2", cwd=tmp_path)
+        run_script(
+            REPO / "ppo_comm_merge.py",
+            "--comm-mode",
+            mode,
+            "--total-timesteps",
+            "256",
+            "--num-envs",
+            "2",
+            "--no-async-envs",
+            "--eval-episodes",
+            "2",
+            cwd=tmp_path,
+        )
         saved = torch.load(latest_run(tmp_path, mode) / "agent.pt", weights_only=True)
         assert saved["obs_dim"] == 25 + (32 if mode == "none" else 2)

@@ -49,8 +49,19 @@ def plain_loop(script, args) -> dict:
     source = MessageSource.resolve(args.train_messages, script.DOMAIN)
     partner = UnreliablePartner(args.partner_deception, args.partner_silence)
     envs = gym.vector.SyncVectorEnv(
-        [script.make_env(args.env_id, args.comm_mode, source, None, args.message_every, args.message_dim,
-                         script.env_kwargs(args), partner=partner) for _ in range(args.num_envs)],
+        [
+            script.make_env(
+                args.env_id,
+                args.comm_mode,
+                source,
+                None,
+                args.message_every,
+                args.message_dim,
+                script.env_kwargs(args),
+                partner=partner,
+            )
+            for _ in range(args.num_envs)
+        ],
         autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
     )
     agent = script.Agent(int(np.prod(envs.single_observation_space.shape)), int(envs.single_action_space.n))
@@ -88,7 +99,7 @@ def plain_loop(script, args) -> dict:
         for epoch in range(args.update_epochs):
             np.random.shuffle(b_inds)
             for start in range(0, batch_size, minibatch_size):
-                mb_inds = b_inds[start:start + minibatch_size]
+                mb_inds = b_inds[start : start + minibatch_size]
                 x = b_obs[mb_inds]
                 probs = Categorical(logits=agent.actor(x))
                 newlogprob = probs.log_prob(b_actions.long()[mb_inds])
@@ -97,8 +108,9 @@ def plain_loop(script, args) -> dict:
                 ratio = logratio.exp()
                 mb_advantages = b_advantages[mb_inds]
                 mb_advantages = (mb_advantages - mb_advantages.mean()) / (mb_advantages.std() + 1e-8)
-                pg_loss = torch.max(-mb_advantages * ratio,
-                                    -mb_advantages * torch.clamp(ratio, 1 - args.clip_coef, 1 + args.clip_coef)).mean()
+                pg_loss = torch.max(
+                    -mb_advantages * ratio, -mb_advantages * torch.clamp(ratio, 1 - args.clip_coef, 1 + args.clip_coef)
+                ).mean()
                 newvalue = newvalue.view(-1)
                 v_clipped = b_values[mb_inds] + torch.clamp(newvalue - b_values[mb_inds], -args.clip_coef, args.clip_coef)
                 v_loss = 0.5 * torch.max((newvalue - b_returns[mb_inds]) ** 2, (v_clipped - b_returns[mb_inds]) ** 2).mean()
@@ -111,12 +123,24 @@ def plain_loop(script, args) -> dict:
     return agent.state_dict()
 
 
-@pytest.mark.parametrize("domain, env_id, steps, num_envs", [("lander", "DangerZoneLander-v0", 1536, 4),
-                                                             ("merge", "SideMerge-v0", 768, 2)])
+@pytest.mark.parametrize(
+    "domain, env_id, steps, num_envs", [("lander", "DangerZoneLander-v0", 1536, 4), ("merge", "SideMerge-v0", 768, 2)]
+)
 def test_script_loop_gives_the_plain_loops_weights(domain, env_id, steps, num_envs, tmp_path, monkeypatch):
     script = __import__(f"ppo_comm_{domain}")
-    argv = ["--comm-mode", "oracle", "--seed", "3", "--total-timesteps", str(steps), "--num-envs", str(num_envs),
-            "--eval-episodes", "0", "--no-async-envs"]
+    argv = [
+        "--comm-mode",
+        "oracle",
+        "--seed",
+        "3",
+        "--total-timesteps",
+        str(steps),
+        "--num-envs",
+        str(num_envs),
+        "--eval-episodes",
+        "0",
+        "--no-async-envs",
+    ]
     run_script(REPO / f"ppo_comm_{domain}.py", *argv, cwd=tmp_path, env={"OMP_NUM_THREADS": "1"})
     saved = torch.load(find_run(tmp_path, f"{env_id}__ppo_comm_{domain}", "oracle") / "agent.pt", weights_only=True)
     assert saved["iteration"] == 3
@@ -141,8 +165,10 @@ def test_fused_adam_is_adam():
     torch.manual_seed(0)
     nets = [nn.Sequential(nn.Linear(10, 64), nn.Tanh(), nn.Linear(64, 4)) for _ in range(2)]
     nets[1].load_state_dict(nets[0].state_dict())
-    optimizers = [optim.Adam(nets[0].parameters(), lr=1e-3, eps=1e-5),
-                  optim.Adam(nets[1].parameters(), lr=1e-3, eps=1e-5, fused=True)]
+    optimizers = [
+        optim.Adam(nets[0].parameters(), lr=1e-3, eps=1e-5),
+        optim.Adam(nets[1].parameters(), lr=1e-3, eps=1e-5, fused=True),
+    ]
     x, y = torch.randn(256, 10), torch.randn(256, 4)
     for _ in range(300):
         for net, optimizer in zip(nets, optimizers):
@@ -152,7 +178,7 @@ def test_fused_adam_is_adam():
             optimizer.step()
     moved = max((a - b).abs().max().item() for a, b in zip(nets[0].parameters(), nets[1].parameters()))
     assert moved < 1e-4
-    assert ((nets[0](x) - y) ** 2).mean() < 0.9 * (y ** 2).mean()  # and it learned something
+    assert ((nets[0](x) - y) ** 2).mean() < 0.9 * (y**2).mean()  # and it learned something
 
 
 @pytest.mark.parametrize("script", ["ppo_comm_lander", "ppo_comm_merge"])

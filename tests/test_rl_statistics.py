@@ -49,9 +49,11 @@ def test_bootstrap_ci_contains_the_iqm_narrows_with_seeds_and_is_reproducible():
         widths.append(high - low)
     assert widths[1] < widths[0] / 2, widths  # ~1/sqrt(seeds): 4 -> 64 seeds should narrow it ~4x
     assert stratified_bootstrap_ci(pooled_iqm, few, reps=300, seed=5) == stratified_bootstrap_ci(
-        pooled_iqm, few, reps=300, seed=5)
+        pooled_iqm, few, reps=300, seed=5
+    )
     assert stratified_bootstrap_ci(pooled_iqm, few, reps=300, seed=5) != stratified_bootstrap_ci(
-        pooled_iqm, few, reps=300, seed=6)
+        pooled_iqm, few, reps=300, seed=6
+    )
     # the unit is the seed: many episodes of one seed give no interval, whatever their spread
     assert stratified_bootstrap_ci(pooled_iqm, seeded_scores(1, rng, episodes=500)) is None
     assert interval_estimate(pooled_iqm, seeded_scores(1, rng))["ci"] is None

@@ -48,8 +48,9 @@ def test_noisy_sources_are_valid_and_reproducible(domain):
 
 
 def wrapped(mode, source, partner, message_every=1):
-    return CommWrapper(gym.make("DangerZoneLander-v0"), mode, source, None, message_every, "zone", message_dim=2,
-                       partner=partner)
+    return CommWrapper(
+        gym.make("DangerZoneLander-v0"), mode, source, None, message_every, "zone", message_dim=2, partner=partner
+    )
 
 
 def test_truthful_partner_changes_nothing(lander_test):
@@ -116,10 +117,17 @@ def test_unseen_zone_geometry():
 def test_keyword_rules():
     lander, merge = KeywordIntentClassifier("lander"), KeywordIntentClassifier("merge")
     assert lander.predict(["Danger on the LEFT!", "all clear, come down", "cloud over the pad", "hmm"]) == [
-        "left", "none", "center", "none"]
+        "left",
+        "none",
+        "center",
+        "none",
+    ]
     assert lander.predict(["The safe lane is on the right."]) == ["right"], "rigid: no reading of meaning"
     assert merge.predict(["car merging from the right", "left cut-in", "someone at three o'clock"]) == [
-        "right", "left", "left"]
+        "right",
+        "left",
+        "left",
+    ]
     with pytest.raises(TypeError):
         lander.predict("left")
     with pytest.raises(ValueError, match="no keyword rules"):
@@ -131,8 +139,7 @@ def test_population_condition_in_table1():
 
     base = {"comm_mode": "comm", "vae_checkpoint": "merge"}
     assert table1.condition_of(base) == "comm"
-    assert table1.condition_of({**base, "partner_deception": [0.0, 0.5], "partner_silence": [0.0, 0.0]}) == \
-        "comm_population"
+    assert table1.condition_of({**base, "partner_deception": [0.0, 0.5], "partner_silence": [0.0, 0.0]}) == "comm_population"
     assert table1.condition_of({**base, "partner_silence": [0.5, 0.5]}) == "other_partner"
 
 
@@ -140,10 +147,18 @@ def test_encoder_conditions_in_table1():
     # a run with another encoder must never be counted as Table 1's comm or comm_plain
     import table1
 
-    expected = {"keywords": "comm_keywords", "sbert": "comm_sbert", "sbert:/my/model": "comm_sbert",
-                "merge_plain": "comm_plain", "merge_plain_z32": "comm_plain", "merge_plain_z8": "comm_plain_z8",
-                "lander_plain_z2": "comm_plain", "lander_plain_z32": "comm_plain_z32", "data/vae/merge.pt": "comm",
-                "runs/x/lander_plain_z8.pt": "comm_plain_z8"}
+    expected = {
+        "keywords": "comm_keywords",
+        "sbert": "comm_sbert",
+        "sbert:/my/model": "comm_sbert",
+        "merge_plain": "comm_plain",
+        "merge_plain_z32": "comm_plain",
+        "merge_plain_z8": "comm_plain_z8",
+        "lander_plain_z2": "comm_plain",
+        "lander_plain_z32": "comm_plain_z32",
+        "data/vae/merge.pt": "comm",
+        "runs/x/lander_plain_z8.pt": "comm_plain_z8",
+    }
     for encoder, condition in expected.items():
         assert table1.condition_of({"comm_mode": "comm", "vae_checkpoint": encoder}) == condition, encoder
     assert table1.condition_spec("comm_plain_z2", "lander") is None  # the 2-d plain VAE is lander's comm_plain
@@ -181,16 +196,30 @@ def test_baseline_encoders():
 def test_scripts_train_with_baseline_encoders(tmp_path):
     from conftest import find_run
 
-    run_script(REPO / "ppo_comm_merge.py", "--vae-checkpoint", "keywords", "--message-dim", "2",
-               "--total-timesteps", "256", "--num-envs", "2", "--no-async-envs", "--eval-episodes", "2", cwd=tmp_path)
+    run_script(
+        REPO / "ppo_comm_merge.py",
+        "--vae-checkpoint",
+        "keywords",
+        "--message-dim",
+        "2",
+        "--total-timesteps",
+        "256",
+        "--num-envs",
+        "2",
+        "--no-async-envs",
+        "--eval-episodes",
+        "2",
+        cwd=tmp_path,
+    )
     run = find_run(tmp_path, "SideMerge-v0__ppo_comm_merge", "comm")
     saved = torch.load(run / "agent.pt", weights_only=True)
     assert saved["obs_dim"] == 25 + 2 and saved["args"]["vae_checkpoint"] == "keywords"
     import table1
 
     assert table1.condition_of(saved["args"]) == "comm_keywords"
-    bad = run_script(REPO / "ppo_comm_merge.py", "--vae-checkpoint", "keywords", "--total-timesteps", "256",
-                     cwd=tmp_path, check=False)
+    bad = run_script(
+        REPO / "ppo_comm_merge.py", "--vae-checkpoint", "keywords", "--total-timesteps", "256", cwd=tmp_path, check=False
+    )
     assert bad.returncode != 0 and "pass --message-dim 2" in bad.stderr
 
 
@@ -201,12 +230,25 @@ def robustness_run(tmp_path_factory):
         (root / "agents" / domain).mkdir(parents=True)
         for condition, mode in (("none", "none"), ("comm_plain", "comm"), ("oracle", "oracle")):
             make_agent(domain, mode, 1, root / "agents" / domain / f"{condition}_seed1.pt")
-        make_agent(domain, "comm", 1, root / "agents" / domain / "comm_population_seed1.pt",
-                   partner_deception=(0.0, 0.5))
-    make_agent("merge", "comm", 1, root / "agents" / "merge" / "comm_keywords_seed1.pt", vae_checkpoint="keywords",
-               message_dim=2)
-    proc = run_script(REPO / "robustness.py", "--agents-dir", root / "agents", "--out-dir", root / "out",
-                      "--episodes", "4", "--jobs", "2", "--phrasings-per-intent", "4", "--timing-repeats", "3")
+        make_agent(domain, "comm", 1, root / "agents" / domain / "comm_population_seed1.pt", partner_deception=(0.0, 0.5))
+    make_agent(
+        "merge", "comm", 1, root / "agents" / "merge" / "comm_keywords_seed1.pt", vae_checkpoint="keywords", message_dim=2
+    )
+    proc = run_script(
+        REPO / "robustness.py",
+        "--agents-dir",
+        root / "agents",
+        "--out-dir",
+        root / "out",
+        "--episodes",
+        "4",
+        "--jobs",
+        "2",
+        "--phrasings-per-intent",
+        "4",
+        "--timing-repeats",
+        "3",
+    )
     return root, proc, json.loads((root / "out" / "robustness.json").read_text())
 
 
@@ -231,8 +273,10 @@ def test_robustness_tables_and_plots(robustness_run):
             for row in levels.values():
                 assert row["comm_plain"]["episodes"] == 4 and "vs_none" in row["comm_plain"]
         encoders = result["encoders"][domain]["encoders"]
-        assert {"keyword rules (templated baseline)", "intent-aware (LoRA SBERT + VAE), " +
-                ("2-d" if domain == "lander" else "32-d")} <= set(encoders)
+        assert {
+            "keyword rules (templated baseline)",
+            "intent-aware (LoRA SBERT + VAE), " + ("2-d" if domain == "lander" else "32-d"),
+        } <= set(encoders)
         assert all(0.0 <= acc <= 1.0 for row in encoders.values() for acc in row.values())
         assert result["timing"][domain]["policy only"]["median_ms"] > 0
     assert "not measured" in result["timing"]["llm"]
@@ -257,29 +301,48 @@ def test_robustness_silence_equals_no_message(robustness_run):
     path = str(root / "agents" / "merge" / "comm_plain_seed1.pt")
     test = robustness.corpus_source("merge", "test", 4)  # the phrasings of robustness_run: its latents are cached
     latents = PrecomputedLatents(MessageEncoder(torch.load(path, weights_only=True)["args"]["vae_checkpoint"]), test)
-    silent = robustness.evaluate_setting(("merge", path, test, latents, {}, UnreliablePartner(silence=1.0), 4,
-                                          200_000))
+    silent = robustness.evaluate_setting(("merge", path, test, latents, {}, UnreliablePartner(silence=1.0), 4, 200_000))
     saved = torch.load(path, weights_only=True)
     saved["args"]["comm_mode"] = "none"
     torch.save(saved, root / "as_none.pt")
     none = robustness.evaluate_setting(("merge", str(root / "as_none.pt"), test, None, {}, None, 4, 200_000))
     assert [r["return"] for r in silent] == [r["return"] for r in none]
     assert np.mean([r["return"] for r in silent]) == pytest.approx(
-        result["partners"]["merge"]["silence"]["1"]["comm_plain"]["mean"])
+        result["partners"]["merge"]["silence"]["1"]["comm_plain"]["mean"]
+    )
 
 
 def test_robustness_keeps_what_it_does_not_recompute(robustness_run):
     root, _, before = robustness_run
-    run_script(REPO / "robustness.py", "--sections", "timing", "--domains", "merge", "--out-dir", root / "out",
-               "--timing-repeats", "2")
+    run_script(
+        REPO / "robustness.py",
+        "--sections",
+        "timing",
+        "--domains",
+        "merge",
+        "--out-dir",
+        root / "out",
+        "--timing-repeats",
+        "2",
+    )
     after = json.loads((root / "out" / "robustness.json").read_text())
     assert after["partners"] == before["partners"] and after["encoders"] == before["encoders"]
     assert after["timing"]["lander"] == before["timing"]["lander"]
     assert after["timing"]["merge"]["policy only"]["repeats"] == 2 != before["timing"]["merge"]["policy only"]["repeats"]
     assert "## Unreliable partners: merge" in (root / "out" / "robustness.md").read_text()
     fresh = root / "fresh"
-    run_script(REPO / "robustness.py", "--sections", "timing", "--domains", "merge", "--out-dir", fresh,
-               "--timing-repeats", "2", "--no-keep-previous")
+    run_script(
+        REPO / "robustness.py",
+        "--sections",
+        "timing",
+        "--domains",
+        "merge",
+        "--out-dir",
+        fresh,
+        "--timing-repeats",
+        "2",
+        "--no-keep-previous",
+    )
     assert set(json.loads((fresh / "robustness.json").read_text())) >= {"timing"}
     assert "partners" not in json.loads((fresh / "robustness.json").read_text())
 
@@ -306,9 +369,21 @@ def test_llm_call_is_timed_against_a_loopback_endpoint(tmp_path):
     server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
     threading.Thread(target=server.serve_forever, daemon=True).start()
     try:
-        run_script(REPO / "robustness.py", "--sections", "timing", "--domains", "merge", "--timing-repeats", "3",
-                   "--out-dir", tmp_path, "--llm-base-url", f"http://127.0.0.1:{server.server_port}/v1",
-                   "--llm-model", "fake")
+        run_script(
+            REPO / "robustness.py",
+            "--sections",
+            "timing",
+            "--domains",
+            "merge",
+            "--timing-repeats",
+            "3",
+            "--out-dir",
+            tmp_path,
+            "--llm-base-url",
+            f"http://127.0.0.1:{server.server_port}/v1",
+            "--llm-model",
+            "fake",
+        )
     finally:
         server.shutdown()
     timing = json.loads((tmp_path / "robustness.json").read_text())["timing"]
@@ -318,13 +393,40 @@ def test_llm_call_is_timed_against_a_loopback_endpoint(tmp_path):
 
 
 def test_robustness_train_trains_and_ships_what_is_missing(tmp_path):
-    proc = run_script(REPO / "robustness.py", "--train", "--domains", "merge", "--total-timesteps", "512",
-                      "--seeds", "1", "--encoder-seeds", "1", "--jobs", "2", "--runs-dir", tmp_path / "runs",
-                      "--agents-dir", tmp_path / "agents", "--out-dir", tmp_path / "out", "--sections", "partners",
-                      "--episodes", "2", "--phrasings-per-intent", "4")
+    proc = run_script(
+        REPO / "robustness.py",
+        "--train",
+        "--domains",
+        "merge",
+        "--total-timesteps",
+        "512",
+        "--seeds",
+        "1",
+        "--encoder-seeds",
+        "1",
+        "--jobs",
+        "2",
+        "--runs-dir",
+        tmp_path / "runs",
+        "--agents-dir",
+        tmp_path / "agents",
+        "--out-dir",
+        tmp_path / "out",
+        "--sections",
+        "partners",
+        "--episodes",
+        "2",
+        "--phrasings-per-intent",
+        "4",
+    )
     shipped = sorted(p.name for p in (tmp_path / "agents" / "merge").glob("*.pt"))
-    assert shipped == ["comm_keywords_seed1.pt", "comm_plain_z2_seed1.pt", "comm_plain_z8_seed1.pt",
-                       "comm_population_seed1.pt", "comm_sbert_seed1.pt"], proc.stdout
+    assert shipped == [
+        "comm_keywords_seed1.pt",
+        "comm_plain_z2_seed1.pt",
+        "comm_plain_z8_seed1.pt",
+        "comm_population_seed1.pt",
+        "comm_sbert_seed1.pt",
+    ], proc.stdout
     saved = torch.load(tmp_path / "agents" / "merge" / "comm_sbert_seed1.pt", weights_only=True)
     assert saved["args"]["message_dim"] == 384 and saved["args"]["total_timesteps"] == 512
     assert "5 runs to train" in proc.stdout

@@ -28,9 +28,11 @@ def ray_cleanup():
 
 def test_sweep_runs_every_task_and_reports_the_failed_one(tmp_path, capsys, ray_cleanup):
     logs = tmp_path / "logs"
-    runs = [Run("ok/1", 512, [sys.executable, "-c", FAKE_RUN, str(tmp_path / "one.done")], logs / "one.log"),
-            Run("broken", 512, [sys.executable, "-c", "import sys; print('boom'); sys.exit(3)"], logs / "broken.log"),
-            Run("ok/2", 512, [sys.executable, "-c", FAKE_RUN, str(tmp_path / "two.done")], logs / "two.log")]
+    runs = [
+        Run("ok/1", 512, [sys.executable, "-c", FAKE_RUN, str(tmp_path / "one.done")], logs / "one.log"),
+        Run("broken", 512, [sys.executable, "-c", "import sys; print('boom'); sys.exit(3)"], logs / "broken.log"),
+        Run("ok/2", 512, [sys.executable, "-c", FAKE_RUN, str(tmp_path / "two.done")], logs / "two.log"),
+    ]
     failed = run_sweep(runs, num_cpus=2, report_every=0.5)
     out = capsys.readouterr().out
 

@@ -40,8 +40,14 @@ def fixture_agents(tmp_path_factory):
 
     (root / "lander" / "rlzoo").mkdir()
     for condition, mode in (("none", "none"), ("oracle", "oracle")):
-        make_agent("lander", mode, 1, root / "lander" / "rlzoo" / f"{condition}_seed1.pt",
-                   **table1.PRESETS["rlzoo"]["hyperparameters"], total_timesteps=3_000_000)
+        make_agent(
+            "lander",
+            mode,
+            1,
+            root / "lander" / "rlzoo" / f"{condition}_seed1.pt",
+            **table1.PRESETS["rlzoo"]["hyperparameters"],
+            total_timesteps=3_000_000,
+        )
     return root
 
 
@@ -49,8 +55,7 @@ def fixture_agents(tmp_path_factory):
 def fixture_table(fixture_agents, tmp_path_factory):
     """``python table1.py`` (greedy and sampled actions) on the fixture agents: (its process, its out dir)."""
     out = tmp_path_factory.mktemp("table1") / "results"
-    proc = run_script(REPO / "table1.py", "--agents-dir", fixture_agents, "--episodes", "4", "--out-dir", out,
-                      "--no-plots")
+    proc = run_script(REPO / "table1.py", "--agents-dir", fixture_agents, "--episodes", "4", "--out-dir", out, "--no-plots")
     return proc, out
 
 
@@ -71,18 +76,25 @@ def test_table1_on_fixture_agents(fixture_table):
             assert rows[condition]["se"] == pytest.approx(np.std(returns, ddof=1) / np.sqrt(8))
         from envs.evaluation import compare
 
-        none = [e["return"] for s in (1, 2) for e in json.loads(
-            (out / "evals" / f"{domain}_none_seed{s}.json").read_text())["episodes"]]
-        plain = [e["return"] for s in (1, 2) for e in json.loads(
-            (out / "evals" / f"{domain}_comm_plain_seed{s}.json").read_text())["episodes"]]
+        none = [
+            e["return"]
+            for s in (1, 2)
+            for e in json.loads((out / "evals" / f"{domain}_none_seed{s}.json").read_text())["episodes"]
+        ]
+        plain = [
+            e["return"]
+            for s in (1, 2)
+            for e in json.loads((out / "evals" / f"{domain}_comm_plain_seed{s}.json").read_text())["episodes"]
+        ]
         assert rows["comm_plain"]["vs_none"]["p_value"] == pytest.approx(compare(plain, none)["p_value"])
         assert result["domains"][domain]["paper"]["cohens_d"] in (0.466, 0.312)
     assert "Paper: w/ comm -3.36" in (out / "table1.md").read_text()
 
 
 def episodes_of(out, domain, condition, setting=""):
-    return [json.loads((out / "evals" / f"{domain}_{condition}_seed{s}{setting}.json").read_text())["episodes"]
-            for s in (1, 2)]
+    return [
+        json.loads((out / "evals" / f"{domain}_{condition}_seed{s}{setting}.json").read_text())["episodes"] for s in (1, 2)
+    ]
 
 
 def test_table1_new_columns_on_fixture_agents(fixture_table):
@@ -113,7 +125,8 @@ def test_table1_new_columns_on_fixture_agents(fixture_table):
                     continue
                 improvement = row["vs_none"]["probability_of_improvement"]
                 assert improvement["value"] == pytest.approx(
-                    probability_of_improvement(returns_by_intent(true), returns_by_intent(none)))
+                    probability_of_improvement(returns_by_intent(true), returns_by_intent(none))
+                )
                 assert 0 <= improvement["ci"][0] <= improvement["ci"][1] <= 1
                 # the wrong message: the same episodes, every one of them with a phrasing of the deranged intent
                 wrong = episodes_of(out, domain, condition, f"{mode or '_greedy'}_wrong")
@@ -142,9 +155,24 @@ def test_my_messages_and_bad_input(fixture_agents, tmp_path):
     mine = tmp_path / "mine.json"
     mine.write_text(json.dumps({"left": ["car from the left"], "right": ["car from the right"]}))
     out = tmp_path / "results"
-    run_script(REPO / "table1.py", "--agents-dir", fixture_agents, "--domains", "merge", "--conditions",
-               "comm_plain", "--messages", mine, "--episodes", "2", "--out-dir", out, "--no-plots", "--eval-actions",
-               "greedy")
+    run_script(
+        REPO / "table1.py",
+        "--agents-dir",
+        fixture_agents,
+        "--domains",
+        "merge",
+        "--conditions",
+        "comm_plain",
+        "--messages",
+        mine,
+        "--episodes",
+        "2",
+        "--out-dir",
+        out,
+        "--no-plots",
+        "--eval-actions",
+        "greedy",
+    )
     evals = json.loads((out / "evals" / "merge_comm_plain_seed1.json").read_text())
     assert {e["message"] for e in evals["episodes"]} == {"car from the left", "car from the right"}
     wrong = json.loads((out / "evals" / "merge_comm_plain_seed1_greedy_wrong.json").read_text())
@@ -159,20 +187,44 @@ def test_my_messages_and_bad_input(fixture_agents, tmp_path):
     assert proc.returncode == 2 and "invalid choice 'atari'" in proc.stderr  # the choices are listed (tyro)
 
 
-
 def test_from_runs_reuses_the_recorded_evaluation(tmp_path):
     # a finished run whose end-of-training evaluation sampled its actions (the scripts' --eval-actions)
     run = tmp_path / "runs" / "SideMerge-v0__table1_oracle__oracle__1__100"
     run.mkdir(parents=True)
     make_agent("merge", "oracle", 1, run / "agent.pt", exp_name="table1_oracle")
-    run_script(REPO / "ppo_comm_merge.py", "--eval-only", "--checkpoint", run / "agent.pt", "--eval-episodes", "3",
-               "--eval-actions", "sampled", "--exp-name", "table1_oracle", "--eval-dir", run)  # records its own Args
+    run_script(
+        REPO / "ppo_comm_merge.py",
+        "--eval-only",
+        "--checkpoint",
+        run / "agent.pt",
+        "--eval-episodes",
+        "3",
+        "--eval-actions",
+        "sampled",
+        "--exp-name",
+        "table1_oracle",
+        "--eval-dir",
+        run,
+    )  # records its own Args
     (run / f"{run.name}__test.json").rename(run / "eval.json")
     recorded = json.loads((run / "eval.json").read_text())
     assert recorded["args"]["eval_actions"] == "sampled"
     out = tmp_path / "results"
-    run_script(REPO / "table1.py", "--from-runs", "--runs-dir", tmp_path / "runs", "--domains", "merge", "--conditions",
-               "oracle", "--episodes", "5", "--out-dir", out, "--no-plots")
+    run_script(
+        REPO / "table1.py",
+        "--from-runs",
+        "--runs-dir",
+        tmp_path / "runs",
+        "--domains",
+        "merge",
+        "--conditions",
+        "oracle",
+        "--episodes",
+        "5",
+        "--out-dir",
+        out,
+        "--no-plots",
+    )
     rows = json.loads((out / "table1.json").read_text())["domains"]["merge"]
     assert rows["rows_sampled"]["oracle"]["mean"] == pytest.approx(np.mean([e["return"] for e in recorded["episodes"]]))
     assert not (out / "evals" / "merge_oracle_seed1_sampled.json").exists(), "the recorded evaluation is reused"
@@ -180,17 +232,34 @@ def test_from_runs_reuses_the_recorded_evaluation(tmp_path):
     wrong = json.loads((out / "evals" / "merge_oracle_seed1_sampled_wrong.json").read_text())
     assert greedy["args"]["eval_actions"] == "greedy" and wrong["args"]["eval_actions"] == "sampled"
     # the other settings are the recorded episodes: as many, the same seeds, not --episodes
-    assert [e["seed"] for e in greedy["episodes"]] == [e["seed"] for e in wrong["episodes"]] == [
-        e["seed"] for e in recorded["episodes"]]
+    assert (
+        [e["seed"] for e in greedy["episodes"]]
+        == [e["seed"] for e in wrong["episodes"]]
+        == [e["seed"] for e in recorded["episodes"]]
+    )
     assert rows["rows"]["oracle"]["episodes"] == rows["rows"]["oracle"]["wrong_message"]["episodes"] == 3
+
 
 def test_print_commands_skips_finished_runs(tmp_path):
     run = tmp_path / "runs" / "SideMerge-v0__table1_none__none__1__100"
     run.mkdir(parents=True)
-    (run / "eval.json").write_text(json.dumps({"args": {"exp_name": "table1_none", "comm_mode": "none", "seed": 1,
-                                                        "vae_checkpoint": "merge"}, "episodes": []}))
-    proc = run_script(REPO / "table1.py", "--print-commands", "--runs-dir", tmp_path / "runs", "--seeds", "2",
-                      "--domains", "merge", "--agents-dir", tmp_path / "no_agents")
+    (run / "eval.json").write_text(
+        json.dumps(
+            {"args": {"exp_name": "table1_none", "comm_mode": "none", "seed": 1, "vae_checkpoint": "merge"}, "episodes": []}
+        )
+    )
+    proc = run_script(
+        REPO / "table1.py",
+        "--print-commands",
+        "--runs-dir",
+        tmp_path / "runs",
+        "--seeds",
+        "2",
+        "--domains",
+        "merge",
+        "--agents-dir",
+        tmp_path / "no_agents",
+    )
     lines = proc.stdout.strip().splitlines()
     assert len(lines) == 4 * 2 - 1, lines
     assert not any("--comm-mode none" in line and "--seed 1 " in line for line in lines)
@@ -201,8 +270,18 @@ def test_print_commands_skips_finished_runs(tmp_path):
     agents.mkdir(parents=True)
     for name in ("none_seed2", "comm_seed1", "comm_plain_z8_seed2"):  # the last is another condition's
         (agents / f"{name}.pt").write_bytes(b"")
-    proc = run_script(REPO / "table1.py", "--print-commands", "--runs-dir", tmp_path / "runs", "--seeds", "2",
-                      "--domains", "merge", "--agents-dir", agents.parent)
+    proc = run_script(
+        REPO / "table1.py",
+        "--print-commands",
+        "--runs-dir",
+        tmp_path / "runs",
+        "--seeds",
+        "2",
+        "--domains",
+        "merge",
+        "--agents-dir",
+        agents.parent,
+    )
     lines = proc.stdout.strip().splitlines()
     assert len(lines) == 4 * 2 - 3, lines
     assert not any("--comm-mode none" in line for line in lines)
@@ -218,8 +297,18 @@ def test_shipped_agents_reproduce_their_evaluation(tmp_path):
     shipped = sorted(p for p in agents.rglob("*_seed*.pt") if p.relative_to(agents).parts[0] in table1.DOMAINS)
     assert shipped, "no agents in data/agents (python table1.py --ship)"
     conditions = sorted({path.stem.rsplit("_seed", 1)[0] for path in shipped})  # Table 1's and robustness.py's
-    run_script(REPO / "table1.py", "--episodes", "2", "--out-dir", tmp_path, "--no-plots", "--conditions", *conditions,
-               "--eval-actions", "greedy")
+    run_script(
+        REPO / "table1.py",
+        "--episodes",
+        "2",
+        "--out-dir",
+        tmp_path,
+        "--no-plots",
+        "--conditions",
+        *conditions,
+        "--eval-actions",
+        "greedy",
+    )
     result = json.loads((tmp_path / "table1.json").read_text())
     table1_rows = ("none", "comm_plain", "comm", "oracle")
     assert not [m for m in result["missing"] if m.split("/")[-1] in table1_rows], result["missing"]
@@ -272,8 +361,9 @@ def test_scripted_references_are_the_shipped_analyses(fixture_table):
     merge = json.loads((REPO / "results" / "scripted_merge.json").read_text())
     ref = result["domains"]["merge"]["scripted"]
     assert ref["informed"]["mean"] == merge["strategies"]["opposite lane (knows the side)"]["mean_return"]
-    assert ref["best_blind"]["mean"] == max(merge["strategies"][name]["mean_return"] for name in
-                                            ("always lane 1", "always lane 3", "middle lane", "start lane"))
+    assert ref["best_blind"]["mean"] == max(
+        merge["strategies"][name]["mean_return"] for name in ("always lane 1", "always lane 3", "middle lane", "start lane")
+    )
     assert len(ref["commit"]) >= 40 and "Scripted, no learning at zone_penalty 8" in (out / "table1.md").read_text()
 
 
@@ -283,8 +373,13 @@ def test_rlzoo_commands_parse_back_to_the_preset(tmp_path):
     import ppo_comm_lander
     import table1
 
-    args = table1.Args(domains=("lander", "merge"), presets=("rlzoo",), seeds=2, runs_dir=str(tmp_path),
-                       agents_dir=str(tmp_path / "no_agents"))
+    args = table1.Args(
+        domains=("lander", "merge"),
+        presets=("rlzoo",),
+        seeds=2,
+        runs_dir=str(tmp_path),
+        agents_dir=str(tmp_path / "no_agents"),
+    )
     todo = table1.training_commands(args)  # merge has no rlzoo budget: lander only, seed by seed
     assert [(c, s) for _, _, c, s, _, _ in todo] == [(c, s) for s in (1, 2) for c in args.conditions]
     for name, domain, _, _, steps, argv in todo:
@@ -298,8 +393,26 @@ def test_rlzoo_commands_parse_back_to_the_preset(tmp_path):
 
 def test_a_partial_table_never_replaces_the_shipped_one(tmp_path):
     shipped = (REPO / "results" / "table1.md").stat().st_mtime_ns
-    run_script(REPO / "table1.py", "--domains", "merge", "--conditions", "none", "--episodes", "1", "--eval-actions",
-               "greedy", "--no-plots", "--runs-dir", tmp_path, "--jobs", "1")
-    made = json.loads((tmp_path / "table1__test__domains_merge__conditions_none" / "table1.json").read_text())
+    run_script(
+        REPO / "table1.py",
+        "--domains",
+        "merge",
+        "--conditions",
+        "none",
+        "--episodes",
+        "1",
+        "--eval-actions",
+        "greedy",
+        "--no-plots",
+        "--runs-dir",
+        tmp_path,
+        "--jobs",
+        "1",
+    )
+    made = json.loads(
+        (
+            tmp_path / "table1__test__domains_merge__conditions_none__eval_actions_greedy__episodes_1" / "table1.json"
+        ).read_text()
+    )
     assert list(made["domains"]) == ["merge"] and made["domains"]["merge"]["rows"]["none"]["seeds"] == 5
     assert (REPO / "results" / "table1.md").stat().st_mtime_ns == shipped

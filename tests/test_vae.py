@@ -17,11 +17,17 @@ def test_tiny_run_lowers_loss_and_writes_artifacts(tiny_vae):
     history = metrics["loss_history"]
     assert history[-1]["epoch"] == 30
     assert history[-1]["loss"] < 0.8 * history[0]["loss"]
-    for key in ("held_out_intent_accuracy_centroid", "held_out_intent_accuracy_logreg", "recon_cosine_train",
-                "recon_cosine_test", "sbert_intent_accuracy_centroid"):
+    for key in (
+        "held_out_intent_accuracy_centroid",
+        "held_out_intent_accuracy_logreg",
+        "recon_cosine_train",
+        "recon_cosine_test",
+        "sbert_intent_accuracy_centroid",
+    ):
         assert 0.0 <= metrics[key] <= 1.0, key
     assert np.array(metrics["latent_confusion_centroid"]).sum() == sum(
-        len(s["test"]) for s in tiny_corpus()["intents"].values())
+        len(s["test"]) for s in tiny_corpus()["intents"].values()
+    )
     assert out.with_name("a_latent.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert list((out.parent.parent / "runs").glob("lander__vae_plain__3__*/events.out.tfevents.*"))
 
@@ -54,8 +60,17 @@ def test_stale_embeddings_are_refused(tiny_workspace, tmp_path):
     corpus = tiny_corpus()
     corpus["intents"]["left"]["train"].append("a brand new phrasing about the left")
     (tmp_path / "lander.json").write_text(json.dumps(corpus))
-    proc = run_script(REPO / "vae_train.py", "--messages-dir", tmp_path, "--embeddings-dir",
-                      tiny_workspace["embeddings"], "--out", tmp_path / "x.pt", check=False, cwd=tmp_path)
+    proc = run_script(
+        REPO / "vae_train.py",
+        "--messages-dir",
+        tmp_path,
+        "--embeddings-dir",
+        tiny_workspace["embeddings"],
+        "--out",
+        tmp_path / "x.pt",
+        check=False,
+        cwd=tmp_path,
+    )
     assert proc.returncode != 0 and "stale" in proc.stderr and "gen_messages.py" in proc.stderr
     assert not (tmp_path / "x.pt").exists()
 
@@ -121,4 +136,7 @@ def test_mirror_augmentation_never_adds_unseen_wording():
     assert all(text != "keep left" for text, _ in pairs), "the mirror of 'keep right' is a test phrasing"
     assert len(pairs) == 4
     assert finetune_phrasings(SimpleNamespace(finetune_mirror=False), texts, intent_ids, train_mask, intents) == [
-        ("keep right", 0), ("danger left", 0), ("all clear", 3)]
+        ("keep right", 0),
+        ("danger left", 0),
+        ("all clear", 3),
+    ]
