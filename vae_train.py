@@ -19,7 +19,6 @@ from __future__ import annotations
 import math
 import os
 import random
-import subprocess
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,6 +39,7 @@ from envs.messages import (
     embedding_hash,
     embeddings_path,
     encode_texts,
+    git_commit,
     load_corpus,
     load_embeddings,
     load_sbert,
@@ -109,15 +109,6 @@ class Args:
     """also fine-tune on left<->right mirror images of the train phrasings (never on one equal to any corpus phrasing)"""
     adapter_from: str = ""
     """reuse the SBERT adapter of this VAE checkpoint instead of fine-tuning again (e.g. to try other VAE settings)"""
-
-
-def git_commit() -> str:
-    try:
-        return subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True, cwd=Path(__file__).parent
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 @torch.no_grad()

@@ -1,5 +1,6 @@
-"""Evaluation helpers shared by the PPO scripts (off the training path: they are handed ``make_env`` and
-the agent, and import nothing from the scripts)."""
+"""Evaluation helpers: the PPO scripts' evaluation of an agent (``evaluate_policy``, ``summarise``,
+``write_eval``, ``save_gif``: handed the env and the agent, they import nothing from the scripts) and the
+statistics the tables compute over seeds (``pool_seeds``, ``returns_by_intent``, ``compare``)."""
 
 from __future__ import annotations
 
