@@ -1,5 +1,6 @@
 """Shared fixtures: a tiny corpus in a temporary workspace, and helpers to run the scripts as a user would."""
 
+import importlib
 import json
 import os
 import subprocess
@@ -178,3 +179,22 @@ def session_encoder():
         return encoders[str(checkpoint)]
 
     return get
+
+
+PLAIN = {"lander": str(REPO / "data" / "vae" / "lander_plain.pt"), "merge": str(REPO / "data" / "vae" / "merge_plain.pt")}
+
+
+def make_agent(domain, comm_mode, seed, path, **overrides):
+    """A checkpoint exactly as a training run writes it, with untrained weights (the shipped plain VAE unless
+    ``overrides`` say otherwise)."""
+    import torch
+
+    script = importlib.import_module(f"ppo_comm_{domain}")
+    base_dim = {"lander": 8, "merge": 25}[domain]
+    message_dim = overrides.get("message_dim", {"lander": 2, "merge": 32}[domain])
+    obs_dim = base_dim + ({"lander": 4, "merge": 2}[domain] if comm_mode == "oracle" else message_dim)
+    torch.manual_seed(seed)
+    agent = script.Agent(obs_dim, 4 if domain == "lander" else 5)
+    optimizer = torch.optim.Adam(agent.parameters())
+    args = script.Args(comm_mode=comm_mode, seed=seed, **{"vae_checkpoint": PLAIN[domain], **overrides})
+    script.save_agent(path, agent, optimizer, args, 1, 0, obs_dim, 4 if domain == "lander" else 5)

@@ -9,8 +9,7 @@ import warnings
 import numpy as np
 import pytest
 import torch
-from conftest import REPO, assert_one_line_error, find_run, run_script
-from test_table1 import make_agent
+from conftest import REPO, assert_one_line_error, find_run, make_agent, run_script
 
 from envs.checkpoint import CheckpointError, read_agent
 from envs.cli import bad_input_exits, quote

@@ -6,8 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from conftest import REPO, run_script
-from test_table1 import make_agent
+from conftest import REPO, make_agent, run_script
 
 import envs  # noqa: F401
 from envs.comm import CommWrapper, MessageSource
@@ -132,41 +131,6 @@ def test_keyword_rules():
         lander.predict("left")
     with pytest.raises(ValueError, match="no keyword rules"):
         KeywordIntentClassifier("atari")
-
-
-def test_population_condition_in_table1():
-    import table1
-
-    base = {"comm_mode": "comm", "vae_checkpoint": "merge"}
-    assert table1.condition_of(base) == "comm"
-    assert table1.condition_of({**base, "partner_deception": [0.0, 0.5], "partner_silence": [0.0, 0.0]}) == "comm_population"
-    assert table1.condition_of({**base, "partner_silence": [0.5, 0.5]}) == "other_partner"
-
-
-def test_encoder_conditions_in_table1():
-    # a run with another encoder must never be counted as Table 1's comm or comm_plain
-    import table1
-
-    expected = {
-        "keywords": "comm_keywords",
-        "sbert": "comm_sbert",
-        "sbert:/my/model": "comm_sbert",
-        "merge_plain": "comm_plain",
-        "merge_plain_z32": "comm_plain",
-        "merge_plain_z8": "comm_plain_z8",
-        "lander_plain_z2": "comm_plain",
-        "lander_plain_z32": "comm_plain_z32",
-        "data/vae/merge.pt": "comm",
-        "runs/x/lander_plain_z8.pt": "comm_plain_z8",
-    }
-    for encoder, condition in expected.items():
-        assert table1.condition_of({"comm_mode": "comm", "vae_checkpoint": encoder}) == condition, encoder
-    assert table1.condition_spec("comm_plain_z2", "lander") is None  # the 2-d plain VAE is lander's comm_plain
-    assert table1.condition_spec("comm_plain_z2", "merge")["vae_checkpoint"] == "merge_plain_z2"
-    assert table1.condition_spec("comm_keywords", "lander")["message_dim"] == "4"
-    for condition in ("comm_keywords", "comm_sbert", "comm_plain_z8"):  # the spec trains what condition_of names
-        spec = table1.condition_spec(condition, "merge")
-        assert table1.condition_of(spec) == condition
 
 
 def test_baseline_encoders():

@@ -5,26 +5,9 @@ import json
 import numpy as np
 import pytest
 import torch
-from conftest import REPO, run_script
+from conftest import REPO, make_agent, run_script
 
 from envs.messages import INTENTS
-
-PLAIN = {"lander": str(REPO / "data" / "vae" / "lander_plain.pt"), "merge": str(REPO / "data" / "vae" / "merge_plain.pt")}
-
-
-def make_agent(domain, comm_mode, seed, path, **overrides):
-    """A checkpoint exactly as a training run writes it, with untrained weights."""
-    import importlib
-
-    script = importlib.import_module(f"ppo_comm_{domain}")
-    base_dim = {"lander": 8, "merge": 25}[domain]
-    message_dim = overrides.get("message_dim", {"lander": 2, "merge": 32}[domain])
-    obs_dim = base_dim + ({"lander": 4, "merge": 2}[domain] if comm_mode == "oracle" else message_dim)
-    torch.manual_seed(seed)
-    agent = script.Agent(obs_dim, 4 if domain == "lander" else 5)
-    optimizer = torch.optim.Adam(agent.parameters())
-    args = script.Args(comm_mode=comm_mode, seed=seed, **{"vae_checkpoint": PLAIN[domain], **overrides})
-    script.save_agent(path, agent, optimizer, args, 1, 0, obs_dim, 4 if domain == "lander" else 5)
 
 
 @pytest.fixture(scope="module")
@@ -87,7 +70,7 @@ def test_table1_on_fixture_agents(fixture_table):
             for e in json.loads((out / "evals" / f"{domain}_comm_plain_seed{s}.json").read_text())["episodes"]
         ]
         assert rows["comm_plain"]["vs_none"]["p_value"] == pytest.approx(compare(plain, none)["p_value"])
-        assert result["domains"][domain]["paper"]["cohens_d"] in (0.466, 0.312)
+        assert result["domains"][domain]["paper"]["cohens_d"] == {"lander": 0.466, "merge": 0.312}[domain]
     assert "Paper: w/ comm -3.36" in (out / "table1.md").read_text()
 
 
@@ -416,3 +399,38 @@ def test_a_partial_table_never_replaces_the_shipped_one(tmp_path):
     )
     assert list(made["domains"]) == ["merge"] and made["domains"]["merge"]["rows"]["none"]["seeds"] == 5
     assert (REPO / "results" / "table1.md").stat().st_mtime_ns == shipped
+
+
+def test_population_condition_in_table1():
+    import table1
+
+    base = {"comm_mode": "comm", "vae_checkpoint": "merge"}
+    assert table1.condition_of(base) == "comm"
+    assert table1.condition_of({**base, "partner_deception": [0.0, 0.5], "partner_silence": [0.0, 0.0]}) == "comm_population"
+    assert table1.condition_of({**base, "partner_silence": [0.5, 0.5]}) == "other_partner"
+
+
+def test_encoder_conditions_in_table1():
+    # a run with another encoder must never be counted as Table 1's comm or comm_plain
+    import table1
+
+    expected = {
+        "keywords": "comm_keywords",
+        "sbert": "comm_sbert",
+        "sbert:/my/model": "comm_sbert",
+        "merge_plain": "comm_plain",
+        "merge_plain_z32": "comm_plain",
+        "merge_plain_z8": "comm_plain_z8",
+        "lander_plain_z2": "comm_plain",
+        "lander_plain_z32": "comm_plain_z32",
+        "data/vae/merge.pt": "comm",
+        "runs/x/lander_plain_z8.pt": "comm_plain_z8",
+    }
+    for encoder, condition in expected.items():
+        assert table1.condition_of({"comm_mode": "comm", "vae_checkpoint": encoder}) == condition, encoder
+    assert table1.condition_spec("comm_plain_z2", "lander") is None  # the 2-d plain VAE is lander's comm_plain
+    assert table1.condition_spec("comm_plain_z2", "merge")["vae_checkpoint"] == "merge_plain_z2"
+    assert table1.condition_spec("comm_keywords", "lander")["message_dim"] == "4"
+    for condition in ("comm_keywords", "comm_sbert", "comm_plain_z8"):  # the spec trains what condition_of names
+        spec = table1.condition_spec(condition, "merge")
+        assert table1.condition_of(spec) == condition
