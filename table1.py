@@ -3,7 +3,8 @@
 #   python table1.py                          # evaluate the shipped agents (data/agents/) -> results/table1.{md,json}
 #   python table1.py --messages lander=a.json merge=b.json   # your own phrasings {"<intent>": [...]}, one file per
 #                                             # domain (or one file {"lander": {...}, "merge": {...}}) -> runs/table1__a__b/
-#   python table1.py --train                  # retrain every agent (paper budgets, 5 seeds), then aggregate
+#   python table1.py --train                  # retrain every agent (5 seeds per preset, its budgets), then aggregate
+#   python table1.py --train --presets rlzoo  # only the lander agents of RL Zoo's PPO settings (PRESETS)
 #   python table1.py --print-commands         # one training command per line, for your scheduler
 #   python table1.py --from-runs --runs-dir runs   # aggregate finished runs (their end-of-training eval.json)
 #   python table1.py --ship                   # copy finished runs into data/agents/ (weights, Args, curves)
@@ -168,7 +169,7 @@ class Args:
     """the trained agents: <agents_dir>/<domain>/<condition>_seed<k>.pt"""
     domains: tuple[Literal["lander", "merge"], ...] = ("lander", "merge")
     """which domains to tabulate"""
-    presets: tuple[str, ...] = ("paper", "rlzoo")
+    presets: tuple[Literal["paper", "rlzoo"], ...] = ("paper", "rlzoo")
     """training hyperparameter sets (PRESETS), each in the domains it has a budget for: paper (the scripts'
     CleanRL defaults; agents in <agents_dir>/<domain>/) and rlzoo (lander only; <agents_dir>/<domain>/rlzoo/)"""
     conditions: tuple[str, ...] = ("none", "comm_plain", "comm", "oracle")
@@ -185,8 +186,7 @@ class Args:
     out_dir: str = ""
     """where table1.md, table1.json, the per-agent evaluations and the plots go; default results/ (tracked) for
     Table 1 itself (the shipped agents, every default domain, preset, condition and action mode, 100 episodes,
-    test wording), else
-    <runs_dir>/table1__<what differs>, so no other table replaces the shipped one"""
+    test wording), else <runs_dir>/table1__<what differs>, so no other table replaces the shipped one"""
     from_runs: bool = False
     """aggregate the end-of-training eval.json of finished runs in --runs-dir instead of evaluating agents_dir"""
     runs_dir: str = "runs"
@@ -195,7 +195,7 @@ class Args:
     """--train names its runs <env>__<first prefix>_<condition>__<mode>__<seed>__<time>; aggregation reads the
     runs whose exp_name starts with any prefix, and tells a run's condition from its Args"""
     train: bool = False
-    """train every missing run (paper budgets), as many at once as --jobs, then aggregate them"""
+    """train every missing run (each preset's budgets), as many at once as --jobs, then aggregate them"""
     print_commands: bool = False
     """print one training command per line (finished runs skipped) and exit"""
     seeds: int = 5
@@ -209,7 +209,7 @@ class Args:
     """--train on a running Ray cluster (auto, or ray://host:port) instead of a local Ray; every node needs this
     repository at the same path, and --runs-dir on a shared filesystem (see envs/sweep.py)"""
     total_timesteps: int = 0
-    """override the paper budgets for --train (0: 5M lander, 200k merge)"""
+    """override the budgets for --train (0: each preset's, PRESETS: paper 5M lander and 200k merge, rlzoo 3M)"""
     ship: bool = False
     """copy the finished runs into --agents-dir (weights without optimizer, Args, commit, curves) and exit"""
     ship_commit: str = ""
