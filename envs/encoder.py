@@ -10,6 +10,7 @@ import torch
 
 from envs.adapter import load_adapted_sbert
 from envs.cli import InputError
+from envs.keywords import KeywordIntentClassifier
 from envs.latent_cache import encode_cached
 from envs.messages import (
     DEFAULT_SBERT,
@@ -334,9 +335,26 @@ class SbertEmbeddings(SbertEncoder):
         return encode_texts(self.sbert, messages, self.batch_size)
 
 
+class KeywordEncoder(CachedEncoder):
+    """The keyword rules as a message encoder for RL (``--vae-checkpoint keywords``): the message vector is
+    the one-hot of the intent ``KeywordIntentClassifier`` finds (``--message-dim`` = the number of intents),
+    so the agent gets the templated interface's reading of the message, right or wrong."""
+
+    def __init__(self, domain: str):
+        self.classifier = KeywordIntentClassifier(domain)
+        super().__init__(len(self.classifier.intents))
+
+    def __repr__(self) -> str:
+        return f"KeywordEncoder({self.classifier.domain!r}, latent_dim={self.latent_dim})"
+
+    def _compute(self, messages: list[str]) -> np.ndarray:
+        one_hot = np.eye(self.latent_dim, dtype=np.float32)
+        return np.stack([one_hot[self.classifier.intents.index(i)] for i in self.classifier.predict(messages)])
+
+
 def load_encoder(spec: str, domain: str, *, latent_dim: int | None = None, on_unknown: str = "error") -> CachedEncoder:
     """The message encoder a script's ``--vae-checkpoint`` names: a VAE checkpoint (``MessageEncoder``),
-    ``"keywords"`` (``envs.keywords.KeywordEncoder``: the templated baseline, a one-hot of the intent its
+    ``"keywords"`` (``KeywordEncoder``: the templated baseline, a one-hot of the intent its
     rules find), ``"sbert"`` / ``"sbert:<model>"`` (``SbertEncoder``: frozen SBERT, no VAE).
 
     ``latent_dim`` (the script's ``--message-dim``) must equal the encoder's vector size; a mismatch is an
@@ -345,8 +363,6 @@ def load_encoder(spec: str, domain: str, *, latent_dim: int | None = None, on_un
     """
     spec = str(spec)
     if spec == "keywords":
-        from envs.keywords import KeywordEncoder
-
         encoder = KeywordEncoder(domain)
     elif spec == "sbert" or spec.startswith("sbert:"):
         encoder = SbertEncoder(spec.partition(":")[2] or DEFAULT_SBERT, on_unknown=on_unknown)

@@ -235,7 +235,7 @@ def test_the_environment_variable_moves_the_cache(tmp_path, monkeypatch):
 
 
 def test_keyword_rules_and_latent_tables_are_not_cached(cache):
-    from envs.keywords import KeywordEncoder
+    from envs.encoder import KeywordEncoder
 
     np.testing.assert_array_equal(encode_cached(KeywordEncoder("lander"), TEXTS), KeywordEncoder("lander").encode(TEXTS))
     source = MessageSource("lander", {"left": TEXTS[:1], "right": TEXTS[1:2], "center": TEXTS[2:3], "none": TEXTS[3:]}, "mine")

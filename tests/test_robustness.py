@@ -134,8 +134,7 @@ def test_keyword_rules():
 
 
 def test_baseline_encoders():
-    from envs.encoder import SbertEncoder, load_encoder
-    from envs.keywords import KeywordEncoder
+    from envs.encoder import KeywordEncoder, SbertEncoder, load_encoder
     from envs.messages import embed
 
     messages = ["Danger on the LEFT!", "all clear, come down", "cloud over the pad", "hmm"]
