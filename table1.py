@@ -482,12 +482,7 @@ def _evaluate_task(task):
 
 def pool(domain, episodes_per_seed):
     """``pool_seeds`` with the domain's facts, each over the episodes it applies to (``fact_intents``)."""
-    row, returns = pool_seeds(episodes_per_seed, DOMAINS[domain]["facts"])
-    for fact, intents in DOMAINS[domain].get("fact_intents", {}).items():
-        row[fact] = float(
-            np.mean([float(e[fact]) for episodes in episodes_per_seed for e in episodes if e["intent"] in intents])
-        )
-    return row, returns
+    return pool_seeds(episodes_per_seed, DOMAINS[domain]["facts"], DOMAINS[domain].get("fact_intents"))
 
 
 def scripted_references(domain, results) -> dict | None:

@@ -100,10 +100,11 @@ def summarise(episodes, flags=()) -> dict:
     return summary
 
 
-def pool_seeds(episodes_per_seed, facts=()) -> tuple[dict, np.ndarray]:
+def pool_seeds(episodes_per_seed, facts=(), fact_intents=None) -> tuple[dict, np.ndarray]:
     """The episodes of several seeds of one condition, pooled: the number of seeds and episodes, mean and
-    standard error of the return over all episodes, each seed's mean and the mean of each fact. Returns
-    (that summary, the pooled returns for ``compare``)."""
+    standard error of the return over all episodes, each seed's mean and the mean of each fact, over all
+    episodes or, for a fact in ``fact_intents`` ({fact: intents}), over the episodes of those intents (a lander
+    zone can be entered only where there is one). Returns (that summary, the pooled returns for ``compare``)."""
     returns = np.array([e["return"] for episodes in episodes_per_seed for e in episodes], dtype=np.float64)
     pooled = {
         "seeds": len(episodes_per_seed),
@@ -113,7 +114,11 @@ def pool_seeds(episodes_per_seed, facts=()) -> tuple[dict, np.ndarray]:
         "seed_means": [float(np.mean([e["return"] for e in episodes])) for episodes in episodes_per_seed],
     }
     for fact in facts:
-        pooled[fact] = float(np.mean([float(e[fact]) for episodes in episodes_per_seed for e in episodes]))
+        intents = (fact_intents or {}).get(fact)
+        values = [
+            float(e[fact]) for episodes in episodes_per_seed for e in episodes if intents is None or e["intent"] in intents
+        ]
+        pooled[fact] = float(np.mean(values))
     return pooled, returns
 
 
