@@ -30,7 +30,8 @@ from typing import Literal
 import torch
 import tyro
 
-from envs.messages import INTENTS, load_corpus, write_json_atomic
+from envs.files import write_json_atomic
+from envs.messages import INTENTS, load_corpus
 
 
 @dataclass

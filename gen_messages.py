@@ -29,23 +29,19 @@ from typing import Literal
 import tyro
 
 from envs.cli import bad_input_exits
+from envs.embeddings import embedding_hash, embeddings_path, load_embeddings, write_embeddings
+from envs.files import write_json_atomic
 from envs.messages import (
-    DEFAULT_SBERT,
     INTENTS,
     MAX_MESSAGE_CHARS,
     CorpusError,
     corpus_path,
-    embed,
-    embedding_hash,
-    embeddings_path,
     flatten,
     load_corpus,
-    load_embeddings,
     normalise,
     validate_message,
-    write_embeddings,
-    write_json_atomic,
 )
+from envs.sbert import DEFAULT_SBERT, embed
 
 
 @dataclass

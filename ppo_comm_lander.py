@@ -32,7 +32,8 @@ from envs.checkpoint import read_agent, with_digests
 from envs.cli import InputError, bad_input_exits
 from envs.comm import CommWrapper, MessageSource, PrecomputedLatents, check_source
 from envs.evaluation import evaluate_policy, info_at, save_gif, summarise, write_eval
-from envs.messages import INTENTS, atomic_path, git_commit
+from envs.files import atomic_path, git_commit
+from envs.messages import INTENTS
 from envs.partners import UnreliablePartner
 from envs.wrappers import FinalInfoOnly
 

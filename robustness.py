@@ -28,7 +28,8 @@ import tyro
 import table1
 from envs.comm import MessageSource, PrecomputedLatents
 from envs.evaluation import compare, evaluate_policy, pool_seeds
-from envs.messages import INTENTS, git_commit, write_json_atomic
+from envs.files import git_commit, write_json_atomic
+from envs.messages import INTENTS
 from envs.partners import UnreliablePartner, noisy_source
 
 # Scenarios never seen in training, as env arguments on top of the training env (the first entry is the
@@ -301,7 +302,7 @@ def encoders_section(args):
     wording, for keyword rules, frozen SBERT and each VAE encoder."""
     from envs.encoder import MessageEncoder
     from envs.keywords import KeywordIntentClassifier
-    from envs.messages import encode_texts
+    from envs.sbert import encode_texts
 
     out = {}
     for domain in args.domains:

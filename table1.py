@@ -34,7 +34,8 @@ from envs.checkpoint import read_agent
 from envs.cli import InputError, bad_input_exits
 from envs.comm import MessageSource, check_source
 from envs.evaluation import compare, pool_seeds, returns_by_intent
-from envs.messages import INTENTS, SPLITS, git_commit, write_json_atomic
+from envs.files import git_commit, write_json_atomic
+from envs.messages import INTENTS, SPLITS
 from envs.partners import WrongIntentPartner, derangement
 from envs.rl_statistics import interval_estimate, pooled_iqm, probability_of_improvement
 

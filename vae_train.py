@@ -33,21 +33,10 @@ from torch.utils.tensorboard import SummaryWriter
 
 from envs.adapter import add_lora, load_adapted_sbert, lora_state, unwrap_lora
 from envs.cli import InputError, bad_input_exits
-from envs.messages import (
-    INTENTS,
-    MIRRORED_INTENTS,
-    embedding_hash,
-    embeddings_path,
-    encode_texts,
-    git_commit,
-    load_corpus,
-    load_embeddings,
-    load_sbert,
-    mirror_phrasing,
-    normalise,
-    sbert_dimension,
-    write_json_atomic,
-)
+from envs.embeddings import embedding_hash, embeddings_path, load_embeddings
+from envs.files import git_commit, write_json_atomic
+from envs.messages import INTENTS, MIRRORED_INTENTS, load_corpus, mirror_phrasing, normalise
+from envs.sbert import encode_texts, load_sbert, sbert_dimension
 from envs.vae import MessageVAE, load_checkpoint, save_checkpoint
 
 PAPER_LATENT_DIM = {"lander": 2, "merge": 32}

@@ -1,12 +1,31 @@
-"""Shared, tested code of the project: message corpora, the message VAE, the ``MessageEncoder``, the
-environments and the communication wrapper.
+"""Shared, tested code of the project, one concern per module. Importing ``envs`` (or any submodule) registers the
+environments with Gymnasium and imports nothing else, so it stays cheap.
 
-Import what you need from the submodules (``envs.messages``, ``envs.vae``, ``envs.encoder``,
-``envs.lander``, ``envs.merge`` and its fast highway-env pieces ``envs.highway_fast``, ``envs.comm``,
-``envs.wrappers``, ``envs.sweep`` for training sweeps on Ray; ``envs.checkpoint``, ``envs.manifest`` and ``envs.cli``
-for damaged or foreign files and bad input); ``envs.encoder.MessageEncoder`` turns messages into latents.
-Importing ``envs`` (or any submodule) registers the environments with Gymnasium; it imports nothing else, so it
-stays cheap.
+Stage 1, messages and encoders
+    ``messages``      the corpora: intents, schema, train/test split rules, loading
+    ``sbert``         Sentence-BERT, offline: loading, embedding, what it can read (``[UNK]``)
+    ``embeddings``    a corpus's embeddings file (``data/embeddings/<domain>.npz``)
+    ``vae``           the message VAE and its checkpoint format
+    ``adapter``       LoRA adapters on SBERT (the intent-aware encoder)
+    ``encoder``       ``MessageEncoder``: message -> latent; the keyword and frozen-SBERT baselines
+    ``keywords``      the keyword rules of the templated baseline
+    ``latent_cache``  latents of whole message sources, cached on disk
+Stage 2, environments and communication
+    ``lander``, ``lander_scripted``   DangerZoneLander-v0, and scripted landers: what the message is worth
+    ``merge``, ``merge_scripted``     SideMerge-v0, and scripted drivers: what the message is worth
+    ``highway_fast``  bit-identical, faster highway-env road, vehicles and observation for SideMerge
+    ``comm``          the heuristic partner and the message slot of the observation (``CommWrapper``)
+    ``partners``      unreliable partners: typos, chatter, deception, silence
+    ``wrappers``      small wrappers of the PPO training loop
+Evaluation and sweeps
+    ``evaluation``    an agent's evaluation episodes, their summary, pooling over seeds, t-test and Cohen's d
+    ``rl_statistics`` rliable's IQM and probability of improvement with stratified bootstrap CIs
+    ``sweep``         training sweeps on Ray (local, or a cluster by address)
+Files and bad input
+    ``files``         atomic writes, the commit the code runs at
+    ``checkpoint``    reading agents and VAEs safely (damaged, foreign or wrong-domain files)
+    ``manifest``      the SHA-256 of every shipped file (``data/MANIFEST.json``)
+    ``cli``           one line and exit code 2 on bad input
 """
 
 from gymnasium.envs.registration import register, registry

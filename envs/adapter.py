@@ -15,7 +15,7 @@ import math
 import torch
 import torch.nn as nn
 
-from envs.messages import load_sbert
+from envs.sbert import load_sbert
 
 # the attention projections and feed-forward layers of every BERT layer (the unused pooler is left alone)
 DEFAULT_TARGETS = ("query", "key", "value", "dense")

@@ -3,7 +3,7 @@
 Shared code raises ``InputError`` (a ``ValueError``) for what the user can fix: a checkpoint that is damaged,
 truncated or of another kind (``envs.checkpoint``), a shipped file that differs from the manifest
 (``envs.manifest``), a message file that breaks a rule (``envs.comm.MessageSource``), a message the encoder
-cannot read (``envs.messages.check_readable``). A script reads its input inside ``with bad_input_exits(args.debug):``
+cannot read (``envs.sbert.check_readable``). A script reads its input inside ``with bad_input_exits(args.debug):``
 before it writes anything; there an ``InputError`` becomes ``error: <message>`` and exit code 2 (as a mistyped
 option does), without a traceback unless ``--debug`` or ``SEEDS_DEBUG=1`` asks for it. Phrasings in messages
 are shown by ``quote``, which cuts them to 80 characters. Any other exception is a bug and keeps its traceback.

@@ -21,7 +21,8 @@ import numpy as np
 
 from envs.cli import InputError, quote
 from envs.latent_cache import encode_cached
-from envs.messages import INTENTS, UnreadableMessage, load_corpus, validate_message
+from envs.messages import INTENTS, load_corpus, validate_message
+from envs.sbert import UnreadableMessage
 
 COMM_MODES = ("comm", "none", "oracle")
 LATENT_BOUND = 10.0  # observation-space bound of the message slot
@@ -100,7 +101,7 @@ class MessageSource:
 
 
 def check_source(encoder, source: MessageSource) -> None:
-    """Whether ``encoder`` can read every phrasing of ``source`` (``envs.messages.check_readable``, for the
+    """Whether ``encoder`` can read every phrasing of ``source`` (``envs.sbert.check_readable``, for the
     encoders that read with SBERT); an ``UnreadableMessage`` naming the source and the intent otherwise."""
     if not hasattr(encoder, "check_readable"):
         return

@@ -10,11 +10,11 @@ import torch
 
 from envs.adapter import load_adapted_sbert
 from envs.cli import InputError
+from envs.files import REPO_ROOT
 from envs.keywords import KeywordIntentClassifier
 from envs.latent_cache import encode_cached
-from envs.messages import (
+from envs.sbert import (
     DEFAULT_SBERT,
-    REPO_ROOT,
     check_readable,
     encode_texts,
     load_sbert,
@@ -42,7 +42,7 @@ class CachedEncoder:
     A subclass calls ``super().__init__(latent_dim, cache_size)`` and implements ``_compute(new_messages)
     -> float32 (n, latent_dim)``. One that reads messages with SBERT sets ``sbert_model`` and implements
     ``_load_sbert()``: ``sbert`` is then loaded on first use (long messages warn that they are truncated,
-    messages SBERT cannot read are refused as ``on_unknown`` says, ``envs.messages.check_readable``), and
+    messages SBERT cannot read are refused as ``on_unknown`` says, ``envs.sbert.check_readable``), and
     ``cache_identity()`` names what its latents depend on, so that ``envs.latent_cache`` can keep the
     latents of whole message sources on disk. A repeated message costs a dictionary lookup (up to
     ``cache_size`` distinct messages; the oldest are dropped first).
@@ -113,7 +113,7 @@ class CachedEncoder:
         return list(messages)
 
     def check_readable(self, messages: list[str]) -> None:
-        """``envs.messages.check_readable`` with this encoder's SBERT model and ``on_unknown`` (nothing to check
+        """``envs.sbert.check_readable`` with this encoder's SBERT model and ``on_unknown`` (nothing to check
         without SBERT); reads only the tokenizer, so latents from the disk cache still need no SBERT."""
         if self.sbert_model is None or self.on_unknown == "ignore":
             return
@@ -177,7 +177,7 @@ class MessageEncoder(CachedEncoder):
 
     What SBERT can read: all-MiniLM-L6-v2 knows English word pieces; other scripts (Chinese, emoji) are ``[UNK]``
     to it and such messages would all encode alike, so a message more than half ``[UNK]`` raises
-    ``envs.messages.UnreadableMessage`` (``on_unknown="warn"``: a warning instead; ``"ignore"``: accepted).
+    ``envs.sbert.UnreadableMessage`` (``on_unknown="warn"``: a warning instead; ``"ignore"``: accepted).
     Accented Latin text is read without its accents. Sentence-BERT reads at most ``max_tokens`` word pieces (256 for
     all-MiniLM-L6-v2): the rest of a longer message is ignored, so the latent reflects only its
     beginning. A ``UserWarning`` says so the first time such a message is encoded (not again when its
@@ -359,7 +359,7 @@ def load_encoder(spec: str, domain: str, *, latent_dim: int | None = None, on_un
 
     ``latent_dim`` (the script's ``--message-dim``) must equal the encoder's vector size; a mismatch is an
     ``InputError`` that names the size to pass, never a silently reshaped observation. ``on_unknown``: what the
-    SBERT-based encoders do with a message they cannot read (``envs.messages.check_readable``).
+    SBERT-based encoders do with a message they cannot read (``envs.sbert.check_readable``).
     """
     spec = str(spec)
     if spec == "keywords":

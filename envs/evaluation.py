@@ -10,7 +10,7 @@ from typing import Literal
 import numpy as np
 import torch
 
-from envs.messages import atomic_path, write_json_atomic
+from envs.files import atomic_path, write_json_atomic
 
 ACTIONS = ("greedy", "sampled")  # how evaluate_policy picks an action from the actor's logits
 
@@ -83,15 +83,17 @@ def info_at(infos: dict, i: int) -> dict:
 
 
 def summarise(episodes, flags=()) -> dict:
-    """Mean and standard error of the return (overall and per intent) and the mean of each flag."""
+    """One run's evaluation, as its ``eval.json`` keeps it: ``pool_seeds`` of its episodes, overall and per
+    intent, under the keys of that file (``n``, ``mean_return``, ``se_return``, ``mean_<flag>``)."""
 
     def stats(rows):
-        returns = np.array([r["return"] for r in rows], dtype=np.float64)
-        se = float(returns.std(ddof=1) / math.sqrt(len(returns))) if len(returns) > 1 else float("nan")
-        out = {"n": len(rows), "mean_return": float(returns.mean()), "se_return": se}
-        for flag in flags:
-            out[f"mean_{flag}"] = float(np.mean([float(r[flag]) for r in rows]))
-        return out
+        pooled, _ = pool_seeds([rows], flags)
+        return {
+            "n": pooled["episodes"],
+            "mean_return": pooled["mean"],
+            "se_return": pooled["se"],
+            **{f"mean_{flag}": pooled[flag] for flag in flags},
+        }
 
     summary = stats(episodes)
     summary["per_intent"] = {

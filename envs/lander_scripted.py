@@ -246,7 +246,7 @@ def main(out: str = "") -> None:
     for r in rows:
         print(f"penalty {r['penalty']:g}: informed {r['informed_plans']}\n    hover {r['informed_hover_plans']}")
     if out:
-        from envs.messages import git_commit, write_json_atomic
+        from envs.files import git_commit, write_json_atomic
 
         write_json_atomic(
             out,

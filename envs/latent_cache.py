@@ -4,7 +4,7 @@ without loading Sentence-BERT.
 ``encode_cached(encoder, texts)`` equals ``encoder.encode(texts)``. An entry is ``<cache dir>/<key>.npz``
 with ``key`` = sha256 of (``FORMAT``, the encoder's ``cache_identity()``, the phrasings in order). The
 identity of a VAE encoder is the sha256 of its checkpoint file's bytes, the SBERT model it reads with and
-the batch size; that of frozen SBERT is the model (``envs.messages.sbert_identity``) and the batch size.
+the batch size; that of frozen SBERT is the model (``envs.sbert.sbert_identity``) and the batch size.
 Encoders that read frozen SBERT (the plain VAEs, ``SbertEncoder``) also cache SBERT's embeddings
 (``envs.encoder.SbertEmbeddings``), so a new plain VAE on known phrasings needs no SBERT pass. An encoder
 without an identity (the keyword rules, cheaper to rerun than to read; a ``PrecomputedLatents`` table) is
@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from envs.messages import REPO_ROOT, atomic_path
+from envs.files import REPO_ROOT, atomic_path
 
 FORMAT = 1  # bump when the way latents are computed changes, so every older entry is recomputed
 CACHE_DIR_ENV = "SEEDS_CACHE_DIR"

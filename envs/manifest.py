@@ -6,7 +6,7 @@ a shipped agent, VAE or embeddings file that was damaged or replaced is refused 
 
 Run the first after shipping anything into ``data/`` (``table1.py --ship``, ``vae_train.py --out data/vae/...``,
 ``gen_messages.py``) and commit the manifest with the files. Agents (``envs.checkpoint.read_checkpoint``), VAE
-checkpoints (``envs.vae.load_checkpoint``) and embeddings (``envs.messages.load_embeddings``) are checked
+checkpoints (``envs.vae.load_checkpoint``) and embeddings (``envs.embeddings.load_embeddings``) are checked
 against it on every load: a listed file whose bytes differ is refused (``DamagedFile``). A file the manifest
 does not list yet, such as an agent shipped since it was written, loads (checked by the digest of its tensors
 that every checkpoint saved now carries); ``--check`` lists it, so the test suite passes while shipments are
@@ -26,7 +26,7 @@ import sys
 from pathlib import Path
 
 from envs.cli import InputError
-from envs.messages import REPO_ROOT, write_json_atomic
+from envs.files import REPO_ROOT, write_json_atomic
 
 MANIFEST_NAME = "MANIFEST.json"
 DATA_DIR = REPO_ROOT / "data"

@@ -21,8 +21,8 @@ import torch
 import torch.nn as nn
 
 from envs.checkpoint import CheckpointError, describe, read_checkpoint, with_digests
+from envs.files import atomic_path
 from envs.manifest import sha256
-from envs.messages import atomic_path
 
 CHECKPOINT_FORMAT = 1
 

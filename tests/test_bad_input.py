@@ -14,8 +14,9 @@ from conftest import REPO, assert_one_line_error, find_run, make_agent, run_scri
 from envs.checkpoint import CheckpointError, read_agent
 from envs.cli import bad_input_exits, quote
 from envs.comm import MessagesError, MessageSource, check_source
+from envs.embeddings import array_digest, load_embeddings
 from envs.manifest import DamagedFile, check, write_manifest
-from envs.messages import UnreadableMessage, array_digest, load_embeddings
+from envs.sbert import UnreadableMessage
 
 SHIPPED = REPO / "data" / "agents" / "lander" / "comm_seed1.pt"
 LEGACY = REPO / "data" / "agents" / "legacy" / "lander_zone_penalty1"

@@ -5,18 +5,8 @@ import copy
 import pytest
 from conftest import tiny_corpus
 
-from envs.messages import (
-    INTENTS,
-    MIN_PHRASINGS_PER_INTENT,
-    CorpusError,
-    embedding_hash,
-    embeddings_path,
-    flatten,
-    load_corpus,
-    load_embeddings,
-    normalise,
-    validate_corpus,
-)
+from envs.embeddings import embedding_hash, embeddings_path, load_embeddings
+from envs.messages import INTENTS, MIN_PHRASINGS_PER_INTENT, CorpusError, flatten, load_corpus, normalise, validate_corpus
 
 
 @pytest.mark.parametrize("domain", sorted(INTENTS))

@@ -36,7 +36,7 @@ def test_encode_shape_dtype_and_determinism(encoder):
 
 
 def test_encoder_matches_vae_on_precomputed_embeddings(encoder, tiny_workspace):
-    from envs.messages import load_embeddings
+    from envs.embeddings import load_embeddings
 
     data = load_embeddings(tiny_workspace["embeddings"] / "lander.npz")
     texts = [str(t) for t in data["texts"][:6]]

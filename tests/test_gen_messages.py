@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 from conftest import REPO, run_script, tiny_corpus
 
-from envs.messages import embed, flatten, load_corpus, load_embeddings, normalise
+from envs.embeddings import load_embeddings
+from envs.messages import flatten, load_corpus, normalise
+from envs.sbert import embed
 from gen_messages import parse_reply
 
 
@@ -290,7 +292,7 @@ def test_help_lists_options():
 
 
 def test_other_sbert_models_load_by_path_and_missing_ones_fail_clearly():
-    from envs.messages import resolve_sbert
+    from envs.sbert import resolve_sbert
 
     texts = ["keep right", "all clear"]
     by_path = embed(texts, sbert_model=resolve_sbert("all-MiniLM-L6-v2"))  # a local folder, as a user's model would be

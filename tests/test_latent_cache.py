@@ -247,7 +247,7 @@ def test_keyword_rules_and_latent_tables_are_not_cached(cache):
 
 
 def test_sbert_dimension_from_files(tmp_path):
-    from envs.messages import load_sbert, sbert_dimension, sbert_dimension_from_files
+    from envs.sbert import load_sbert, sbert_dimension, sbert_dimension_from_files
 
     assert sbert_dimension_from_files() == sbert_dimension(load_sbert()) == 384
     model = tmp_path / "model"

@@ -25,7 +25,8 @@ from envs.highway_fast import (
     ParallelLanesVehicle,
     clip,
 )
-from envs.merge import MIDDLE_LANE, SIDES, MergingVehicle, ParallelLanesMergingVehicle, SideMergeEnv, drive_to
+from envs.merge import MIDDLE_LANE, SIDES, MergingVehicle, ParallelLanesMergingVehicle, SideMergeEnv
+from envs.merge_scripted import drive_to
 
 LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER = range(5)
 PLAIN_VAE = REPO / "data" / "vae" / "merge_plain.pt"

@@ -135,7 +135,7 @@ def test_keyword_rules():
 
 def test_baseline_encoders():
     from envs.encoder import KeywordEncoder, SbertEncoder, load_encoder
-    from envs.messages import embed
+    from envs.sbert import embed
 
     messages = ["Danger on the LEFT!", "all clear, come down", "cloud over the pad", "hmm"]
     keywords = load_encoder("keywords", "lander", latent_dim=4)

@@ -6,7 +6,7 @@ import numpy as np
 import torch
 from conftest import REPO, run_script, tiny_corpus, train_tiny_vae
 
-from envs.messages import load_embeddings
+from envs.embeddings import load_embeddings
 from envs.vae import MessageVAE, load_checkpoint
 
 
@@ -84,7 +84,7 @@ def test_help_and_unknown_flags():
 
 def test_lora_merge_equals_the_trained_adapter():
     from envs.adapter import add_lora, lora_state, merge_lora, unwrap_lora
-    from envs.messages import encode_texts, load_sbert
+    from envs.sbert import encode_texts, load_sbert
 
     texts = ["keep right", "the pad is covered", "all clear"]
     adapted = load_sbert(fresh=True)

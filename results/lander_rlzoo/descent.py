@@ -44,7 +44,7 @@ def descent(path, episodes=100):
 
 if __name__ == "__main__":
     torch.set_num_threads(1)
-    from envs.messages import git_commit
+    from envs.files import git_commit
 
     print(f"# Descent of the rlzoo lander agents (`python results/lander_rlzoo/descent.py`, commit {git_commit()})\n")
     print("Per true zone: steps at the zones' altitudes (0.3 <= y <= 1.0) per episode, and the mean x there.\n")
