@@ -61,7 +61,7 @@ BLIND_STRATEGIES = ("always lane 1", "always lane 3", "middle lane", "start lane
 
 
 def main(episodes: int = 300, out: str = "") -> None:
-    """Print the return and crash rate of fixed strategies (about 1 min on one core).
+    """Print the return and crash rate of fixed strategies (about 15 s on one core).
 
     Args:
         episodes: episodes per strategy, alternating sides, seeds 0..episodes-1
