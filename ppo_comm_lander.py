@@ -174,12 +174,31 @@ class Args:
 
 
 def make_env(
-    env_id, comm_mode, source, encoder, message_every, message_dim, env_kwargs, render_mode=None, partner=None, training=False
+    env_id,
+    *,
+    comm_mode,
+    source,
+    encoder,
+    message_every,
+    message_dim,
+    env_kwargs,
+    render_mode=None,
+    partner=None,
+    training=False,
 ):
     def thunk():
         env = gym.make(env_id, render_mode=render_mode, **env_kwargs)
         env = gym.wrappers.RecordEpisodeStatistics(env)
-        env = CommWrapper(env, comm_mode, source, encoder, message_every, INTENT_OPTION, message_dim, partner)
+        env = CommWrapper(
+            env,
+            comm_mode,
+            source,
+            encoder=encoder,
+            message_every=message_every,
+            intent_key=INTENT_OPTION,
+            message_dim=message_dim,
+            partner=partner,
+        )
         return FinalInfoOnly(env) if training else env  # the training loop reads only final_info
 
     return thunk
@@ -332,12 +351,12 @@ def run_evaluation(args, agent, encoder, out_path, device, partner=None):
     source = MessageSource.resolve(args.eval_messages, DOMAIN)
     env = make_env(
         args.env_id,
-        args.comm_mode,
-        source,
-        encoder,
-        args.message_every,
-        args.message_dim,
-        env_kwargs(args),
+        comm_mode=args.comm_mode,
+        source=source,
+        encoder=encoder,
+        message_every=args.message_every,
+        message_dim=args.message_dim,
+        env_kwargs=env_kwargs(args),
         render_mode="rgb_array" if args.capture_video else None,
         partner=partner,
     )()
@@ -455,12 +474,12 @@ if __name__ == "__main__":
         [
             make_env(
                 args.env_id,
-                args.comm_mode,
-                train_source,
-                train_latents,
-                args.message_every,
-                args.message_dim,
-                env_kwargs(args),
+                comm_mode=args.comm_mode,
+                source=train_source,
+                encoder=train_latents,
+                message_every=args.message_every,
+                message_dim=args.message_dim,
+                env_kwargs=env_kwargs(args),
                 partner=partner,
                 training=True,
             )

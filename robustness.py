@@ -12,12 +12,11 @@ unreliable partners and noisy wording."""
 #   encoders   held-out intent accuracy of keyword rules, SBERT, plain VAEs of several latent sizes and the
 #              intent-aware encoder, on clean and noisy unseen wording
 #   timing     the per-step decision loop: encoder (cached / uncached) + policy, against an LLM call if reachable
-import glob
 import json
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Literal
 
@@ -27,7 +26,7 @@ import tyro
 
 import table1
 from envs.comm import MessageSource, PrecomputedLatents
-from envs.evaluation import compare, evaluate_policy, pool_seeds
+from envs.evaluation import compare_with_baseline, evaluate_policy
 from envs.files import git_commit, write_json_atomic
 from envs.messages import INTENTS
 from envs.partners import UnreliablePartner, noisy_source
@@ -86,9 +85,12 @@ class Args:
     """which sections to run"""
     agents_dir: str = "data/agents"
     """the trained agents: <agents_dir>/<domain>/<condition>_seed<k>.pt (python table1.py --ship)"""
-    domains: tuple[Literal["lander", "merge"], ...] = ("lander", "merge")
+    preset: table1.Preset = "paper"
+    """the agents of which training preset (table1.PRESETS): paper <agents_dir>/<domain>/, rlzoo
+    <agents_dir>/<domain>/rlzoo/ (lander only); --train trains with it"""
+    domains: tuple[table1.Domain, ...] = ("lander", "merge")
     """which domains"""
-    conditions: tuple[str, ...] = MAIN_CONDITIONS + ENCODER_CONDITIONS
+    conditions: tuple[table1.Condition, ...] = MAIN_CONDITIONS + ENCODER_CONDITIONS
     """which agents; missing ones are reported and skipped"""
     episodes: int = 60
     """evaluation episodes per agent and setting, balanced over intents, the same seeds for every agent"""
@@ -110,7 +112,7 @@ class Args:
     """seeds of the comm_population agents for --train"""
     encoder_seeds: int = 1
     """seeds of the agents of each other encoder (comm_keywords, comm_sbert, comm_plain_z<K>) for --train"""
-    encoder_rl_domains: tuple[str, ...] = ("merge",)
+    encoder_rl_domains: tuple[table1.Domain, ...] = ("merge",)
     """domains where --train trains agents with the other encoders (a lander run is ~25 CPU-minutes, a merge
     run ~11)"""
     total_timesteps: int = 0
@@ -133,10 +135,10 @@ class Args:
 
 
 def agent_paths(args, domain):
-    """{condition: [checkpoint paths]} of the agents present."""
+    """{condition: [checkpoint paths]} of the agents present (of --preset)."""
     found = {}
     for condition in args.conditions:
-        paths = sorted(glob.glob(str(Path(args.agents_dir) / domain / f"{condition}_seed*.pt")))
+        paths = [str(path) for path in table1.shipped_files(args, domain, args.preset, condition)]
         if paths:
             found[condition] = paths
     return found
@@ -149,12 +151,12 @@ def evaluate_setting(task):
     script, run_args, agent = table1.load_agent(domain, path)
     env = script.make_env(
         run_args.env_id,
-        run_args.comm_mode,
-        source,
-        latents,
-        run_args.message_every,
-        run_args.message_dim,
-        {**script.env_kwargs(run_args), **env_extra},
+        comm_mode=run_args.comm_mode,
+        source=source,
+        encoder=latents,
+        message_every=run_args.message_every,
+        message_dim=run_args.message_dim,
+        env_kwargs={**script.env_kwargs(run_args), **env_extra},
         partner=partner,
     )()
     rows, _ = evaluate_policy(env, agent, list(INTENTS[domain]), episodes, seed, script.INTENT_OPTION, script.episode_facts)
@@ -164,31 +166,28 @@ def evaluate_setting(task):
 
 class Latents:
     """The latent tables of (encoder, message source) pairs, each computed once in the main process (or read
-    from the disk cache, ``envs.latent_cache``)."""
+    from the disk cache, ``envs.latent_cache``) and handed to the workers; the encoders are table1's
+    (``table1.message_encoder``, one per process)."""
 
     def __init__(self):
-        self.encoders, self.tables = {}, {}
+        self.tables = {}
 
-    def get(self, vae_checkpoint, source):
-        from envs.encoder import load_encoder
-
-        key = (vae_checkpoint, source.name)
+    def get(self, script, run_args, source):
+        key = (script.DOMAIN, run_args.vae_checkpoint, source.name)
         if key not in self.tables:
-            if vae_checkpoint not in self.encoders:
-                self.encoders[vae_checkpoint] = load_encoder(vae_checkpoint, source.domain)
-            self.tables[key] = PrecomputedLatents(self.encoders[vae_checkpoint], source)
+            self.tables[key] = PrecomputedLatents(table1.message_encoder(script, run_args), source)
         return self.tables[key]
 
 
 def run_settings(args, domain, settings, agents, latents, pool):
     """settings: {name: (message source, env kwargs, partner)} -> {name: {condition: pooled stats + vs none}}."""
     tasks, keys = [], []
-    run_args = {path: table1.load_agent(domain, path)[1] for paths in agents.values() for path in paths}
+    loaded = {path: table1.load_agent(domain, path) for paths in agents.values() for path in paths}
     for name, (source, env_extra, partner) in settings.items():
         for condition, paths in agents.items():
             for path in paths:
-                comm = run_args[path].comm_mode == "comm"
-                table = latents.get(run_args[path].vae_checkpoint, source) if comm else None
+                script, run_args, _ = loaded[path]
+                table = latents.get(script, run_args, source) if run_args.comm_mode == "comm" else None
                 tasks.append((domain, path, source, table, env_extra, partner, args.episodes, args.eval_seed))
                 keys.append((name, condition))
     print(
@@ -205,17 +204,13 @@ def run_settings(args, domain, settings, agents, latents, pool):
                 f"    {i + 1}/{len(tasks)} done, {elapsed:.0f} s, ETA {elapsed / (i + 1) * (len(tasks) - i - 1):.0f} s",
                 flush=True,
             )
-    facts = table1.DOMAINS[domain]["facts"]
     table = {}
     for name, per_condition in results.items():
         stats, returns = {}, {}
         for condition, rows_per_seed in per_condition.items():
-            stats[condition], returns[condition] = pool_seeds(rows_per_seed, facts)
-        for condition in stats:
-            if condition != "none" and "none" in returns:
-                stats[condition]["vs_none"] = compare(returns[condition], returns["none"])
-        if "comm_population" in returns and "comm" in returns:
-            stats["comm_population"]["vs_comm"] = compare(returns["comm_population"], returns["comm"])
+            stats[condition], returns[condition] = table1.pool(domain, rows_per_seed)
+        compare_with_baseline(stats, returns, "none")
+        compare_with_baseline(stats, returns, "comm", conditions=("comm_population",))
         table[name] = stats
     return table
 
@@ -377,8 +372,19 @@ def timing_section(args):
         encoder = MessageEncoder(domain)
         test = MessageSource.from_corpus(domain, "test")
         texts = [t for ts in test.phrasings.values() for t in ts]
-        obs_dim = {"lander": 8, "merge": 25}[domain] + encoder.latent_dim
-        agent = script.Agent(obs_dim, {"lander": 4, "merge": 5}[domain])
+        run_args = script.Args(comm_mode="comm", vae_checkpoint=domain, message_dim=encoder.latent_dim)
+        env = script.make_env(
+            run_args.env_id,
+            comm_mode="comm",
+            source=test,
+            encoder=encoder,
+            message_every=run_args.message_every,
+            message_dim=run_args.message_dim,
+            env_kwargs=script.env_kwargs(run_args),
+        )()
+        obs_dim, n_actions = env.observation_space.shape[0], env.action_space.n  # the agents' own sizes
+        env.close()
+        agent = script.Agent(obs_dim, n_actions)
         base_obs = np.zeros(obs_dim - encoder.latent_dim, dtype=np.float32)
         rng = np.random.default_rng(0)
         fresh = iter([add_typos(t, 0.2, rng) + f" ({k})" for k, t in enumerate(texts * 50)])  # never seen before
@@ -441,32 +447,19 @@ def train_missing(args):
     for argv in jobs:
         print("training", " ".join(argv[1:]), flush=True)
         subprocess.run(argv, check=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
-    common = ["--jobs", str(args.jobs), "--runs-dir", args.runs_dir, "--agents-dir", args.agents_dir]
-    if args.ray_address:
-        common += ["--ray-address", args.ray_address]
-    if args.total_timesteps:
-        common += ["--total-timesteps", str(args.total_timesteps)]
-    sweeps = [
-        tyro.cli(
-            table1.Args,
-            args=["--domains", *args.domains, "--conditions", "comm_population", "--seeds", str(args.seeds), *common],
-        )
-    ]
-    encoder_domains = [d for d in args.domains if d in args.encoder_rl_domains]
+    common = dict(
+        presets=(args.preset,),
+        jobs=args.jobs,
+        runs_dir=args.runs_dir,
+        agents_dir=args.agents_dir,
+        ray_address=args.ray_address,
+        total_timesteps=args.total_timesteps,
+    )
+    sweeps = [replace(table1.Args(), domains=args.domains, conditions=("comm_population",), seeds=args.seeds, **common)]
+    encoder_domains = tuple(d for d in args.domains if d in args.encoder_rl_domains)
     if encoder_domains and args.encoder_seeds:
         sweeps.append(
-            tyro.cli(
-                table1.Args,
-                args=[
-                    "--domains",
-                    *encoder_domains,
-                    "--conditions",
-                    *ENCODER_CONDITIONS,
-                    "--seeds",
-                    str(args.encoder_seeds),
-                    *common,
-                ],
-            )
+            replace(table1.Args(), domains=encoder_domains, conditions=ENCODER_CONDITIONS, seeds=args.encoder_seeds, **common)
         )
     table1.train(*sweeps)
     for sweep in sweeps:
@@ -514,6 +507,7 @@ def fmt(row, facts=()):
 
 
 def markdown(result) -> str:
+    """robustness.md: where each part came from, then a table per section and domain."""
     lines = [
         "# Robustness of the shipped agents and encoders",
         "",
@@ -532,95 +526,119 @@ def markdown(result) -> str:
             lines.append(f"- {section} / {domain}: commit {run['commit'][:12]}, {run['date']}{settings}")
     lines.append("")
     for domain, block in result.get("scenarios", {}).items():
-        facts = table1.DOMAINS[domain]["facts"][:1]
-        present = [c for c in MAIN_CONDITIONS if any(c in row for row in block.values())]
-        lines += [
-            f"## Unseen scenarios: {domain}",
-            "",
-            "| scenario | " + " | ".join(present) + " |",
-            "|---|" + "---|" * len(present),
-        ]
-        for name, row in block.items():
-            lines.append(f"| {name} | " + " | ".join(fmt(row.get(c), facts) for c in present) + " |")
-        lines.append("")
+        lines += scenarios_lines(domain, block)
     for domain, curves in result.get("partners", {}).items():
-        present = [c for c in MAIN_CONDITIONS if any(c in row for level in curves.values() for row in level.values())]
-        lines += [
-            f"## Unreliable partners: {domain} (unseen wording)",
-            "",
-            "| partner | level | " + " | ".join(present) + " |",
-            "|---|---|" + "---|" * len(present),
-        ]
-        for kind, levels in curves.items():
-            for level, row in levels.items():
-                if kind != "typos" and level == "0":
-                    continue  # the clean partner is listed once, as typos 0
-                lines.append(
-                    f"| {'clean' if level == '0' else kind} | {level} | " + " | ".join(fmt(row.get(c)) for c in present) + " |"
-                )
-        if "comm_population" in present:
-            lines += [
-                "",
-                "Population-trained (`comm_population`, deception drawn per episode from [0, 0.5]) vs "
-                "perfect-partner `comm` agents under deception:",
-                "",
-                "| deception | comm_population - comm | d | p |",
-                "|---|---|---|---|",
-            ]
-            for level, row in curves["deception"].items():
-                vs = row.get("comm_population", {}).get("vs_comm")
-                if vs:
-                    lines.append(f"| {level} | {vs['mean_difference']:.2f} | {vs['cohens_d']:.2f} | {vs['p_value']:.2g} |")
-        lines.append("")
+        lines += partners_lines(domain, curves)
     for domain, block in result.get("encoders", {}).items():
-        lines += [
-            f"## Encoders: {domain}, held-out intent accuracy (nearest centroid from the train split)",
-            "",
-            f"{block['n_test']} test phrasings (unseen wording), clean and corrupted (typos per letter, "
-            "chatter = an irrelevant sentence added to every message).",
-            "",
-            "| encoder | " + " | ".join(block["variants"]) + " |",
-            "|---|" + "---|" * len(block["variants"]),
-        ]
-        for name, accuracy in block["encoders"].items():
-            lines.append(f"| {name} | " + " | ".join(f"{accuracy[v]:.3f}" for v in block["variants"]) + " |")
-        lines.append("")
+        lines += encoders_lines(domain, block)
     for domain in result.get("partners", {}):
-        rl_rows = encoder_rl_rows(result, domain)
-        if not rl_rows:
-            continue
-        variants = list(rl_rows[0][2])
-        lines += [
-            f"## Encoders: {domain}, RL evaluation return of agents trained with each encoder (unseen wording)",
-            "",
-            "From the partners section (same episodes); mean +- SE, pooled over seeds; d and p: clean, against `none`.",
-            "",
-            "| encoder (condition) | seeds | " + " | ".join(variants) + " | d vs none | p |",
-            "|---|---|" + "---|" * (len(variants) + 2),
-        ]
-        for label, condition, stats in rl_rows:
-            vs = stats["clean"].get("vs_none") or {}
+        lines += encoder_rl_lines(domain, encoder_rl_rows(result, domain))
+    if result.get("timing"):
+        lines += timing_lines(result["timing"])
+    return "\n".join(lines)
+
+
+def scenarios_lines(domain, block) -> list[str]:
+    """Unseen scenarios: a row per scenario, a column per condition present."""
+    facts = table1.DOMAINS[domain]["facts"][:1]
+    present = [c for c in MAIN_CONDITIONS if any(c in row for row in block.values())]
+    lines = [
+        f"## Unseen scenarios: {domain}",
+        "",
+        "| scenario | " + " | ".join(present) + " |",
+        "|---|" + "---|" * len(present),
+    ]
+    for name, row in block.items():
+        lines.append(f"| {name} | " + " | ".join(fmt(row.get(c), facts) for c in present) + " |")
+    return lines + [""]
+
+
+def partners_lines(domain, curves) -> list[str]:
+    """Unreliable partners: a row per kind and level (the clean partner once), and population vs perfect-partner
+    training under deception."""
+    present = [c for c in MAIN_CONDITIONS if any(c in row for level in curves.values() for row in level.values())]
+    lines = [
+        f"## Unreliable partners: {domain} (unseen wording)",
+        "",
+        "| partner | level | " + " | ".join(present) + " |",
+        "|---|---|" + "---|" * len(present),
+    ]
+    for kind, levels in curves.items():
+        for level, row in levels.items():
+            if kind != "typos" and level == "0":
+                continue  # the clean partner is listed once, as typos 0
             lines.append(
-                f"| {label} (`{condition}`) | {stats['clean']['seeds']} | "
-                + " | ".join(f"{stats[v]['mean']:.2f} +- {stats[v]['se']:.2f}" for v in variants)
-                + f" | {vs.get('cohens_d', float('nan')):.2f} | {vs.get('p_value', float('nan')):.2g} |"
+                f"| {'clean' if level == '0' else kind} | {level} | " + " | ".join(fmt(row.get(c)) for c in present) + " |"
             )
-        lines.append("")
-    timing = result.get("timing")
-    if timing:
+    if "comm_population" in present:
         lines += [
-            "## Decision-loop latency (one thread)",
             "",
-            "| domain | per decision | median ms | p90 ms |",
+            "Population-trained (`comm_population`, deception drawn per episode from [0, 0.5]) vs "
+            "perfect-partner `comm` agents under deception:",
+            "",
+            "| deception | comm_population - comm | d | p |",
             "|---|---|---|---|",
         ]
-        for domain in [d for d, v in timing.items() if isinstance(v, dict)]:
-            for name, t in timing[domain].items():
-                lines.append(f"| {domain} | {name} | {t['median_ms']:.3f} | {t['p90_ms']:.3f} |")
-        if "llm" in timing:
-            lines += ["", f"LLM: {timing['llm']}."]
-        lines.append("")
-    return "\n".join(lines)
+        for level, row in curves["deception"].items():
+            vs = row.get("comm_population", {}).get("vs_comm")
+            if vs:
+                lines.append(f"| {level} | {vs['mean_difference']:.2f} | {vs['cohens_d']:.2f} | {vs['p_value']:.2g} |")
+    return lines + [""]
+
+
+def encoders_lines(domain, block) -> list[str]:
+    """Held-out intent accuracy of every encoder on clean and corrupted test wording."""
+    lines = [
+        f"## Encoders: {domain}, held-out intent accuracy (nearest centroid from the train split)",
+        "",
+        f"{block['n_test']} test phrasings (unseen wording), clean and corrupted (typos per letter, "
+        "chatter = an irrelevant sentence added to every message).",
+        "",
+        "| encoder | " + " | ".join(block["variants"]) + " |",
+        "|---|" + "---|" * len(block["variants"]),
+    ]
+    for name, accuracy in block["encoders"].items():
+        lines.append(f"| {name} | " + " | ".join(f"{accuracy[v]:.3f}" for v in block["variants"]) + " |")
+    return lines + [""]
+
+
+def encoder_rl_lines(domain, rl_rows) -> list[str]:
+    """The RL return of the agents trained with each encoder (``encoder_rl_rows``); nothing if there are none."""
+    if not rl_rows:
+        return []
+    variants = list(rl_rows[0][2])
+    lines = [
+        f"## Encoders: {domain}, RL evaluation return of agents trained with each encoder (unseen wording)",
+        "",
+        "From the partners section (same episodes); mean +- SE, pooled over seeds; d and p: clean, against `none`.",
+        "",
+        "| encoder (condition) | seeds | " + " | ".join(variants) + " | d vs none | p |",
+        "|---|---|" + "---|" * (len(variants) + 2),
+    ]
+    for label, condition, stats in rl_rows:
+        vs = stats["clean"].get("vs_none") or {}
+        lines.append(
+            f"| {label} (`{condition}`) | {stats['clean']['seeds']} | "
+            + " | ".join(f"{stats[v]['mean']:.2f} +- {stats[v]['se']:.2f}" for v in variants)
+            + f" | {vs.get('cohens_d', float('nan')):.2f} | {vs.get('p_value', float('nan')):.2g} |"
+        )
+    return lines + [""]
+
+
+def timing_lines(timing) -> list[str]:
+    """Decision-loop latency per domain, and whether an LLM call was timed."""
+    lines = [
+        "## Decision-loop latency (one thread)",
+        "",
+        "| domain | per decision | median ms | p90 ms |",
+        "|---|---|---|---|",
+    ]
+    for domain in [d for d, v in timing.items() if isinstance(v, dict)]:
+        for name, t in timing[domain].items():
+            lines.append(f"| {domain} | {name} | {t['median_ms']:.3f} | {t['p90_ms']:.3f} |")
+    if "llm" in timing:
+        lines += ["", f"LLM: {timing['llm']}."]
+    return lines + [""]
 
 
 def plot_partners(result, args, out):
@@ -705,13 +723,6 @@ def plot_encoders(result, out):
 
 if __name__ == "__main__":
     args = tyro.cli(Args, description=__doc__)
-    unknown = (
-        set(args.sections) - {"scenarios", "partners", "encoders", "timing"}
-        or set(args.domains) - set(SCENARIOS)
-        or set(args.conditions) - set(table1.CONDITIONS)
-    )
-    if unknown:
-        raise SystemExit(f"unknown sections/domains/conditions {sorted(unknown)}")
     if args.train:
         train_missing(args)
     start = time.time()
@@ -727,12 +738,7 @@ if __name__ == "__main__":
     rl_sections = [s for s in ("scenarios", "partners") if s in args.sections]
     if rl_sections:
         agents = {domain: agent_paths(args, domain) for domain in args.domains}
-        missing = [
-            f"{d}/{c}"
-            for d in args.domains
-            for c in args.conditions
-            if c not in agents[d] and table1.condition_spec(c, d) is not None
-        ]
+        missing = table1.missing_agents(agents, [(d, d) for d in args.domains], args.conditions)
         if not any(agents.values()):
             raise SystemExit(
                 f"no agents in {args.agents_dir} for {args.domains} x {args.conditions} (python table1.py --ship, or --train)"

@@ -33,7 +33,7 @@ import tyro
 from envs.checkpoint import read_agent
 from envs.cli import InputError, bad_input_exits
 from envs.comm import MessageSource, check_source
-from envs.evaluation import compare, pool_seeds, returns_by_intent
+from envs.evaluation import compare, compare_with_baseline, pool_seeds, returns_by_intent
 from envs.files import git_commit, write_json_atomic
 from envs.messages import INTENTS, SPLITS
 from envs.partners import WrongIntentPartner, derangement
@@ -106,6 +106,8 @@ CONDITIONS = {
         for k in PLAIN_LATENT_SIZES
     },
 }
+# the choices of --domains, --presets, --conditions: tyro refuses any other
+Domain, Preset, Condition = Literal[tuple(DOMAINS)], Literal[tuple(PRESETS)], Literal[tuple(CONDITIONS)]
 PAPER_LATENT_DIM = {"lander": 2, "merge": 32}  # paper A.1 / A.2: the size of comm_plain's latent
 LABELS = {
     "none": "w/o comm (`none`)",
@@ -143,6 +145,23 @@ def agents_path(args, domain: str, preset: str) -> Path:
     return Path(args.agents_dir) / domain / ("" if preset == "paper" else preset)
 
 
+def shipped_files(args, domain: str, preset: str = "paper", condition: str = "*", suffix: str = ".pt") -> list[Path]:
+    """The shipped files of a condition's agents (``<condition>_seed<k><suffix>``, every condition for ``*``),
+    sorted; ``args`` is any Args with an ``agents_dir`` (this script's, robustness.py's)."""
+    return sorted(agents_path(args, domain, preset).glob(f"{condition}_seed*{suffix}"))
+
+
+def missing_agents(found: dict, blocks, conditions) -> list[str]:
+    """``<block>/<condition>`` of each condition that exists in a block's domain (``condition_spec``) but has no
+    agents in ``found`` ({block: {condition: ...}}); ``blocks``: (block name, domain) pairs."""
+    return [
+        f"{name}/{c}"
+        for name, domain in blocks
+        for c in conditions
+        if c not in found.get(name, {}) and condition_spec(c, domain) is not None
+    ]
+
+
 def preset_of(run_args: dict) -> str:
     """The preset a run was trained with, from its Args (a field they lack has its default): the one whose
     hyperparameters it has; paper if it has the scripts' defaults for all of them; other if neither."""
@@ -168,12 +187,12 @@ def preset_flags(preset: str) -> list[str]:
 class Args:
     agents_dir: str = "data/agents"
     """the trained agents: <agents_dir>/<domain>/<condition>_seed<k>.pt"""
-    domains: tuple[Literal["lander", "merge"], ...] = ("lander", "merge")
+    domains: tuple[Domain, ...] = ("lander", "merge")
     """which domains to tabulate"""
-    presets: tuple[Literal["paper", "rlzoo"], ...] = ("paper", "rlzoo")
+    presets: tuple[Preset, ...] = ("paper", "rlzoo")
     """training hyperparameter sets (PRESETS), each in the domains it has a budget for: paper (the scripts'
     CleanRL defaults; agents in <agents_dir>/<domain>/) and rlzoo (lander only; <agents_dir>/<domain>/rlzoo/)"""
-    conditions: tuple[str, ...] = ("none", "comm_plain", "comm", "oracle")
+    conditions: tuple[Condition, ...] = ("none", "comm_plain", "comm", "oracle")
     """which conditions (rows); missing agents are reported, not invented"""
     messages: tuple[str, ...] = ("test",)
     """phrasings the partner uses: test (unseen wording: Table 1) or train; or your own, a JSON file {intent: [...]}
@@ -324,8 +343,7 @@ def training_commands(args):
             done[condition] = set(finished_runs(args, domain, condition, preset))
             if args.skip_shipped:
                 done[condition] |= {
-                    int(path.stem.rsplit("_seed", 1)[1])
-                    for path in agents_path(args, domain, preset).glob(f"{condition}_seed*.pt")
+                    int(path.stem.rsplit("_seed", 1)[1]) for path in shipped_files(args, domain, preset, condition)
                 }
         prefix = args.exp_prefix[0] if preset == "paper" else f"{args.exp_prefix[0]}-{preset}"
         for seed in range(1, args.seeds + 1):
@@ -383,7 +401,7 @@ def train(args, *more, report_every: float = 30.0):
         raise SystemExit(f"{len(failed)} of {len(runs)} runs failed: {failed}")
 
 
-_ENCODERS = {}
+_ENCODERS = {}  # (domain, encodes messages, --vae-checkpoint) -> the encoder, loaded once per process
 
 
 def load_agent(domain, checkpoint):
@@ -396,6 +414,15 @@ def load_agent(domain, checkpoint):
     agent = script.Agent(saved["obs_dim"], saved["n_actions"])
     agent.load_state_dict(saved["model"])
     return script, args, agent
+
+
+def message_encoder(script, run_args):
+    """The message encoder of an agent (``script.load_message_encoder``: None unless it hears encoded messages),
+    loaded once per process for all the agents that share it."""
+    key = (script.DOMAIN, run_args.comm_mode == "comm", run_args.vae_checkpoint)
+    if key not in _ENCODERS:
+        _ENCODERS[key] = script.load_message_encoder(run_args)
+    return _ENCODERS[key]
 
 
 def hears_message(condition: str) -> bool:
@@ -411,11 +438,8 @@ def evaluate_agent(domain, checkpoint, messages, episodes, out_path, actions="gr
     script, args, agent = load_agent(domain, checkpoint)
     args.eval_messages, args.eval_episodes, args.capture_video = messages, episodes, False
     args.eval_actions = actions
-    key = (args.comm_mode == "comm", args.vae_checkpoint)
-    if key not in _ENCODERS:
-        _ENCODERS[key] = script.load_message_encoder(args)
     partner = WrongIntentPartner() if wrong_message else None
-    script.run_evaluation(args, agent, _ENCODERS[key], out_path, torch.device("cpu"), partner=partner)
+    script.run_evaluation(args, agent, message_encoder(script, args), out_path, torch.device("cpu"), partner=partner)
     return json.loads(Path(out_path).read_text())
 
 
@@ -440,7 +464,7 @@ def collect(args, messages=None):
                     else {}
                 )
             else:
-                checkpoints = sorted(agents_path(args, domain, preset).glob(f"{condition}_seed*.pt"))
+                checkpoints = shipped_files(args, domain, preset, condition)
                 agents, recorded = {f"{section}_{path.stem}": path for path in checkpoints}, {}
             if not agents:
                 continue
@@ -550,10 +574,10 @@ def condition_rows(domain, conditions, actions):
         if f"{actions}_wrong" in settings:
             wrong, wrong_returns = pool(domain, [r["episodes"] for r in settings[f"{actions}_wrong"]])
             rows[condition].update({"wrong_message": wrong, "true_vs_wrong": compare(returns[condition], wrong_returns)})
+    compare_with_baseline(rows, returns, "none")
     for condition in conditions:
-        if condition != "none" and "none" in conditions:
+        if "vs_none" in rows[condition]:
             improvement = interval_estimate(probability_of_improvement, scores[condition], scores["none"])
-            rows[condition]["vs_none"] = compare(returns[condition], returns["none"])
             rows[condition]["vs_none"]["probability_of_improvement"] = improvement
             if "oracle" in conditions and condition != "oracle":  # how far from none towards the oracle
                 gap = rows["oracle"]["mean"] - rows["none"]["mean"]
@@ -796,7 +820,7 @@ def collect_curves(args):
                 runs = [read_curve(run) for run in finished_runs(args, domain, condition, preset).values()]
             else:
                 runs = []
-                for path in sorted(agents_path(args, domain, preset).glob(f"{condition}_seed*_curve.json")):
+                for path in shipped_files(args, domain, preset, condition, "_curve.json"):
                     curve = json.loads(path.read_text())
                     runs.append((curve["steps"], curve["episodic_return"]))
             if runs:
@@ -862,12 +886,6 @@ def ship(args):
 
 if __name__ == "__main__":
     args = tyro.cli(Args, description=__doc__)
-    unknown = set(args.domains) - set(DOMAINS) or set(args.conditions) - set(CONDITIONS) or set(args.presets) - set(PRESETS)
-    if unknown:
-        raise SystemExit(
-            f"unknown domains/conditions/presets {sorted(unknown)}; known: {sorted(DOMAINS)}, "
-            f"{sorted(CONDITIONS)}, {sorted(PRESETS)}"
-        )
     if not args.eval_actions or len(set(args.eval_actions)) < len(args.eval_actions):
         raise SystemExit(f"--eval-actions needs greedy and/or sampled, each once; got {list(args.eval_actions)}")
     with bad_input_exits(args.debug):  # every messages file is read and checked before anything runs
@@ -904,16 +922,11 @@ if __name__ == "__main__":
     start = time.time()
     with bad_input_exits(args.debug):  # and every agent (of its domain, not damaged) before any evaluation
         for _, domain, preset in [] if args.from_runs else sections(args):
-            for path in agents_path(args, domain, preset).glob("*_seed*.pt"):
+            for path in shipped_files(args, domain, preset):
                 read_agent(path, domain)
     evals = collect(args, messages)
     blocks = sections(args)
-    missing = [
-        f"{name}/{c}"
-        for name, domain, _ in blocks
-        for c in args.conditions
-        if c not in evals[name] and condition_spec(c, domain) is not None
-    ]
+    missing = missing_agents(evals, [(name, domain) for name, domain, _ in blocks], args.conditions)
     if not any(evals.values()):
         source = args.runs_dir if args.from_runs else args.agents_dir
         raise SystemExit(f"no agents found in {source} for {args.domains} x {args.conditions}")

@@ -145,6 +145,7 @@ class CommWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         env: gym.Env,
         mode: str,
         source: MessageSource,
+        *,
         encoder=None,
         message_every: int = 0,
         intent_key: str = "zone",

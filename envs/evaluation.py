@@ -1,6 +1,7 @@
 """Evaluation helpers: the PPO scripts' evaluation of an agent (``evaluate_policy``, ``summarise``,
 ``write_eval``, ``save_gif``: handed the env and the agent, they import nothing from the scripts) and the
-statistics the tables compute over seeds (``pool_seeds``, ``returns_by_intent``, ``compare``)."""
+statistics the tables compute over seeds (``pool_seeds``, ``returns_by_intent``, ``compare``,
+``compare_with_baseline``)."""
 
 from __future__ import annotations
 
@@ -154,6 +155,17 @@ def compare(a, b) -> dict:
         "p_value": float(test.pvalue),
         "cohens_d": float((a.mean() - b.mean()) / pooled) if pooled > 0 else float("nan"),
     }
+
+
+def compare_with_baseline(rows: dict, returns: dict, baseline: str = "none", conditions=None, key: str = "") -> None:
+    """Give every other condition's row (of ``conditions``, if given) ``compare`` of its pooled returns with the
+    baseline's, as ``rows[condition][key]`` (default ``vs_<baseline>``); nothing if the baseline is absent.
+    ``rows`` and ``returns`` are ``{condition: ...}`` as ``pool_seeds`` gives them."""
+    if baseline not in returns:
+        return
+    for condition in rows:
+        if condition != baseline and (conditions is None or condition in conditions):
+            rows[condition][key or f"vs_{baseline}"] = compare(returns[condition], returns[baseline])
 
 
 def write_eval(path, episodes, summary, meta: dict) -> None:

@@ -20,7 +20,7 @@ def lander_test():
 
 
 def oracle_lander(source, partner=None, message_every=1):
-    return CommWrapper(gym.make("DangerZoneLander-v0"), "oracle", source, None, message_every, "zone", partner=partner)
+    return CommWrapper(gym.make("DangerZoneLander-v0"), "oracle", source, message_every=message_every, partner=partner)
 
 
 def test_derangement_is_the_documented_cycle():

@@ -94,7 +94,9 @@ def test_render_draws_the_zone():
 
 
 def make_wrapped(mode, source, encoder=None, message_every=0):
-    return CommWrapper(gym.make("DangerZoneLander-v0"), mode, source, encoder, message_every, "zone", message_dim=2)
+    return CommWrapper(
+        gym.make("DangerZoneLander-v0"), mode, source, encoder=encoder, message_every=message_every, message_dim=2
+    )
 
 
 @pytest.fixture(scope="module")
@@ -160,7 +162,7 @@ def test_wrapper_refuses_bad_configurations(test_source, plain_encoder):
     with pytest.raises(ValueError, match="needs message_dim"):
         CommWrapper(gym.make("DangerZoneLander-v0"), "none", test_source)
     with pytest.raises(ValueError, match="message_dim 32"):
-        CommWrapper(gym.make("DangerZoneLander-v0"), "comm", test_source, plain_encoder, 0, "zone", message_dim=32)
+        CommWrapper(gym.make("DangerZoneLander-v0"), "comm", test_source, encoder=plain_encoder, message_dim=32)
 
 
 @pytest.mark.parametrize("mode", ["comm", "none", "oracle"])

@@ -68,11 +68,11 @@ def test_sources_and_the_comm_wrapper_read_the_cache(cache, monkeypatch):
         "lander", {"left": TEXTS[:2], "right": ["keep left"], "center": TEXTS[3:], "none": TEXTS[2:3]}, "mine"
     )
     table = PrecomputedLatents(MessageEncoder(PLAIN_VAE), source).table
-    wrapper = CommWrapper(gym.make("DangerZoneLander-v0"), "comm", source, MessageEncoder(PLAIN_VAE), 0, "zone")
+    wrapper = CommWrapper(gym.make("DangerZoneLander-v0"), "comm", source, encoder=MessageEncoder(PLAIN_VAE))
     no_sbert(monkeypatch)
     again = PrecomputedLatents(MessageEncoder(PLAIN_VAE), source).table
     assert list(again) == list(table) and all(np.array_equal(again[t], table[t]) for t in table)
-    again = CommWrapper(gym.make("DangerZoneLander-v0"), "comm", source, MessageEncoder(PLAIN_VAE), 0, "zone")
+    again = CommWrapper(gym.make("DangerZoneLander-v0"), "comm", source, encoder=MessageEncoder(PLAIN_VAE))
     for intent in source.phrasings:  # encoded one intent at a time, as before the cache (SBERT's batches differ
         np.testing.assert_array_equal(again.latents[intent], wrapper.latents[intent])  # in the last bits)
 

@@ -403,7 +403,13 @@ def test_wrapped_env_passes_both_checkers(mode, merge_encoder):
     source = MessageSource.from_corpus("merge", "test")
     encoder = PrecomputedLatents(merge_encoder, source) if mode == "comm" else None
     env = CommWrapper(
-        gym.wrappers.FlattenObservation(gym.make("SideMerge-v0")), mode, source, encoder, 1, "side", message_dim=32
+        gym.wrappers.FlattenObservation(gym.make("SideMerge-v0")),
+        mode,
+        source,
+        encoder=encoder,
+        message_every=1,
+        intent_key="side",
+        message_dim=32,
     )
     gym_check_env(env.unwrapped, skip_render_check=True)
     gym_check_env(env, skip_render_check=True)

@@ -52,12 +52,12 @@ def plain_loop(script, args) -> dict:
         [
             script.make_env(
                 args.env_id,
-                args.comm_mode,
-                source,
-                None,
-                args.message_every,
-                args.message_dim,
-                script.env_kwargs(args),
+                comm_mode=args.comm_mode,
+                source=source,
+                encoder=None,
+                message_every=args.message_every,
+                message_dim=args.message_dim,
+                env_kwargs=script.env_kwargs(args),
                 partner=partner,
             )
             for _ in range(args.num_envs)

@@ -48,7 +48,13 @@ def test_noisy_sources_are_valid_and_reproducible(domain):
 
 def wrapped(mode, source, partner, message_every=1):
     return CommWrapper(
-        gym.make("DangerZoneLander-v0"), mode, source, None, message_every, "zone", message_dim=2, partner=partner
+        gym.make("DangerZoneLander-v0"),
+        mode,
+        source,
+        message_every=message_every,
+        intent_key="zone",
+        message_dim=2,
+        partner=partner,
     )
 
 

@@ -23,7 +23,13 @@ def descent(path, episodes=100):
     encoder = script.load_message_encoder(args)
     source = MessageSource.resolve("test", "lander")
     env = script.make_env(
-        args.env_id, args.comm_mode, source, encoder, args.message_every, args.message_dim, script.env_kwargs(args)
+        args.env_id,
+        comm_mode=args.comm_mode,
+        source=source,
+        encoder=encoder,
+        message_every=args.message_every,
+        message_dim=args.message_dim,
+        env_kwargs=script.env_kwargs(args),
     )()
     steps, xs = {z: [] for z in ZONES}, {z: [] for z in ZONES}
     for k in range(episodes):
