@@ -434,3 +434,25 @@ def test_encoder_conditions_in_table1():
     for condition in ("comm_keywords", "comm_sbert", "comm_plain_z8"):  # the spec trains what condition_of names
         spec = table1.condition_spec(condition, "merge")
         assert table1.condition_of(spec) == condition
+
+
+def test_choices_are_checked_by_the_command_line():
+    """--domains, --presets and --conditions accept the names table1.py defines, and nothing else (tyro
+    exits 2 before anything runs), in both table1.py and robustness.py, which share the choices."""
+    import robustness
+    import table1
+    import tyro
+
+    args = tyro.cli(table1.Args, args=["--conditions", "comm_population", "comm_plain_z8", "--presets", "rlzoo"])
+    assert args.conditions == ("comm_population", "comm_plain_z8") and args.presets == ("rlzoo",)
+    assert tyro.cli(robustness.Args, args=["--preset", "rlzoo"]).preset == "rlzoo"
+    for script, argv in (
+        (table1.Args, ["--conditions", "comm_typo"]),
+        (table1.Args, ["--domains", "overcooked"]),
+        (table1.Args, ["--presets", "sb3"]),
+        (robustness.Args, ["--conditions", "comm_typo"]),
+        (robustness.Args, ["--preset", "sb3"]),
+    ):
+        with pytest.raises(SystemExit) as exit_:
+            tyro.cli(script, args=argv)
+        assert exit_.value.code == 2, argv
