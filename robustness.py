@@ -68,6 +68,13 @@ PARTNERS = {
     "silence": (0.0, 0.5, 1.0),  # probability that a message is dropped (zeros in the slot)
 }
 NOISE_SEED = 7  # the corruption of the test phrasings (the same for every agent and encoder)
+# the encoders section's harder wording (envs.partners): a clause naming a wrong intent in passing ("The left
+# lane was busy yesterday, anyway."), a negation of a wrong intent ("Not from the left."), and typos with chatter
+HARDER_NOISE = {
+    "misleading 1": {"misleading_rate": 1.0},
+    "negation 1": {"negation_rate": 1.0},
+    "mixed: typos 0.2 + chatter 1": {"typo_rate": 0.2, "chatter_rate": 1.0},
+}
 # the agents of the scenario and partner tables; agents trained with other encoders (table1's comm_keywords,
 # comm_sbert, comm_plain_z<K>) are evaluated in the partners section only and tabled with the encoders
 MAIN_CONDITIONS = ("none", "comm_plain", "comm", "oracle", "comm_population")
@@ -307,6 +314,8 @@ def encoders_section(args):
         for level in PARTNERS["typos"][1:]:
             variants[f"typos {level:g}"] = noisy_source(test, typo_rate=level, seed=NOISE_SEED)
         variants["chatter 1"] = noisy_source(test, chatter_rate=1.0, seed=NOISE_SEED)
+        for name, noise in HARDER_NOISE.items():
+            variants[name] = noisy_source(test, seed=NOISE_SEED, **noise)
 
         def flat(source):
             return (
@@ -500,7 +509,7 @@ def fmt(row, facts=()):
     vs = row.get("vs_none")
     text = f"{row['mean']:.2f} +- {row['se']:.2f}"
     for fact in facts:
-        text += f" ({fact} {row[fact]:.2f})"
+        text += f" ({fact} {row[fact]:.2f})" if fact in row else ""  # results made before the fact existed
     if vs:
         text += f"; d {vs['cohens_d']:.2f}, p {vs['p_value']:.1g}"
     return text

@@ -25,6 +25,7 @@ import string
 import numpy as np
 
 from envs.comm import MessageSource
+from envs.messages import INTENTS, MAX_MESSAGE_CHARS
 
 # Sentences that say nothing about any intent of either domain, mixed into messages by ``add_chatter``.
 CHATTER = (
@@ -45,6 +46,31 @@ CHATTER = (
     "Did you see the game last night?",
     "Anyway.",
 )
+
+# Harder noise: a clause that names a wrong intent (``{wrong}``) without saying anything about this episode
+# (misleading chatter), and one that says a wrong intent is *not* the case (a negation, consistent with the
+# message). A reader of keywords trips on both; a reader of meaning should not. Per domain, since the words
+# that name an intent differ (the lander names zones, merge the side a vehicle comes from).
+MISLEADING_CHATTER = {
+    "lander": (
+        "The {wrong} landing light was out last week, anyway.",
+        "I'm at the {wrong} desk in the tower today.",
+        "Yesterday's drill was on the {wrong}, nothing to do with now.",
+        "The {wrong} camera is being repaired, ignore it.",
+    ),
+    "merge": (
+        "The {wrong} lane was busy yesterday, anyway.",
+        "My {wrong} mirror is cracked, don't mind that.",
+        "I parked on the {wrong} this morning.",
+        "Radio check from the {wrong} booth.",
+    ),
+}
+NEGATIONS = {
+    "lander": ("The {wrong} is clear.", "Nothing on the {wrong}.", "No danger on the {wrong}."),
+    "merge": ("Not from the {wrong}.", "Nothing coming from the {wrong}.", "The {wrong} is clear."),
+}
+# the words that name a place, per intent ("none" names none: a lander episode without a zone)
+PLACE_WORDS = {"left": ("left",), "right": ("right",), "center": ("center", "middle")}
 
 _LETTERS = string.ascii_lowercase
 
@@ -88,15 +114,51 @@ def add_chatter(text: str, rate: float, rng: np.random.Generator) -> str:
     return f"{chatter} {text}" if rng.random() < 0.5 else f"{text} {chatter}"
 
 
-def noisy_source(source: MessageSource, typo_rate: float = 0.0, chatter_rate: float = 0.0, seed: int = 0) -> MessageSource:
+def add_wrong_clause(text: str, intent: str, domain: str, templates, rate: float, rng: np.random.Generator) -> str:
+    """With probability ``rate``, one clause of ``templates`` (``MISLEADING_CHATTER`` or ``NEGATIONS`` of the
+    domain) before or after the message, naming a place of an intent other than ``intent``; the shortest
+    clause where that one would make the message longer than a message may be, none where any would."""
+    if not 0.0 <= rate <= 1.0:
+        raise ValueError(f"clause rate must be in [0, 1], got {rate}")
+    if rng.random() >= rate:
+        return text
+    wrong = [word for other in INTENTS[domain] if other != intent for word in PLACE_WORDS.get(other, ())]
+    word = wrong[int(rng.integers(len(wrong)))]
+    clause = templates[int(rng.integers(len(templates)))].format(wrong=word)
+    if len(text) + 1 + len(clause) > MAX_MESSAGE_CHARS:  # a message stays a message: the shortest clause, or none
+        clause = min((template.format(wrong=word) for template in templates), key=len)
+        if len(text) + 1 + len(clause) > MAX_MESSAGE_CHARS:
+            return text
+    return f"{clause} {text}" if rng.random() < 0.5 else f"{text} {clause}"
+
+
+def noisy_source(
+    source: MessageSource,
+    typo_rate: float = 0.0,
+    chatter_rate: float = 0.0,
+    seed: int = 0,
+    misleading_rate: float = 0.0,
+    negation_rate: float = 0.0,
+) -> MessageSource:
     """``source`` with every phrasing corrupted once (the same corruption for the same seed): typos at
-    ``typo_rate`` per letter, then chatter with probability ``chatter_rate``."""
+    ``typo_rate`` per letter, then chatter with probability ``chatter_rate``, then (each only if its rate is
+    above 0, so the corruptions above stay as they were) a misleading clause with probability
+    ``misleading_rate`` and a negation with probability ``negation_rate`` (``add_wrong_clause``)."""
     rng = np.random.default_rng([seed, 104729])
-    phrasings = {
-        intent: [add_chatter(add_typos(text, typo_rate, rng), chatter_rate, rng) for text in texts]
-        for intent, texts in source.phrasings.items()
-    }
-    return MessageSource(source.domain, phrasings, f"{source.name}+typos{typo_rate:g}+chatter{chatter_rate:g}")
+
+    def corrupt(text, intent):
+        text = add_chatter(add_typos(text, typo_rate, rng), chatter_rate, rng)
+        if misleading_rate > 0:
+            text = add_wrong_clause(text, intent, source.domain, MISLEADING_CHATTER[source.domain], misleading_rate, rng)
+        if negation_rate > 0:
+            text = add_wrong_clause(text, intent, source.domain, NEGATIONS[source.domain], negation_rate, rng)
+        return text
+
+    phrasings = {intent: [corrupt(text, intent) for text in texts] for intent, texts in source.phrasings.items()}
+    name = f"{source.name}+typos{typo_rate:g}+chatter{chatter_rate:g}"
+    name += f"+misleading{misleading_rate:g}" if misleading_rate > 0 else ""
+    name += f"+negation{negation_rate:g}" if negation_rate > 0 else ""
+    return MessageSource(source.domain, phrasings, name)
 
 
 def _rate_range(name: str, value) -> tuple[float, float]:

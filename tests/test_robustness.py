@@ -12,7 +12,7 @@ import envs  # noqa: F401
 from envs.comm import CommWrapper, MessageSource
 from envs.keywords import KeywordIntentClassifier
 from envs.lander import DangerZoneLander
-from envs.messages import validate_message
+from envs.messages import INTENTS, validate_message
 from envs.partners import CHATTER, UnreliablePartner, add_chatter, add_typos, noisy_source
 
 
@@ -44,6 +44,40 @@ def test_noisy_sources_are_valid_and_reproducible(domain):
     assert noisy.phrasings == noisy_source(test, typo_rate=0.3, chatter_rate=1.0, seed=7).phrasings
     differs = np.mean([a != b for i in test.phrasings for a, b in zip(test.phrasings[i], noisy.phrasings[i])])
     assert differs > 0.95 and {len(v) for v in noisy.phrasings.values()} == {len(v) for v in test.phrasings.values()}
+
+
+@pytest.mark.parametrize("domain", ["lander", "merge"])
+def test_harder_noise_names_only_wrong_intents(domain):
+    """Misleading chatter and negations add one clause that names a place of another intent of the domain
+    (never the true one, never a place the domain lacks), reproducibly; rates of 0 leave the older
+    corruptions exactly as they were (their latents are cached under the same names)."""
+    import re
+
+    from envs.partners import MISLEADING_CHATTER, NEGATIONS, PLACE_WORDS
+
+    test = MessageSource.from_corpus(domain, "test")
+    place = re.compile(r"\b(" + "|".join(w for words in PLACE_WORDS.values() for w in words) + r")\b")
+    for rate, templates in (("misleading_rate", MISLEADING_CHATTER[domain]), ("negation_rate", NEGATIONS[domain])):
+        noisy = noisy_source(test, seed=7, **{rate: 1.0})  # MessageSource validates every phrasing
+        assert noisy.phrasings == noisy_source(test, seed=7, **{rate: 1.0}).phrasings
+        added = 0
+        for intent in test.phrasings:
+            for clean, text in zip(test.phrasings[intent], noisy.phrasings[intent]):
+                if text == clean:
+                    continue  # only where any clause would make the message too long
+                added += 1
+                clause = text[: -len(clean)].strip() if text.endswith(clean) else text[len(clean) :].strip()
+                assert any(re.fullmatch(re.escape(tp).replace(r"\{wrong\}", r"\w+"), clause) for tp in templates)
+                named = set(place.findall(clause))
+                assert len(named) == 1 and not named & set(PLACE_WORDS.get(intent, ()))
+                assert all(any(w in PLACE_WORDS.get(i, ()) for i in INTENTS[domain]) for w in named)
+        assert added >= 0.99 * sum(len(v) for v in test.phrasings.values())
+    old = noisy_source(test, typo_rate=0.2, chatter_rate=0.5, seed=7)
+    assert old.name == noisy_source(test, 0.2, 0.5, 7, misleading_rate=0, negation_rate=0).name
+    rng = np.random.default_rng([7, 104729])  # the older corruption, spelt out
+    assert old.phrasings == {
+        i: [add_chatter(add_typos(x, 0.2, rng), 0.5, rng) for x in texts] for i, texts in test.phrasings.items()
+    }
 
 
 def wrapped(mode, source, partner, message_every=1):
