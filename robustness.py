@@ -77,7 +77,7 @@ HARDER_NOISE = {
 }
 # the agents of the scenario and partner tables; agents trained with other encoders (table1's comm_keywords,
 # comm_sbert, comm_plain_z<K>) are evaluated in the partners section only and tabled with the encoders
-MAIN_CONDITIONS = ("none", "comm_plain", "comm", "oracle", "comm_population")
+MAIN_CONDITIONS = ("none", "comm_plain", "comm", "oracle", "comm_population", "comm_robust")
 ENCODER_CONDITIONS = ("comm_keywords", "comm_sbert", *(f"comm_plain_z{k}" for k in table1.PLAIN_LATENT_SIZES))
 
 
@@ -285,17 +285,20 @@ def plain_vae_path(vae_dir, domain, size):
 
 
 def encoder_names(args, domain):
-    """The encoders compared: (label, checkpoint path) for every plain VAE latent size present and the
-    intent-aware encoder."""
+    """The encoders compared: (label, checkpoint path) for every plain VAE latent size present, the
+    intent-aware encoder and the robust one (vae_train.py --augment-copies), where present."""
     names = []
     for size in args.latent_sizes:
         path = plain_vae_path(args.vae_dir, domain, size)
         if path:
             names.append((f"plain VAE, {size}-d", str(path)))
-    intent_aware = Path(args.vae_dir) / f"{domain}.pt"
-    if intent_aware.exists():
-        size = torch.load(intent_aware, map_location="cpu", weights_only=True)["config"]["latent_dim"]
-        names.append((f"intent-aware (LoRA SBERT + VAE), {size}-d", str(intent_aware)))
+    for path, label in (
+        (Path(args.vae_dir) / f"{domain}.pt", "intent-aware (LoRA SBERT + VAE)"),
+        (Path(args.vae_dir) / f"{domain}_robust.pt", "robust (noise-augmented LoRA SBERT + VAE)"),
+    ):
+        if path.exists():
+            size = torch.load(path, map_location="cpu", weights_only=True)["config"]["latent_dim"]
+            names.append((f"{label}, {size}-d", str(path)))
     return names
 
 
@@ -488,7 +491,7 @@ def encoder_rl_rows(result, domain):
         (f"plain VAE, {k}-d" + (", the paper's" if k == paper else ""), "comm_plain" if k == paper else f"comm_plain_z{k}")
         for k in table1.PLAIN_LATENT_SIZES
     ]
-    rows.append(("intent-aware (ours)", "comm"))
+    rows += [("intent-aware (ours)", "comm"), ("robust (ours, noise-augmented)", "comm_robust")]
     variants = {
         ("clean" if level == "0" else f"{kind} {level}"): per_condition
         for kind in ("typos", "chatter")

@@ -96,6 +96,9 @@ CONDITIONS = {
     # beyond Table 1 (robustness.py): trained with a population of partners that lie with a probability drawn
     # per episode from [0, 0.5]; not in the default --conditions
     "comm_population": {"comm_mode": "comm", "vae_checkpoint": "{domain}", "partner_deception": "0 0.5"},
+    # beyond Table 1 (robustness.py): the robust encoder, trained on noisy copies of the train phrasings
+    # (vae_train.py --augment-copies; data/vae/<domain>_robust.pt); not in the default --conditions
+    "comm_robust": {"comm_mode": "comm", "vae_checkpoint": "{domain}_robust"},
     # beyond Table 1 (robustness.py): other message encoders; {n_intents}: the domain's number of intents.
     # A plain VAE of the paper's size (lander 2, merge 32) is comm_plain itself, so lander has no comm_plain_z2
     # and merge no comm_plain_z32 (condition_spec returns None for them)
@@ -115,6 +118,7 @@ LABELS = {
     "comm": "w/ comm, intent-aware encoder (ours)",
     "oracle": "oracle (true intent, upper bound)",
     "comm_population": "w/ comm, intent-aware, trained with deceptive partners",
+    "comm_robust": "w/ comm, robust encoder (noise-augmented)",
     "comm_keywords": "w/ comm, keyword rules (templated baseline)",
     "comm_sbert": "w/ comm, frozen SBERT, no VAE",
     **{f"comm_plain_z{k}": f"w/ comm, plain VAE, {k}-d latent" for k in PLAIN_LATENT_SIZES},

@@ -3,6 +3,7 @@
     python gen_messages.py --domain lander        # embeddings first (instant if up to date)
     python vae_train.py --domain lander --intent-weight 0     # the paper's plain VAE -> runs/vae/lander_plain.pt
     python vae_train.py --domain lander --intent-weight 1     # intent-aware VAE      -> runs/vae/lander.pt
+    python vae_train.py --domain lander --intent-weight 5 --finetune-epochs 20 --augment-copies 1   # robust one
     python vae_train.py --domain lander --out data/vae/lander_plain.pt   # replace a shipped one, then:
     python -m envs.manifest                                               # record it in data/MANIFEST.json
 
@@ -36,6 +37,7 @@ from envs.cli import InputError, bad_input_exits
 from envs.embeddings import embedding_hash, embeddings_path, load_embeddings
 from envs.files import git_commit, write_json_atomic
 from envs.messages import INTENTS, MIRRORED_INTENTS, load_corpus, mirror_phrasing, normalise
+from envs.partners import TRAIN_MISLEADING, add_typos, add_wrong_clause, augment
 from envs.sbert import encode_texts, load_sbert, sbert_dimension
 from envs.vae import MessageVAE, load_checkpoint, save_checkpoint
 
@@ -53,7 +55,8 @@ class Args:
     """the corpus, to check that the embeddings are up to date with it"""
     out: str = ""
     """checkpoint path; default runs/vae/<domain>.pt, or runs/vae/<domain>_plain.pt for a plain VAE (--intent-weight
-    0, no fine-tuning). The shipped ones in data/vae/ are replaced only when named here"""
+    0, no fine-tuning), runs/vae/<domain>_robust.pt with --augment-copies. The shipped ones in data/vae/ are
+    replaced only when named here"""
     exp_name: str = "vae"
     """name of this experiment in the TensorBoard run name"""
     seed: int = 1
@@ -98,6 +101,22 @@ class Args:
     """also fine-tune on left<->right mirror images of the train phrasings (never on one equal to any corpus phrasing)"""
     adapter_from: str = ""
     """reuse the SBERT adapter of this VAE checkpoint instead of fine-tuning again (e.g. to try other VAE settings)"""
+
+    # noise augmentation: the robust encoder (beyond the paper; 0 copies = off, as the shipped encoders)
+    augment_copies: int = 0
+    """noisy copies of every train phrasing (envs.partners.augment, with sentences no evaluation uses): drawn afresh
+    each fine-tuning epoch beside the clean ones, and embedded once for the VAE"""
+    augment_max_typo_rate: float = 0.35
+    """each copy's letter-typo rate is drawn uniformly from [0, this]"""
+    augment_chatter: float = 0.5
+    """probability that a copy gets an irrelevant sentence"""
+    augment_misleading: float = 0.25
+    """probability that a copy gets a clause naming a wrong intent in passing ("The left exit was closed yesterday")"""
+    augment_negation: float = 0.25
+    """probability that a copy gets a clause denying a wrong intent ("Not the left side.")"""
+    validation_fraction: float = 0.0
+    """hold this fraction of each intent's train phrasings out of fine-tuning and VAE training, and report the
+    accuracy on them clean and noisy (augment's noise at typo rates 0.1/0.2/0.3): the data to tune on, never test"""
 
 
 @torch.no_grad()
@@ -144,11 +163,33 @@ def finetune_phrasings(args, texts, intent_ids, train_mask, intents):
     return pairs
 
 
+def noisy_copies(args, pairs, intents, seed):
+    """``--augment-copies`` noisy copies of each (text, intent id) pair, reproducible from ``seed``."""
+    rng = np.random.default_rng([args.seed, seed, 7919])
+    return [
+        (
+            augment(
+                text,
+                intents[k],
+                args.domain,
+                rng,
+                args.augment_max_typo_rate,
+                args.augment_chatter,
+                args.augment_misleading,
+                args.augment_negation,
+            ),
+            k,
+        )
+        for text, k in pairs
+        for _ in range(args.augment_copies)
+    ]
+
+
 def finetune_sbert(args, sbert_model, pairs, texts, writer):
     """Our extension: LoRA-adapt SBERT so that the phrasings of each intent embed apart from the others.
 
-    Trains on ``pairs`` of (text, intent id); returns the adapted embeddings of all ``texts`` and the
-    adapter to store in the checkpoint.
+    Trains on ``pairs`` of (text, intent id), with ``--augment-copies`` fresh noisy copies of each every epoch;
+    returns the adapted embeddings of all ``texts``, the adapter to store in the checkpoint, and the adapted model.
     """
     sbert = load_sbert(sbert_model, fresh=True)
     wrapped = add_lora(sbert, args.lora_rank, args.lora_alpha)
@@ -156,25 +197,29 @@ def finetune_sbert(args, sbert_model, pairs, texts, writer):
     parameters = [p for lora in wrapped.values() for p in (lora.A, lora.B)] + list(head.parameters())
     optimizer = torch.optim.AdamW(parameters, lr=args.finetune_lr)
     generator = torch.Generator().manual_seed(args.seed)
-    labels = torch.tensor([k for _, k in pairs])
+    intents = list(INTENTS[args.domain])
     print(
         f"fine-tuning SBERT: LoRA rank {args.lora_rank} on {len(wrapped)} layers "
-        f"({sum(p.numel() for p in parameters[:-2]):,} parameters), {len(pairs)} phrasings, "
-        f"{args.finetune_epochs} epochs",
+        f"({sum(p.numel() for p in parameters[:-2]):,} parameters), {len(pairs)} phrasings"
+        + (f" + {args.augment_copies} noisy copies of each" if args.augment_copies else "")
+        + f", {args.finetune_epochs} epochs",
         flush=True,
     )
     sbert.train()
     start_time, step = time.time(), 0
-    total_steps = args.finetune_epochs * math.ceil(len(pairs) / args.finetune_batch_size)
+    n_epoch = len(pairs) * (1 + args.augment_copies)
+    total_steps = args.finetune_epochs * math.ceil(n_epoch / args.finetune_batch_size)
     for epoch in range(1, args.finetune_epochs + 1):
-        permutation = torch.randperm(len(pairs), generator=generator)
+        epoch_pairs = pairs + noisy_copies(args, pairs, intents, epoch) if args.augment_copies else pairs
+        labels = torch.tensor([k for _, k in epoch_pairs])
+        permutation = torch.randperm(len(epoch_pairs), generator=generator)
         total, correct = 0.0, 0
-        for start in range(0, len(pairs), args.finetune_batch_size):
+        for start in range(0, len(epoch_pairs), args.finetune_batch_size):
             # linear decay of the step size to 0 over the whole fine-tuning, as CleanRL anneals its LR
             step += 1
             optimizer.param_groups[0]["lr"] = args.finetune_lr * (1.0 - (step - 1) / total_steps)
             mb_inds = permutation[start : start + args.finetune_batch_size]
-            z = sbert(sbert.preprocess([pairs[i][0] for i in mb_inds]))["sentence_embedding"]
+            z = sbert(sbert.preprocess([epoch_pairs[i][0] for i in mb_inds]))["sentence_embedding"]
             logits = head(z) / args.finetune_temperature
             loss = F.cross_entropy(logits, labels[mb_inds])
             optimizer.zero_grad()
@@ -182,18 +227,42 @@ def finetune_sbert(args, sbert_model, pairs, texts, writer):
             optimizer.step()
             total += loss.item() * len(mb_inds)
             correct += int((logits.argmax(1) == labels[mb_inds]).sum())
-        writer.add_scalar("losses/finetune_intent", total / len(pairs), epoch)
-        writer.add_scalar("charts/finetune_train_accuracy", correct / len(pairs), epoch)
+        writer.add_scalar("losses/finetune_intent", total / len(epoch_pairs), epoch)
+        writer.add_scalar("charts/finetune_train_accuracy", correct / len(epoch_pairs), epoch)
         elapsed = time.time() - start_time
         print(
-            f"  finetune epoch {epoch}/{args.finetune_epochs}  intent loss {total / len(pairs):.4f}  "
-            f"train acc {correct / len(pairs):.3f}  ETA {elapsed / epoch * (args.finetune_epochs - epoch):.0f}s",
+            f"  finetune epoch {epoch}/{args.finetune_epochs}  intent loss {total / len(epoch_pairs):.4f}  "
+            f"train acc {correct / len(epoch_pairs):.3f}  ETA {elapsed / epoch * (args.finetune_epochs - epoch):.0f}s",
             flush=True,
         )
     sbert.eval()
     adapter = {"scale": args.lora_alpha / args.lora_rank, "state": lora_state(wrapped)}
     unwrap_lora(sbert, wrapped)
-    return torch.as_tensor(encode_texts(sbert, texts)), adapter
+    return torch.as_tensor(encode_texts(sbert, texts)), adapter, sbert
+
+
+@torch.no_grad()
+def validation_accuracy(args, model, sbert, data, intent_ids, fit_mask, validation_mask, mean, std):
+    """Nearest-centroid intent accuracy (centroids of the fitted phrasings' latent means) on the validation
+    phrasings: clean, with letter typos at 10/20/30%, and with a misleading clause (the training sentences,
+    ``envs.partners.TRAIN_MISLEADING``: the evaluation's are kept for the test split)."""
+    from sklearn.neighbors import NearestCentroid
+
+    intents = list(INTENTS[args.domain])
+    texts = [str(t) for t in data["texts"]]
+    held = np.flatnonzero(validation_mask)
+
+    def latent(batch):
+        return model.encode((torch.as_tensor(encode_texts(sbert, batch)) - mean) / std)[0].numpy()
+
+    centroid = NearestCentroid().fit(latent([texts[i] for i in np.flatnonzero(fit_mask)]), intent_ids[fit_mask])
+    rng = np.random.default_rng([args.seed, 31337])
+    variants = {"clean": [texts[i] for i in held]}
+    for rate in (0.1, 0.2, 0.3):
+        variants[f"typos {rate:g}"] = [add_typos(texts[i], rate, rng) for i in held]
+    clauses = TRAIN_MISLEADING[args.domain]
+    variants["misleading"] = [add_wrong_clause(texts[i], intents[intent_ids[i]], args.domain, clauses, 1.0, rng) for i in held]
+    return {name: float((centroid.predict(latent(batch)) == intent_ids[held]).mean()) for name, batch in variants.items()}
 
 
 def scatter_plot(path, mu, intents, intent_ids, train_mask, title):
@@ -225,7 +294,9 @@ if __name__ == "__main__":
     args = tyro.cli(Args, description=__doc__)
     args.latent_dim = args.latent_dim or PAPER_LATENT_DIM[args.domain]
     variant = "intent-aware" if args.intent_weight > 0 or args.finetune_epochs > 0 or args.adapter_from else "plain"
-    out = Path(args.out or f"runs/vae/{args.domain}{'_plain' if variant == 'plain' else ''}.pt")
+    variant = "robust" if args.augment_copies else variant  # trained on noisy copies too
+    suffix = {"plain": "_plain", "intent-aware": "", "robust": "_robust"}[variant]
+    out = Path(args.out or f"runs/vae/{args.domain}{suffix}.pt")
     run_name = f"{args.domain}__{args.exp_name}_{variant}__{args.seed}__{int(time.time())}"
 
     random.seed(args.seed)
@@ -250,6 +321,15 @@ if __name__ == "__main__":
     intents = list(INTENTS[args.domain])
     intent_ids = np.array([intents.index(i) for i in data["intents"]])
     train_mask = data["split"] == "train"
+    # --validation-fraction: part of the train split held out of all training, to tune on (test stays unseen)
+    validation_mask = np.zeros_like(train_mask)
+    if args.validation_fraction > 0:
+        rng = np.random.default_rng([args.seed, 65537])
+        for k in range(len(intents)):
+            members = np.flatnonzero(train_mask & (intent_ids == k))
+            held = rng.choice(members, size=int(round(args.validation_fraction * len(members))), replace=False)
+            validation_mask[held] = True
+    fit_mask = train_mask & ~validation_mask  # what fine-tuning, the VAE and its normalisation see
     writer = SummaryWriter(f"runs/{run_name}")
     writer.add_text(
         "hyperparameters",
@@ -280,14 +360,22 @@ if __name__ == "__main__":
         print(f"reusing the SBERT adapter of {args.adapter_from}")
     elif args.finetune_epochs > 0:
         texts = [str(t) for t in data["texts"]]
-        pairs = finetune_phrasings(args, texts, intent_ids, train_mask, intents)
-        raw, adapter = finetune_sbert(args, data["sbert_model"], pairs, texts, writer)
+        pairs = finetune_phrasings(args, texts, intent_ids, fit_mask, intents)
+        raw, adapter, sbert = finetune_sbert(args, data["sbert_model"], pairs, texts, writer)
         baselines["adapted_sbert"] = raw.numpy()
         n_finetune = len(pairs)
-    mean = raw[train_mask].mean(0)
-    std = raw[train_mask].std(0) + 1e-6  # statistics of the train split only: test wording stays unseen
+    mean = raw[fit_mask].mean(0)
+    std = raw[fit_mask].std(0) + 1e-6  # statistics of the train split only: test wording stays unseen
     x = (raw - mean) / std
-    x_train, y_train = x[train_mask], torch.as_tensor(intent_ids[train_mask])
+    x_train, y_train = x[fit_mask], torch.as_tensor(intent_ids[fit_mask])
+    if args.augment_copies or args.validation_fraction > 0:  # the SBERT the VAE reads, for the noisy phrasings
+        sbert = sbert if adapter else load_sbert(data["sbert_model"])
+    if args.augment_copies:  # noisy copies of the train phrasings, embedded once, beside the clean ones
+        texts = [str(t) for t in data["texts"]]
+        noisy = noisy_copies(args, [(texts[i], int(intent_ids[i])) for i in np.flatnonzero(fit_mask)], intents, 0)
+        x_noisy = (torch.as_tensor(encode_texts(sbert, [text for text, _ in noisy])) - mean) / std
+        x_train = torch.cat([x_train, x_noisy])
+        y_train = torch.cat([y_train, torch.tensor([k for _, k in noisy])])
     print(
         f"{args.domain}: {len(x_train)} train / {int((~train_mask).sum())} test phrasings, "
         f"{data['dim']}-d {data['sbert_model']} embeddings -> {args.latent_dim}-d latent ({variant} VAE)"
@@ -338,6 +426,9 @@ if __name__ == "__main__":
     writer.close()
 
     metrics, mu = evaluate(model, x, intent_ids, train_mask, mean, std, raw, baselines)
+    if args.validation_fraction > 0:
+        metrics["validation"] = validation_accuracy(args, model, sbert, data, intent_ids, fit_mask, validation_mask, mean, std)
+        print("validation (held-out train phrasings): " + ", ".join(f"{k} {v:.3f}" for k, v in metrics["validation"].items()))
     config = {
         **{key: list(value) if isinstance(value, tuple) else value for key, value in vars(args).items()},
         "variant": variant,
@@ -349,7 +440,9 @@ if __name__ == "__main__":
         "adapter_source": adapter_source,
         "intents": intents,
         "embedding_hash": data["content_hash"],
-        "n_train": int(train_mask.sum()),
+        "n_train": int(fit_mask.sum()),
+        "n_validation": int(validation_mask.sum()),
+        "n_noisy_copies_vae": int(len(x_train) - fit_mask.sum()),
         "git_commit": git_commit(),
         "run_name": run_name,
     }

@@ -161,6 +161,59 @@ def noisy_source(
     return MessageSource(source.domain, phrasings, name)
 
 
+# Training noise of the robust encoder (vae_train.py --augment-copies): the same kinds of corruption with
+# sentences of their own, so no evaluation sentence (CHATTER, MISLEADING_CHATTER, NEGATIONS) is ever trained on
+TRAIN_CHATTER = (
+    "Quick update from me.",
+    "Give me one second here.",
+    "Right, where was I.",
+    "Okay, listen up.",
+    "Sorry for the noise on the line.",
+    "Busy day over here.",
+    "Roger.",
+    "Hang on, my screen froze.",
+    "Thanks, talk soon.",
+    "Still there?",
+)
+TRAIN_MISLEADING = {
+    "lander": (
+        "The {wrong} fuel gauge was fixed this morning.",
+        "Someone parked a truck on the {wrong} of the hangar.",
+        "Last month's report mentioned the {wrong}, never mind that.",
+    ),
+    "merge": (
+        "The {wrong} turn signal on my van is broken.",
+        "I had lunch at the diner on the {wrong} side.",
+        "Yesterday the {wrong} exit was closed, doesn't matter now.",
+    ),
+}
+TRAIN_NEGATIONS = {
+    "lander": ("The {wrong} side is safe.", "All quiet on the {wrong}.", "Nothing to worry about on the {wrong}."),
+    "merge": ("Nobody on the {wrong}.", "Not the {wrong} side.", "The {wrong} side is empty."),
+}
+
+
+def augment(
+    text: str,
+    intent: str,
+    domain: str,
+    rng: np.random.Generator,
+    max_typo_rate: float = 0.35,
+    chatter: float = 0.5,
+    misleading: float = 0.25,
+    negation: float = 0.25,
+) -> str:
+    """One noisy copy of a *train* phrasing for the robust encoder: typos at a rate drawn from
+    ``[0, max_typo_rate]``, then with these probabilities a chatter sentence, a misleading clause and a
+    negation, all from the training sentences above (``TRAIN_CHATTER``, ``TRAIN_MISLEADING``, ``TRAIN_NEGATIONS``)."""
+    text = add_typos(text, float(rng.uniform(0.0, max_typo_rate)), rng)
+    if rng.random() < chatter:
+        sentence = TRAIN_CHATTER[int(rng.integers(len(TRAIN_CHATTER)))]
+        text = f"{sentence} {text}" if rng.random() < 0.5 else f"{text} {sentence}"
+    text = add_wrong_clause(text, intent, domain, TRAIN_MISLEADING[domain], misleading, rng)
+    return add_wrong_clause(text, intent, domain, TRAIN_NEGATIONS[domain], negation, rng)
+
+
 def _rate_range(name: str, value) -> tuple[float, float]:
     low, high = (float(value), float(value)) if np.isscalar(value) else map(float, value)
     if not 0.0 <= low <= high <= 1.0:

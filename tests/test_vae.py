@@ -140,3 +140,54 @@ def test_mirror_augmentation_never_adds_unseen_wording():
         ("danger left", 0),
         ("all clear", 3),
     ]
+
+
+def test_noise_augmentation_copies_only_what_it_is_given():
+    """noisy_copies makes --augment-copies corrupted copies of the (train) pairs it is handed, reproducibly per
+    epoch seed, with sentences no evaluation uses; with every noise off they are the pairs themselves."""
+    from types import SimpleNamespace
+
+    from envs.messages import normalise
+    from envs.partners import CHATTER, MISLEADING_CHATTER, NEGATIONS
+    from vae_train import noisy_copies
+
+    corpus = tiny_corpus()
+    intents = list(corpus["intents"])
+    pairs = [(t, k) for k, i in enumerate(intents) for t in corpus["intents"][i]["train"]]
+    test = {normalise(t) for i in intents for t in corpus["intents"][i]["test"]}
+    noise = dict(augment_max_typo_rate=0.35, augment_chatter=0.5, augment_misleading=0.25, augment_negation=0.25)
+    args = SimpleNamespace(seed=1, domain="lander", augment_copies=2, **noise)
+    copies = noisy_copies(args, pairs, intents, 1)
+    assert [k for _, k in copies] == [k for _, k in pairs for _ in range(2)]
+    assert copies == noisy_copies(args, pairs, intents, 1) and copies != noisy_copies(args, pairs, intents, 2)
+    assert np.mean([text != source for (text, _), (source, _) in zip(copies, [p for p in pairs for _ in range(2)])]) > 0.8
+    assert not {normalise(text) for text, _ in copies} & test
+    templates = [s for d in ("lander", "merge") for s in (*MISLEADING_CHATTER[d], *NEGATIONS[d])]
+    evaluation = [*CHATTER, *(s.format(wrong=w) for s in templates for w in ("left", "right", "center", "middle"))]
+    assert not any(sentence in text for text, _ in copies for sentence in evaluation)
+    silent = SimpleNamespace(seed=1, domain="lander", augment_copies=1, **{k: 0.0 for k in noise})
+    assert noisy_copies(silent, pairs, intents, 1) == pairs
+
+
+def test_robust_encoder_trains_validates_and_loads(tiny_workspace):
+    """--augment-copies trains the robust variant (runs/vae/<domain>_robust.pt by default); --validation-fraction
+    holds train phrasings out of all training and reports their clean and noisy accuracy; MessageEncoder loads it."""
+    from envs.encoder import MessageEncoder
+
+    out = tiny_workspace["root"] / "vae" / "robust.pt"
+    proc = train_tiny_vae(
+        tiny_workspace,
+        out,
+        *("--finetune-epochs", "1", "--intent-weight", "1", "--lora-rank", "2"),
+        *("--augment-copies", "2", "--validation-fraction", "0.25"),
+    )
+    assert "+ 2 noisy copies of each" in proc.stdout and "validation (held-out train phrasings)" in proc.stdout
+    metrics = json.loads(out.with_name("robust_metrics.json").read_text())
+    config = metrics["config"]
+    n_train = sum(len(v["train"]) for v in tiny_corpus()["intents"].values())
+    assert config["variant"] == "robust" and config["n_validation"] == 2 * 4  # a quarter of 8 per intent
+    assert config["n_train"] == n_train - 8 and config["n_noisy_copies_vae"] == 2 * config["n_train"]
+    assert list(metrics["validation"]) == ["clean", "typos 0.1", "typos 0.2", "typos 0.3", "misleading"]
+    assert all(0.0 <= v <= 1.0 for v in metrics["validation"].values())
+    encoder = MessageEncoder(out)
+    assert encoder.config["variant"] == "robust" and encoder.encode(["keep right"]).shape == (1, 2)
