@@ -116,7 +116,8 @@ class Args:
     """probability that a copy gets a clause denying a wrong intent ("Not the left side.")"""
     validation_fraction: float = 0.0
     """hold this fraction of each intent's train phrasings out of fine-tuning and VAE training, and report the
-    accuracy on them clean and noisy (augment's noise at typo rates 0.1/0.2/0.3): the data to tune on, never test"""
+    accuracy on them clean, at 10/20/30% typos and with a misleading clause: the data to tune on, never test (with
+    --adapter-from, the adapter must have been fine-tuned with the same fraction and seed)"""
 
 
 @torch.no_grad()
@@ -318,6 +319,15 @@ if __name__ == "__main__":
             raise InputError(f"{args.adapter_from} has no adapter for SBERT model {data['sbert_model']!r}")
         if source is not None and source["config"].get("embedding_hash") != data["content_hash"]:
             raise InputError(f"{args.adapter_from} was fine-tuned on another corpus; fine-tune again")
+
+        def held_out(config):  # the train phrasings kept from fine-tuning: (fraction, seed), or None
+            return (config["validation_fraction"], config["seed"]) if config.get("validation_fraction", 0) > 0 else None
+
+        if source is not None and held_out(vars(args)) != held_out(source["config"]):
+            raise InputError(
+                f"{args.adapter_from} held out {held_out(source['config']) or 'no'} train phrasings ((fraction, seed)) from "
+                f"its fine-tuning, this run {held_out(vars(args)) or 'none'}: give the same --validation-fraction and --seed"
+            )
     intents = list(INTENTS[args.domain])
     intent_ids = np.array([intents.index(i) for i in data["intents"]])
     train_mask = data["split"] == "train"
@@ -350,6 +360,8 @@ if __name__ == "__main__":
             "finetune_batch_size",
             "finetune_temperature",
             "finetune_mirror",
+            "augment_copies",
+            "validation_fraction",
             "n_finetune_phrasings",
             "seed",
             "git_commit",

@@ -4,7 +4,7 @@ import json
 
 import numpy as np
 import torch
-from conftest import REPO, run_script, tiny_corpus, train_tiny_vae
+from conftest import REPO, assert_one_line_error, run_script, tiny_corpus, train_tiny_vae
 
 from envs.embeddings import load_embeddings
 from envs.vae import MessageVAE, load_checkpoint
@@ -191,3 +191,17 @@ def test_robust_encoder_trains_validates_and_loads(tiny_workspace):
     assert all(0.0 <= v <= 1.0 for v in metrics["validation"].values())
     encoder = MessageEncoder(out)
     assert encoder.config["variant"] == "robust" and encoder.encode(["keep right"]).shape == (1, 2)
+    # a VAE on that adapter must hold out the same phrasings, or its validation figures would be trained on
+    again = tiny_workspace["root"] / "vae" / "robust_again.pt"
+    train_tiny_vae(tiny_workspace, again, "--adapter-from", out, "--validation-fraction", "0.25")
+    validation = json.loads(again.with_name("robust_again_metrics.json").read_text())["validation"]
+    assert list(validation) == list(metrics["validation"])
+    refused = run_script(
+        REPO / "vae_train.py",
+        *("--domain", "lander", "--messages-dir", tiny_workspace["messages"]),
+        *("--embeddings-dir", tiny_workspace["embeddings"], "--epochs", "2", "--adapter-from", out),
+        *("--out", again.with_name("refused.pt")),
+        cwd=tiny_workspace["root"],
+        check=False,
+    )
+    assert_one_line_error(refused, "--validation-fraction", str(out))
