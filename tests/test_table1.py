@@ -439,9 +439,10 @@ def test_encoder_conditions_in_table1():
 def test_choices_are_checked_by_the_command_line():
     """--domains, --presets and --conditions accept the names table1.py defines, and nothing else (tyro
     exits 2 before anything runs), in both table1.py and robustness.py, which share the choices."""
+    import tyro
+
     import robustness
     import table1
-    import tyro
 
     args = tyro.cli(table1.Args, args=["--conditions", "comm_population", "comm_plain_z8", "--presets", "rlzoo"])
     assert args.conditions == ("comm_population", "comm_plain_z8") and args.presets == ("rlzoo",)
