@@ -3,6 +3,7 @@
 import importlib
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -90,7 +91,8 @@ def assert_one_line_error(proc, *words):
     lines = [line for line in proc.stderr.splitlines() if line.strip()]
     assert proc.returncode == 2, (proc.returncode, proc.stdout, proc.stderr)
     assert len(lines) == 1 and lines[0].startswith("error: "), proc.stderr
-    assert "Traceback" not in proc.stderr and len(lines[0]) < 500, proc.stderr
+    said = re.sub(r"\S*/pytest-of-[^/\s]+/pytest-\d+/", "<tmp>/", lines[0])  # pytest's own folders vary in length
+    assert "Traceback" not in proc.stderr and len(said) < 500, proc.stderr
     for word in words:
         assert word in lines[0], (word, lines[0])
     return lines[0]
