@@ -243,14 +243,13 @@ def finetune_sbert(args, sbert_model, pairs, texts, writer):
 
 
 @torch.no_grad()
-def validation_accuracy(args, model, sbert, data, intent_ids, fit_mask, validation_mask, mean, std):
+def validation_accuracy(args, model, sbert, texts, intent_ids, fit_mask, validation_mask, mean, std):
     """Nearest-centroid intent accuracy (centroids of the fitted phrasings' latent means) on the validation
     phrasings: clean, with letter typos at 10/20/30%, and with a misleading clause (the training sentences,
     ``envs.partners.TRAIN_MISLEADING``: the evaluation's are kept for the test split)."""
     from sklearn.neighbors import NearestCentroid
 
     intents = list(INTENTS[args.domain])
-    texts = [str(t) for t in data["texts"]]
     held = np.flatnonzero(validation_mask)
 
     def latent(batch):
@@ -329,6 +328,7 @@ if __name__ == "__main__":
                 f"its fine-tuning, this run {held_out(vars(args)) or 'none'}: give the same --validation-fraction and --seed"
             )
     intents = list(INTENTS[args.domain])
+    texts = [str(t) for t in data["texts"]]
     intent_ids = np.array([intents.index(i) for i in data["intents"]])
     train_mask = data["split"] == "train"
     # --validation-fraction: part of the train split held out of all training, to tune on (test stays unseen)
@@ -350,7 +350,7 @@ if __name__ == "__main__":
     if args.adapter_from:
         adapter = source["sbert_adapter"]
         sbert = load_adapted_sbert(data["sbert_model"], adapter)
-        raw = torch.as_tensor(encode_texts(sbert, [str(t) for t in data["texts"]]))
+        raw = torch.as_tensor(encode_texts(sbert, texts))
         baselines["adapted_sbert"] = raw.numpy()
         keys = (
             "finetune_epochs",
@@ -371,7 +371,6 @@ if __name__ == "__main__":
         n_finetune = source["config"].get("n_finetune_phrasings", 0)
         print(f"reusing the SBERT adapter of {args.adapter_from}")
     elif args.finetune_epochs > 0:
-        texts = [str(t) for t in data["texts"]]
         pairs = finetune_phrasings(args, texts, intent_ids, fit_mask, intents)
         raw, adapter, sbert = finetune_sbert(args, data["sbert_model"], pairs, texts, writer)
         baselines["adapted_sbert"] = raw.numpy()
@@ -383,7 +382,6 @@ if __name__ == "__main__":
     if args.augment_copies or args.validation_fraction > 0:  # the SBERT the VAE reads, for the noisy phrasings
         sbert = sbert if adapter else load_sbert(data["sbert_model"])
     if args.augment_copies:  # noisy copies of the train phrasings, embedded once, beside the clean ones
-        texts = [str(t) for t in data["texts"]]
         noisy = noisy_copies(args, [(texts[i], int(intent_ids[i])) for i in np.flatnonzero(fit_mask)], intents, 0)
         x_noisy = (torch.as_tensor(encode_texts(sbert, [text for text, _ in noisy])) - mean) / std
         x_train = torch.cat([x_train, x_noisy])
@@ -439,7 +437,8 @@ if __name__ == "__main__":
 
     metrics, mu = evaluate(model, x, intent_ids, train_mask, mean, std, raw, baselines)
     if args.validation_fraction > 0:
-        metrics["validation"] = validation_accuracy(args, model, sbert, data, intent_ids, fit_mask, validation_mask, mean, std)
+        held_out_accuracy = validation_accuracy(args, model, sbert, texts, intent_ids, fit_mask, validation_mask, mean, std)
+        metrics["validation"] = held_out_accuracy
         print("validation (held-out train phrasings): " + ", ".join(f"{k} {v:.3f}" for k, v in metrics["validation"].items()))
     config = {
         **{key: list(value) if isinstance(value, tuple) else value for key, value in vars(args).items()},

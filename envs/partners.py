@@ -104,13 +104,13 @@ def add_typos(text: str, rate: float, rng: np.random.Generator) -> str:
     return noisy if any(ch.isalpha() for ch in noisy) else text[:1] if text[:1].isalpha() else text
 
 
-def add_chatter(text: str, rate: float, rng: np.random.Generator) -> str:
-    """With probability ``rate``, one irrelevant sentence of ``CHATTER`` before or after the message."""
+def add_chatter(text: str, rate: float, rng: np.random.Generator, sentences=CHATTER) -> str:
+    """With probability ``rate``, one irrelevant sentence of ``sentences`` before or after the message."""
     if not 0.0 <= rate <= 1.0:
         raise ValueError(f"chatter rate must be in [0, 1], got {rate}")
     if rng.random() >= rate:
         return text
-    chatter = CHATTER[int(rng.integers(len(CHATTER)))]
+    chatter = sentences[int(rng.integers(len(sentences)))]
     return f"{chatter} {text}" if rng.random() < 0.5 else f"{text} {chatter}"
 
 
@@ -207,9 +207,7 @@ def augment(
     ``[0, max_typo_rate]``, then with these probabilities a chatter sentence, a misleading clause and a
     negation, all from the training sentences above (``TRAIN_CHATTER``, ``TRAIN_MISLEADING``, ``TRAIN_NEGATIONS``)."""
     text = add_typos(text, float(rng.uniform(0.0, max_typo_rate)), rng)
-    if rng.random() < chatter:
-        sentence = TRAIN_CHATTER[int(rng.integers(len(TRAIN_CHATTER)))]
-        text = f"{sentence} {text}" if rng.random() < 0.5 else f"{text} {sentence}"
+    text = add_chatter(text, chatter, rng, TRAIN_CHATTER)
     text = add_wrong_clause(text, intent, domain, TRAIN_MISLEADING[domain], misleading, rng)
     return add_wrong_clause(text, intent, domain, TRAIN_NEGATIONS[domain], negation, rng)
 
