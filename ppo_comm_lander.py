@@ -39,7 +39,8 @@ from envs.wrappers import FinalInfoOnly
 
 DOMAIN = "lander"
 INTENT_OPTION = "zone"  # reset(options={"zone": ...}) and info["zone"]
-ENV_ARGS = ("zone_penalty",)  # Args passed to gym.make (and restored from a checkpoint by --eval-only)
+ENV_ARGS = ("zone_penalty", "zone_ends_episode")  # Args passed to gym.make (restored from a checkpoint by --eval-only)
+ENV_ARGS_ADDED = {"zone_ends_episode": False}  # their value in checkpoints made before they existed
 
 
 def episode_facts(info) -> dict[str, float]:
@@ -76,6 +77,8 @@ class Args:
     zone_penalty: float = 8.0
     """reward lost per step inside the danger zone (envs/lander.py: at 8 the message is worth ~90 to a scripted
     lander; the agents shipped before were trained at 1.0, which their checkpoints record)"""
+    zone_ends_episode: bool = False
+    """the first step inside the zone ends the episode, as a crash does, and costs --zone-penalty once"""
     total_timesteps: int = 5_000_000
     """total timesteps of the experiments (paper A.1)"""
     learning_rate: float = 2.5e-4
@@ -414,8 +417,9 @@ if __name__ == "__main__":
             if not args.checkpoint:
                 raise InputError("--eval-only needs --checkpoint PATH")
             saved = read_agent(args.checkpoint, DOMAIN)
+            run_args = {**ENV_ARGS_ADDED, **saved["args"]}
             for key in ("comm_mode", "message_dim", "vae_checkpoint", "env_id", "message_every", *ENV_ARGS):
-                setattr(args, key, saved["args"][key])  # the observation must be built as in training
+                setattr(args, key, run_args[key])  # the observation must be built as in training
             encoder = load_message_encoder(args, MessageSource.resolve(args.eval_messages, DOMAIN))
         agent = Agent(saved["obs_dim"], saved["n_actions"]).to(device)
         agent.load_state_dict(saved["model"])

@@ -42,6 +42,7 @@ from envs.wrappers import FinalInfoOnly
 DOMAIN = "merge"
 INTENT_OPTION = "side"  # reset(options={"side": ...}) and info["side"]
 ENV_ARGS = ()  # Args passed to gym.make (and restored from a checkpoint by --eval-only)
+ENV_ARGS_ADDED = {}  # their value in checkpoints made before they existed
 
 
 def episode_facts(info) -> dict[str, float]:
@@ -411,8 +412,9 @@ if __name__ == "__main__":
             if not args.checkpoint:
                 raise InputError("--eval-only needs --checkpoint PATH")
             saved = read_agent(args.checkpoint, DOMAIN)
+            run_args = {**ENV_ARGS_ADDED, **saved["args"]}
             for key in ("comm_mode", "message_dim", "vae_checkpoint", "env_id", "message_every", *ENV_ARGS):
-                setattr(args, key, saved["args"][key])  # the observation must be built as in training
+                setattr(args, key, run_args[key])  # the observation must be built as in training
             encoder = load_message_encoder(args, MessageSource.resolve(args.eval_messages, DOMAIN))
         agent = Agent(saved["obs_dim"], saved["n_actions"]).to(device)
         agent.load_state_dict(saved["model"])

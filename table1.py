@@ -535,12 +535,16 @@ def scripted_references(domain, results) -> dict | None:
             }
             for role in ("best_blind", "informed")
         }
-    penalties = {r["args"].get("zone_penalty", 1.0) for r in results}
-    row = next((r for r in data["rows"] if len(penalties) == 1 and r["penalty"] == next(iter(penalties))), None)
+    designs = {(r["args"].get("zone_penalty", 1.0), r["args"].get("zone_ends_episode", False)) for r in results}
+    row = next(
+        (r for r in data["rows"] if len(designs) == 1 and (r["penalty"], r.get("ends_episode", False)) in designs),
+        None,
+    )
     if row is None:
         return None
     return meta | {
         "penalty": row["penalty"],
+        "ends_episode": row.get("ends_episode", False),
         "best_blind": {
             "name": row["blind_plan"],
             "mean": row["blind"],
@@ -680,7 +684,9 @@ def scripted_lines(block, facts) -> list[str]:
         for c in ("none", "comm")
         if c in block["rows"]
     )
-    penalty = f" at zone_penalty {ref['penalty']:g}" if "penalty" in ref else ""
+    penalty = ""
+    if "penalty" in ref:
+        penalty = f" at zone_penalty {ref['penalty']:g}" + (", ending the episode" if ref["ends_episode"] else "")
     return [
         f"Scripted, no learning{penalty} (`{ref['command']}`, commit {ref['commit'][:7]}): {described[0]}; "
         f"{described[1]}: the message is worth {informed['mean'] - blind['mean']:+.2f} to them{where}.",

@@ -98,6 +98,8 @@ class DangerZoneLander(LunarLander):
 
     ## Arguments
     - `zone_penalty=8.0`: reward lost per step inside the zone (see Rewards for why 8).
+    - `zone_ends_episode=False`: with True, the first step inside the zone ends the episode (terminated, as a
+      crash does) and costs `zone_penalty` once.
     - `zones=ZONE_CONFIGS`: the configurations sampled at reset (uniformly);
       `reset(options={"zone": "left"})` fixes one for that episode.
     - `zone_geometry=None`: `{"left": (x_min, x_max, y_min, y_max), ...}` replaces the rectangles of the
@@ -110,6 +112,7 @@ class DangerZoneLander(LunarLander):
         self,
         render_mode: str | None = None,
         zone_penalty: float = 8.0,
+        zone_ends_episode: bool = False,
         zones=ZONE_CONFIGS,
         zone_geometry: dict | None = None,
         **kwargs,
@@ -127,6 +130,7 @@ class DangerZoneLander(LunarLander):
                 raise ValueError(f"zone_geometry[{zone!r}] = {box}: expected (x_min, x_max, y_min, y_max), min < max")
             self.zone_boxes[zone] = (x_min, x_max, y_min, y_max)
         self.zone_penalty = float(zone_penalty)
+        self.zone_ends_episode = bool(zone_ends_episode)
         self.zones = tuple(zones)
         self.zone = "none"
         self.steps_in_zone = 0
@@ -148,6 +152,7 @@ class DangerZoneLander(LunarLander):
         inside = in_zone(self.zone, float(obs[0]), float(obs[1]), self.zone_boxes)
         self.steps_in_zone += int(inside)
         zone_reward = -self.zone_penalty if inside else 0.0
+        terminated = terminated or (inside and self.zone_ends_episode)
         landed = bool(terminated and not self.lander.awake and not self.game_over and abs(obs[0]) < 1.0)
         info = {**info, **self._info(inside, landed), "rewards": {"lander": float(reward), "zone": zone_reward}}
         return obs, float(reward + zone_reward), terminated, truncated, info

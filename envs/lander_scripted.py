@@ -116,34 +116,52 @@ def steps_in_zones(record: dict, zones: dict = ZONES) -> dict:
     return counts
 
 
+def lander_until_entry(record: dict, zones: dict = ZONES) -> dict:
+    """The Lunar Lander return of a flight up to and including its first step inside each zone (all of it for a
+    zone it never enters): what it earns when entering the zone ends the episode (``zone_ends_episode``)."""
+    x, y, cumulative = record["x"], record["y"], np.cumsum(record["rewards"])
+    until = {"none": float(cumulative[-1])}
+    for zone, (x_min, x_max, y_min, y_max) in zones.items():
+        inside = np.flatnonzero((x_min <= x) & (x <= x_max) & (y_min <= y) & (y <= y_max))
+        until[zone] = float(cumulative[inside[0]] if len(inside) else cumulative[-1])
+    return until
+
+
 def fly_all(plans, seeds) -> dict:
-    """``{plan: {"lander": return per seed, "inside": {zone: steps in it per seed}, "landed": per seed}}``."""
+    """``{plan: {"lander": return per seed, "inside": {zone: steps in it per seed}, "until_entry": {zone: return
+    up to the first step in it per seed}, "landed": per seed}}``."""
     env = DangerZoneLander(zone_penalty=0.0)
     flights = {}
     for plan in plans:
         records = [fly(plan, seed, env) for seed in seeds]
         counts = [steps_in_zones(r) for r in records]
+        until = [lander_until_entry(r) for r in records]
         flights[plan] = {
             "lander": np.array([r["rewards"].sum() for r in records]),
             "inside": {z: np.array([c[z] for c in counts]) for z in ZONE_CONFIGS},
+            "until_entry": {z: np.array([u[z] for u in until]) for z in ZONE_CONFIGS},
             "landed": np.array([r["landed"] for r in records]),
         }
     return flights
 
 
-def returns(flights: dict, plan: Plan, zone: str, penalty: float) -> np.ndarray:
-    """Per-seed ``DangerZoneLander`` return of ``plan`` in ``zone`` at ``penalty`` per step inside it."""
-    return flights[plan]["lander"] - penalty * flights[plan]["inside"][zone]
+def returns(flights: dict, plan: Plan, zone: str, penalty: float, ends_episode: bool = False) -> np.ndarray:
+    """Per-seed ``DangerZoneLander`` return of ``plan`` in ``zone`` at ``penalty`` per step inside it, or with
+    ``ends_episode``, at ``penalty`` once for the step that enters it and ends the episode."""
+    flight = flights[plan]
+    if ends_episode:
+        return flight["until_entry"][zone] - penalty * (flight["inside"][zone] > 0)
+    return flight["lander"] - penalty * flight["inside"][zone]
 
 
-def zone_mean(flights: dict, plan_of: dict, penalty: float) -> np.ndarray:
+def zone_mean(flights: dict, plan_of: dict, penalty: float, ends_episode: bool = False) -> np.ndarray:
     """Per-seed return averaged over the zones of ``plan_of``, flying ``plan_of[zone]`` in each."""
-    return np.mean([returns(flights, plan, zone, penalty) for zone, plan in plan_of.items()], axis=0)
+    return np.mean([returns(flights, plan, zone, penalty, ends_episode) for zone, plan in plan_of.items()], axis=0)
 
 
-def best_plan(flights: dict, candidates, zones, penalty: float) -> Plan:
+def best_plan(flights: dict, candidates, zones, penalty: float, ends_episode: bool = False) -> Plan:
     """The candidate with the highest mean return over ``zones`` (one plan for all of them)."""
-    return max(candidates, key=lambda plan: zone_mean(flights, dict.fromkeys(zones, plan), penalty).mean())
+    return max(candidates, key=lambda plan: zone_mean(flights, dict.fromkeys(zones, plan), penalty, ends_episode).mean())
 
 
 def mean_and_se(per_seed: np.ndarray) -> tuple[float, float]:
@@ -155,12 +173,17 @@ def entry_rate(flights: dict, plan_of: dict) -> float:
     return float(np.mean([flights[plan]["inside"][zone] > 0 for zone, plan in plan_of.items() if zone != "none"]))
 
 
-def landing_rate(flights: dict, plan_of: dict) -> float:
-    return float(np.mean([flights[plan]["landed"] for plan in plan_of.values()]))
+def landing_rate(flights: dict, plan_of: dict, ends_episode: bool = False) -> float:
+    """The share of flights that land; with ``ends_episode``, a flight that enters its zone never does."""
+    landed = [
+        flights[plan]["landed"] & ~(ends_episode & (flights[plan]["inside"][zone] > 0)) for zone, plan in plan_of.items()
+    ]
+    return float(np.mean(landed))
 
 
-def value_of_information(penalties, tune: dict, evaluate: dict) -> list[dict]:
-    """For each per-step penalty, from the same plans' flights on tuning and on evaluation seeds (``fly_all``):
+def value_of_information(penalties, tune: dict, evaluate: dict, ends_episode: bool = False) -> list[dict]:
+    """For each per-step penalty (with ``ends_episode``: each penalty for the step that enters the zone and
+    ends the episode), from the same plans' flights on tuning and on evaluation seeds (``fly_all``):
     the straight heuristic, the best blind plan (one plan for every zone), the informed lander (the best plan
     for each zone), and the best blind and informed hovers. Plans are chosen by mean return on the tuning
     seeds, then scored on the evaluation seeds in every zone. The value of the message and the informed
@@ -170,36 +193,38 @@ def value_of_information(penalties, tune: dict, evaluate: dict) -> list[dict]:
     hovering = [p for p in evaluate if p.hover]
     rows = []
     for penalty in penalties:
-        blind = dict.fromkeys(ZONE_CONFIGS, best_plan(tune, landing, ZONE_CONFIGS, penalty))
-        blind_hover = dict.fromkeys(ZONE_CONFIGS, best_plan(tune, hovering, ZONE_CONFIGS, penalty))
-        informed = {z: best_plan(tune, landing, [z], penalty) for z in ZONE_CONFIGS}
-        informed_hover = {z: best_plan(tune, hovering, [z], penalty) for z in ZONE_CONFIGS}
-        blind_r, informed_r = zone_mean(evaluate, blind, penalty), zone_mean(evaluate, informed, penalty)
-        hover_r = zone_mean(evaluate, informed_hover, penalty)
+        score = dict(penalty=penalty, ends_episode=ends_episode)
+        blind = dict.fromkeys(ZONE_CONFIGS, best_plan(tune, landing, ZONE_CONFIGS, **score))
+        blind_hover = dict.fromkeys(ZONE_CONFIGS, best_plan(tune, hovering, ZONE_CONFIGS, **score))
+        informed = {z: best_plan(tune, landing, [z], **score) for z in ZONE_CONFIGS}
+        informed_hover = {z: best_plan(tune, hovering, [z], **score) for z in ZONE_CONFIGS}
+        blind_r, informed_r = zone_mean(evaluate, blind, **score), zone_mean(evaluate, informed, **score)
+        hover_r = zone_mean(evaluate, informed_hover, **score)
         value, value_se = mean_and_se(informed_r - blind_r)
         land_gain, land_gain_se = mean_and_se(informed_r - hover_r)
         rows.append(
             {
                 "penalty": penalty,
-                "straight": zone_mean(evaluate, dict.fromkeys(ZONE_CONFIGS, Plan()), penalty).mean(),
+                "ends_episode": ends_episode,
+                "straight": zone_mean(evaluate, dict.fromkeys(ZONE_CONFIGS, Plan()), **score).mean(),
                 "blind": blind_r.mean(),
                 "blind_se": mean_and_se(blind_r)[1],
                 "blind_plan": blind["none"].name,
                 "blind_entered": entry_rate(evaluate, blind),
-                "blind_landed": landing_rate(evaluate, blind),
+                "blind_landed": landing_rate(evaluate, blind, ends_episode),
                 "informed": informed_r.mean(),
                 "informed_se": mean_and_se(informed_r)[1],
                 "informed_plans": {z: p.name for z, p in informed.items()},
                 "informed_entered": entry_rate(evaluate, informed),
                 "value": value,
                 "value_se": value_se,
-                "blind_hover": zone_mean(evaluate, blind_hover, penalty).mean(),
+                "blind_hover": zone_mean(evaluate, blind_hover, **score).mean(),
                 "blind_hover_plan": blind_hover["none"].name,
                 "informed_hover": hover_r.mean(),
                 "informed_hover_plans": {z: p.name for z, p in informed_hover.items()},
                 "land_gain": land_gain,
                 "land_gain_se": land_gain_se,
-                "informed_landed": landing_rate(evaluate, informed),
+                "informed_landed": landing_rate(evaluate, informed, ends_episode),
             }
         )
     return rows
@@ -215,36 +240,45 @@ PLANS = (
     + [Plan(None, 1.25, hover=True)]
 )
 TUNE_SEEDS, EVAL_SEEDS = range(50), range(1000, 1200)
-PENALTIES = (1, 3, 4, 5, 6, 7, 8, 10)
+PENALTIES = (1, 3, 4, 5, 6, 7, 8, 10)  # per step inside the zone
+ENDING_PENALTIES = (50, 100)  # once, for the step that enters the zone and ends the episode (a crash costs 100)
+
+
+def design(row: dict) -> str:
+    return f"{row['penalty']:g}, ends the episode" if row.get("ends_episode") else f"{row['penalty']:g} per step"
 
 
 def main(out: str = "") -> None:
-    """Print what the message is worth to scripted landers at each per-step penalty (about 4 min on one core).
+    """Print what the message is worth to scripted landers at each penalty, per step in the zone or once for
+    entering it and ending the episode (about 4 min on one core).
 
     Args:
         out: also write the rows, with the seeds and the commit, to this JSON file (table1.py shows
             results/scripted_lander.json beside the agents)
     """
-    rows = value_of_information(PENALTIES, fly_all(PLANS, TUNE_SEEDS), fly_all(PLANS, EVAL_SEEDS))
+    tune, evaluate = fly_all(PLANS, TUNE_SEEDS), fly_all(PLANS, EVAL_SEEDS)
+    rows = value_of_information(PENALTIES, tune, evaluate) + value_of_information(
+        ENDING_PENALTIES, tune, evaluate, ends_episode=True
+    )
     print(
         f"{len(PLANS)} plans, chosen on seeds {TUNE_SEEDS.start}-{TUNE_SEEDS.stop - 1}, scored on seeds "
         f"{EVAL_SEEDS.start}-{EVAL_SEEDS.stop - 1} x {len(ZONE_CONFIGS)} zones (mean return; +- is one SE)\n"
     )
     print(
-        "| penalty per step | straight heuristic | best blind plan | informed | value of the message "
+        "| zone penalty | straight heuristic | best blind plan | informed | value of the message "
         "| blind hover | informed hover | informed: landing - hovering | informed landed | zone entered: blind, informed |"
     )
     print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(
-            f"| {r['penalty']:g} | {r['straight']:.1f} | {r['blind']:.1f} ({r['blind_plan']}) | {r['informed']:.1f} "
+            f"| {design(r)} | {r['straight']:.1f} | {r['blind']:.1f} ({r['blind_plan']}) | {r['informed']:.1f} "
             f"| {r['value']:+.1f} +- {r['value_se']:.1f} | {r['blind_hover']:.1f} | {r['informed_hover']:.1f} "
             f"| {r['land_gain']:+.1f} +- {r['land_gain_se']:.1f} | {r['informed_landed']:.2f} "
             f"| {r['blind_entered']:.2f}, {r['informed_entered']:.2f} |"
         )
     print()
     for r in rows:
-        print(f"penalty {r['penalty']:g}: informed {r['informed_plans']}\n    hover {r['informed_hover_plans']}")
+        print(f"{design(r)}: informed {r['informed_plans']}\n    hover {r['informed_hover_plans']}")
     if out:
         from envs.files import git_commit, write_json_atomic
 

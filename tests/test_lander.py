@@ -63,6 +63,24 @@ def test_penalty_per_step_inside_the_zone():
     assert penalties["center"] < -3.0 * 5 and penalties["none"] == 0.0
 
 
+def test_entering_the_zone_can_end_the_episode():
+    from gymnasium.envs.box2d.lunar_lander import heuristic
+
+    for zone in ("center", "none"):
+        env = gym.make("DangerZoneLander-v0", zone_penalty=100.0, zone_ends_episode=True)
+        obs, info = env.reset(seed=5, options={"zone": zone})
+        steps, done = 0, False
+        while not done:  # the heuristic lands straight down the middle: through every zone
+            obs, reward, terminated, truncated, info = env.step(heuristic(env.unwrapped, obs))
+            steps, done = steps + 1, terminated or truncated
+        if zone == "none":
+            assert info["landed"] and info["rewards"]["zone"] == 0.0
+        else:  # ended by the first step inside, which costs the penalty once; not a landing
+            assert terminated and info["in_zone"] and info["steps_in_zone"] == 1 and not info["landed"]
+            assert info["rewards"]["zone"] == -100.0 and reward == pytest.approx(info["rewards"]["lander"] - 100.0)
+            assert obs[1] >= ZONES["center"][2] and steps < 200
+
+
 def test_heuristic_lands_and_straight_descent_crosses_zones():
     from gymnasium.envs.box2d.lunar_lander import heuristic
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from envs.lander import ZONE_CONFIGS, DangerZoneLander
-from envs.lander_scripted import Plan, fly, fly_all, steer, steps_in_zones, value_of_information
+from envs.lander_scripted import Plan, fly, fly_all, returns, steer, steps_in_zones, value_of_information
 
 # the plans the full analysis picks (blind: x=-0.35 from 1.35; informed: +0.25, -0.25, -0.40, straight) and
 # their mirror images, so that the small library does not hand the blind lander its answer
@@ -52,6 +52,20 @@ def test_scoring_from_records_equals_stepping_the_env():
             assert direct["steps_in_zone"] == counts[zone]
             assert direct["rewards"].sum() == pytest.approx(record["rewards"].sum() - PENALTY * counts[zone])
         assert sum(counts.values()) > 0, "each of these flights crosses some zone"
+
+
+def test_scoring_an_episode_that_ends_in_the_zone_equals_stepping_the_env():
+    for plan, seed in [(Plan(), 3), (Plan(0.35, 1.35), 4)]:
+        flights = fly_all([plan], [seed])
+        for zone in ZONE_CONFIGS:
+            direct = fly(plan, seed, DangerZoneLander(zone_penalty=100.0, zone_ends_episode=True), zone)
+            entered = flights[plan]["inside"][zone][0] > 0
+            assert direct["steps_in_zone"] == int(entered)  # the first step inside is the last
+            assert not (entered and direct["landed"])
+            expected = returns(flights, plan, zone, 100.0, ends_episode=True)[0]
+            assert direct["rewards"].sum() == pytest.approx(expected)
+            if not entered:
+                assert direct["rewards"].sum() == pytest.approx(flights[plan]["lander"][0])
 
 
 def test_the_message_is_worth_60_at_the_default_penalty(analysis):
