@@ -74,11 +74,12 @@ class Args:
     # Algorithm specific arguments
     env_id: str = "DangerZoneLander-v0"
     """the id of the environment"""
-    zone_penalty: float = 8.0
-    """reward lost per step inside the danger zone (envs/lander.py: at 8 the message is worth ~90 to a scripted
-    lander; the agents shipped before were trained at 1.0, which their checkpoints record)"""
-    zone_ends_episode: bool = False
-    """the first step inside the zone ends the episode, as a crash does, and costs --zone-penalty once"""
+    zone_penalty: float = 100.0
+    """reward lost for entering the danger zone, which ends the episode (envs/lander.py: the message is worth ~93
+    to a scripted lander); with --no-zone-ends-episode, per step inside it. Checkpoints record theirs"""
+    zone_ends_episode: bool = True
+    """the first step inside the zone ends the episode, as a crash does (--no-zone-ends-episode --zone-penalty 8 is
+    the per-step design of the agents in data/agents/legacy/)"""
     total_timesteps: int = 5_000_000
     """total timesteps of the experiments (paper A.1)"""
     learning_rate: float = 2.5e-4

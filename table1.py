@@ -61,8 +61,9 @@ DOMAINS = {  # the script and environment of each domain, its paper budget and w
 # Training hyperparameters on top of the scripts' defaults (CleanRL's PPO, which the paper used) and budgets.
 # rlzoo: RL Baselines3 Zoo's tuned PPO for LunarLander (hyperparams/ppo.yml: 16 envs x 1024 steps, minibatch 64,
 # 4 epochs, gamma 0.999, GAE lambda 0.98, entropy 0.01; SB3's constant learning rate 3e-4, no value clipping),
-# lander only: with the paper's settings `none` seldom learns to land (results/lander_pilot/). Its budget, 3M,
-# is three times RL Zoo's 1M for the zone-free lander.
+# lander only: with the paper's settings `none` seldom learned to land in the per-step design
+# (results/lander_pilot/). Its budget, 6M, is six times RL Zoo's 1M for the zone-free lander: in the pilot of
+# the design that ends the episode in the zone (results/lander_ends_pilot/), comm at 3M barely led none.
 PRESETS = {
     "paper": {
         "title": "the paper's PPO settings (CleanRL's defaults)",
@@ -83,7 +84,7 @@ PRESETS = {
             "anneal_lr": False,
             "clip_vloss": False,
         },
-        "total_timesteps": {"lander": 3_000_000},
+        "total_timesteps": {"lander": 6_000_000},
     },
 }
 PLAIN_LATENT_SIZES = (2, 8, 32)  # the latent-size ablation of the plain VAE (robustness.py)
@@ -233,7 +234,7 @@ class Args:
     """--train on a running Ray cluster (auto, or ray://host:port) instead of a local Ray; every node needs this
     repository at the same path, and --runs-dir on a shared filesystem (see envs/sweep.py)"""
     total_timesteps: int = 0
-    """override the budgets for --train (0: each preset's, PRESETS: paper 5M lander and 200k merge, rlzoo 3M)"""
+    """override the budgets for --train (0: each preset's, PRESETS: paper 5M lander and 200k merge, rlzoo 6M)"""
     ship: bool = False
     """copy the finished runs into --agents-dir (weights without optimizer, Args, commit, curves) and exit"""
     ship_commit: str = ""

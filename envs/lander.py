@@ -50,8 +50,10 @@ class DangerZoneLander(LunarLander):
     velocity, left leg contact, right leg contact. The zone is never part of it.
 
     ## Rewards
-    The `LunarLander-v3` reward, minus `zone_penalty` (default 8.0) for every step that ends with the
-    lander's centre inside the zone. Zone geometry, in observation units (x across, y above the pad):
+    The `LunarLander-v3` reward, minus `zone_penalty` (default 100, a crash's cost) on the step that ends
+    with the lander's centre inside the zone, which also ends the episode; with `zone_ends_episode=False`,
+    minus `zone_penalty` for every step that ends inside it. Zone geometry, in observation units (x across,
+    y above the pad):
 
     | zone | x range | y range |
     |---|---|---|
@@ -65,41 +67,43 @@ class DangerZoneLander(LunarLander):
     all of them below y = 0.3. Every x in (-1, 1) lies in some zone at those altitudes, so no single
     path avoids every configuration.
 
-    The penalty is set so that the partner's message is worth having. `python -m envs.lander_scripted`
+    The design is chosen so that the partner's message is worth having. `python -m envs.lander_scripted`
     (about 4 minutes on one core) flies Gymnasium's `heuristic` through waypoints (hold altitude above the
     zones to a descent point, come down there, fly low to the pad, land): 43 landing plans and 8 hovers,
     chosen on seeds 0-49 and scored on seeds 1000-1199 in every configuration. A blind lander flies its one
     best plan, an informed one the best plan for the configuration it is told. Mean return, +- one SE over
     seeds:
 
-    | penalty per step | straight heuristic | best blind plan | informed | value of the message | informed landing - hover |
+    | zone penalty | straight heuristic | best blind plan | informed | value of the message | informed landing - hover |
     |---|---|---|---|---|---|
-    | 1 | 215.6 | 215.6 | 242.2 | +26.5 +- 5.3 | +175.6 +- 3.1 |
-    | 5 | 123.5 | 179.1 | 238.2 | +59.1 +- 4.0 | +172.3 +- 3.4 |
-    | 6 | 100.4 | 168.4 | 238.9 | +70.5 +- 3.9 | +173.1 +- 3.1 |
-    | **8** | 54.3 | 147.0 | 238.4 | **+91.4 +- 3.9** | +172.9 +- 3.2 |
-    | 10 | 8.2 | 125.6 | 237.9 | +112.3 +- 3.9 | +172.7 +- 3.2 |
+    | 1 per step | 215.6 | 215.6 | 242.2 | +26.5 +- 5.3 | +175.6 +- 3.1 |
+    | 6 per step | 100.4 | 168.4 | 238.9 | +70.5 +- 3.9 | +173.1 +- 3.1 |
+    | 8 per step | 54.3 | 147.0 | 238.4 | +91.4 +- 3.9 | +172.9 +- 3.2 |
+    | 50, ends the episode | 54.7 | 157.9 | 238.8 | +80.9 +- 3.3 | +172.6 +- 3.2 |
+    | **100, ends the episode** | 26.3 | 145.3 | 238.5 | **+93.3 +- 3.3** | +172.5 +- 3.2 |
 
-    At 8 the message is worth well over 60. At 6, the smallest whole penalty that clears 60 + SE, it does so
-    by under 2 SE, and the scripted landers take about 45 steps to cross a zone: a learner that crosses
-    faster loses less without the message. The best blind plan comes down at x = -0.35 (it crosses only
-    `left`); the informed plans come down at x = +0.25 (`left`), -0.25 (`right`), -0.40 (`center`) or
-    straight (`none`). Hovering doesn't pay. An informed lander that hovers low over the pad, clear of the
-    zone, until the cap gets 65.5, and the best blind hover gets -22.5 against the blind landing's 147.0.
-    `tests/test_lander_scripted.py` asserts this on a smaller version.
+    Per step, a learner can make crossing cheap by crossing fast: PPO agents at 8 per step came down through
+    the zone as often as blind ones and only spent fewer steps in it (docs/lander.md). Ending the episode
+    on entry leaves no cheap way through, and at 100 the message is worth as much as at 8 per step. The
+    best blind plan comes down at x = -0.40 (it crosses only `left`, entering the zone in 0.34 of the
+    episodes); the informed plans come down at x = +0.25 (`left`), -0.25 (`right`), -0.40 (`center`) or
+    straight (`none`), entering it in 0.01. Hovering doesn't pay: an informed lander that hovers low over
+    the pad, clear of the zone, until the cap gets 66.0, and the best blind hover 18.8 against the blind
+    landing's 145.3. `tests/test_lander_scripted.py` asserts this on a smaller version.
 
     ## Episode Termination
-    As `LunarLander-v3`: crash, flying off screen (|x| >= 1) or coming to rest; truncated after 600
-    steps (registration's `max_episode_steps`).
+    As `LunarLander-v3` (crash, flying off screen (|x| >= 1) or coming to rest), and entering the zone;
+    truncated after 600 steps (registration's `max_episode_steps`).
 
     ## Info
     `zone`, `in_zone` (this step), `steps_in_zone` (this episode), `landed` (came to rest on both legs),
     `landed_on_pad` (at rest between the flags), `rewards` (named terms: `lander`, `zone`).
 
     ## Arguments
-    - `zone_penalty=8.0`: reward lost per step inside the zone (see Rewards for why 8).
-    - `zone_ends_episode=False`: with True, the first step inside the zone ends the episode (terminated, as a
-      crash does) and costs `zone_penalty` once.
+    - `zone_penalty=100.0`: reward lost for entering the zone (see Rewards for why), or with
+      `zone_ends_episode=False` for every step inside it.
+    - `zone_ends_episode=True`: the first step inside the zone ends the episode (terminated, as a crash does)
+      and costs `zone_penalty` once. `False` is the per-step design (`zone_penalty=8.0` was its default).
     - `zones=ZONE_CONFIGS`: the configurations sampled at reset (uniformly);
       `reset(options={"zone": "left"})` fixes one for that episode.
     - `zone_geometry=None`: `{"left": (x_min, x_max, y_min, y_max), ...}` replaces the rectangles of the
@@ -111,8 +115,8 @@ class DangerZoneLander(LunarLander):
     def __init__(
         self,
         render_mode: str | None = None,
-        zone_penalty: float = 8.0,
-        zone_ends_episode: bool = False,
+        zone_penalty: float = 100.0,
+        zone_ends_episode: bool = True,
         zones=ZONE_CONFIGS,
         zone_geometry: dict | None = None,
         **kwargs,

@@ -68,7 +68,7 @@ def steer(s, target_x: float, target_y: float, gain: float = 0.5, max_speed: flo
 def fly(plan: Plan, seed: int, env: DangerZoneLander | None = None, zone: str = "none") -> dict:
     """Fly ``plan`` on ``seed`` in ``env`` (default: a zone-free one) until it ends or the 600-step cap: the
     position after each step (float64), the env's rewards, and the final info's landing and zone counts."""
-    env = env or DangerZoneLander(zone_penalty=0.0)
+    env = env or DangerZoneLander(zone_penalty=0.0, zone_ends_episode=False)
     s, info = env.reset(seed=seed, options={"zone": zone})
     if plan.descend_x is None:
         phase = "cruise" if plan.hover else "land"
@@ -130,7 +130,7 @@ def lander_until_entry(record: dict, zones: dict = ZONES) -> dict:
 def fly_all(plans, seeds) -> dict:
     """``{plan: {"lander": return per seed, "inside": {zone: steps in it per seed}, "until_entry": {zone: return
     up to the first step in it per seed}, "landed": per seed}}``."""
-    env = DangerZoneLander(zone_penalty=0.0)
+    env = DangerZoneLander(zone_penalty=0.0, zone_ends_episode=False)
     flights = {}
     for plan in plans:
         records = [fly(plan, seed, env) for seed in seeds]

@@ -48,7 +48,7 @@ def test_options_sampling_and_info():
 def test_penalty_per_step_inside_the_zone():
     penalties = {}
     for zone in ("center", "none"):
-        env = gym.make("DangerZoneLander-v0", zone_penalty=3.0)
+        env = gym.make("DangerZoneLander-v0", zone_penalty=3.0, zone_ends_episode=False)
         obs, info = env.reset(seed=3, options={"zone": zone})
         total_zone, inside_steps, done = 0.0, 0, False
         while not done:  # do nothing: fall straight down through the middle
@@ -67,7 +67,7 @@ def test_entering_the_zone_can_end_the_episode():
     from gymnasium.envs.box2d.lunar_lander import heuristic
 
     for zone in ("center", "none"):
-        env = gym.make("DangerZoneLander-v0", zone_penalty=100.0, zone_ends_episode=True)
+        env = gym.make("DangerZoneLander-v0")  # the default design: entering ends the episode, -100
         obs, info = env.reset(seed=5, options={"zone": zone})
         steps, done = 0, False
         while not done:  # the heuristic lands straight down the middle: through every zone
@@ -84,7 +84,7 @@ def test_entering_the_zone_can_end_the_episode():
 def test_heuristic_lands_and_straight_descent_crosses_zones():
     from gymnasium.envs.box2d.lunar_lander import heuristic
 
-    env = gym.make("DangerZoneLander-v0")
+    env = gym.make("DangerZoneLander-v0", zone_ends_episode=False)
     results = {}
     for zone in ZONE_CONFIGS:
         obs, info = env.reset(seed=5, options={"zone": zone})

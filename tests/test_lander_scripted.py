@@ -23,13 +23,15 @@ PLANS = [
     Plan(0.4, hover=True),
     Plan(-0.4, hover=True),
 ]
-PENALTY = DangerZoneLander().zone_penalty  # the default: the design under test
+DESIGN = {"penalty": DangerZoneLander().zone_penalty, "ends_episode": DangerZoneLander().zone_ends_episode}  # the default
 
 
 @pytest.fixture(scope="module")
 def analysis():
     tune, evaluate = fly_all(PLANS, range(20)), fly_all(PLANS, range(2000, 2060))
-    return {r["penalty"]: r for r in value_of_information((1.0, PENALTY), tune, evaluate)}
+    rows = value_of_information((1.0, 8.0), tune, evaluate)  # per step: the first design, and the one before
+    rows += value_of_information((DESIGN["penalty"],), tune, evaluate, ends_episode=DESIGN["ends_episode"])
+    return {(r["penalty"], r["ends_episode"]): r for r in rows}
 
 
 def test_steer_is_the_gymnasium_heuristic():
@@ -47,10 +49,10 @@ def test_scoring_from_records_equals_stepping_the_env():
         record = fly(plan, seed)
         counts = steps_in_zones(record)
         for zone in ZONE_CONFIGS:
-            direct = fly(plan, seed, DangerZoneLander(zone_penalty=PENALTY), zone)
+            direct = fly(plan, seed, DangerZoneLander(zone_penalty=8.0, zone_ends_episode=False), zone)
             np.testing.assert_array_equal(direct["x"], record["x"])  # the zone never changes the flight
             assert direct["steps_in_zone"] == counts[zone]
-            assert direct["rewards"].sum() == pytest.approx(record["rewards"].sum() - PENALTY * counts[zone])
+            assert direct["rewards"].sum() == pytest.approx(record["rewards"].sum() - 8.0 * counts[zone])
         assert sum(counts.values()) > 0, "each of these flights crosses some zone"
 
 
@@ -68,8 +70,9 @@ def test_scoring_an_episode_that_ends_in_the_zone_equals_stepping_the_env():
                 assert direct["rewards"].sum() == pytest.approx(flights[plan]["lander"][0])
 
 
-def test_the_message_is_worth_60_at_the_default_penalty(analysis):
-    row = analysis[PENALTY]
+@pytest.mark.parametrize("design", [(8.0, False), tuple(DESIGN.values())], ids=["8 per step", "the default"])
+def test_the_message_is_worth_60(analysis, design):
+    row = analysis[design]
     assert row["value"] - row["value_se"] >= 60, row
     # the informed lander avoids every zone by the side the message names
     assert row["informed_plans"]["none"] == "straight heuristic"
@@ -78,12 +81,12 @@ def test_the_message_is_worth_60_at_the_default_penalty(analysis):
 
 
 def test_informed_landing_beats_hovering(analysis):
-    row = analysis[PENALTY]
+    row = analysis[tuple(DESIGN.values())]
     assert row["land_gain"] - row["land_gain_se"] >= 100, row
     assert row["informed_landed"] > 0.9
     assert row["blind"] > row["blind_hover"] + 100, "a blind lander too is better off landing than hovering"
 
 
 def test_the_old_penalty_makes_the_message_worth_little(analysis):
-    row = analysis[1.0]
+    row = analysis[(1.0, False)]
     assert row["value"] < 60 and row["value"] + 2 * row["value_se"] < 60, row
