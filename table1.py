@@ -331,6 +331,32 @@ def finished_runs(args, domain, condition, preset="paper"):
     return dict(sorted(runs.items()))
 
 
+def interrupted_runs(args, domain, condition, preset, steps):
+    """Checkpoints (``agent.pt``) of runs of ``condition`` trained with ``preset`` for ``steps`` that were cut
+    short (a checkpoint, no eval.json), by seed; the latest of a seed wins. A damaged checkpoint is left out
+    with a warning (that run is trained again from the start)."""
+    runs = {}
+    for path in sorted(
+        glob.glob(str(Path(args.runs_dir) / f"{DOMAINS[domain]['env_id']}__*" / "agent.pt")),
+        key=lambda p: int(Path(p).parent.name.rsplit("__", 1)[-1]),
+    ):
+        if (Path(path).parent / "eval.json").exists():
+            continue
+        try:
+            run_args = read_agent(path, domain, for_resume=True)["args"]
+        except (InputError, OSError) as error:
+            print(f"warning: not resuming {path}: {error}", file=sys.stderr)
+            continue
+        if (
+            run_args["exp_name"].startswith(tuple(args.exp_prefix))
+            and condition_of(run_args) == condition
+            and preset_of(run_args) == preset
+            and run_args["total_timesteps"] == steps
+        ):
+            runs[int(run_args["seed"])] = Path(path)
+    return runs
+
+
 def training_commands(args):
     """(section name, domain, condition, seed, total steps, argv) of every run that is not finished yet (in
     --runs-dir, or shipped in --agents-dir unless --no-skip-shipped), seed by seed: a sweep cut short leaves
@@ -338,7 +364,7 @@ def training_commands(args):
     todo = []
     for name, domain, preset in sections(args):
         steps = args.total_timesteps or PRESETS[preset]["total_timesteps"][domain]
-        done, specs = {}, {}
+        done, specs, cut_short = {}, {}, {}
         for condition in args.conditions:
             specs[condition] = condition_spec(condition, domain)
             if specs[condition] is None:
@@ -346,6 +372,7 @@ def training_commands(args):
                     f"{domain}: {condition} is comm_plain ({PAPER_LATENT_DIM[domain]}-d), not trained twice", file=sys.stderr
                 )
             done[condition] = set(finished_runs(args, domain, condition, preset))
+            cut_short[condition] = interrupted_runs(args, domain, condition, preset, steps)
             if args.skip_shipped:
                 done[condition] |= {
                     int(path.stem.rsplit("_seed", 1)[1]) for path in shipped_files(args, domain, preset, condition)
@@ -354,6 +381,10 @@ def training_commands(args):
         for seed in range(1, args.seeds + 1):
             for condition, spec in specs.items():
                 if spec is None or seed in done[condition]:
+                    continue
+                if seed in cut_short[condition]:  # goes on from its last checkpoint, with its own options
+                    argv = [sys.executable, DOMAINS[domain]["script"], "--resume", str(cut_short[condition][seed])]
+                    todo.append((name, domain, condition, seed, steps, argv))
                     continue
                 argv = [
                     sys.executable,

@@ -48,7 +48,7 @@ def _train(argv: list[str], log: str, cwd: str) -> int:
     """One run, in a Ray worker: the command in a subprocess, output to ``log``; returns its exit code."""
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
     Path(log).parent.mkdir(parents=True, exist_ok=True)
-    with open(log, "w") as out:
+    with open(log, "a" if "--resume" in argv else "w") as out:  # a resumed run's log goes on
         return subprocess.run([sys.executable, *argv[1:]], cwd=cwd, stdout=out, stderr=subprocess.STDOUT, env=env).returncode
 
 

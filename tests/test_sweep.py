@@ -1,6 +1,7 @@
 """Sweeps on Ray (envs/sweep.py): runs as one-CPU tasks on a tiny local Ray, a failing run reported with its log
 while the others finish, progress from the runs' logs."""
 
+import json
 import sys
 
 import pytest
@@ -55,3 +56,31 @@ def test_table1_train_skips_when_every_run_is_finished(tmp_path, capsys):
     args = table1.Args(domains=("merge",), conditions=("none",), seeds=0, runs_dir=str(tmp_path / "runs"))
     table1.train(args)  # nothing to do: Ray is not even started
     assert "every run is finished" in capsys.readouterr().out
+
+
+def test_table1_train_resumes_a_run_that_was_cut_short(tmp_path):
+    from conftest import make_agent
+
+    import table1
+    from envs.checkpoint import read_agent
+
+    runs = tmp_path / "runs"
+    steps = table1.PRESETS["paper"]["total_timesteps"]["merge"]
+
+    def checkpoint(seed, stamp, **overrides):
+        path = runs / f"SideMerge-v0__table1_none__none__{seed}__{stamp}" / "agent.pt"
+        path.parent.mkdir(parents=True)
+        make_agent("merge", "none", seed, path, **{"exp_name": "table1_none", "total_timesteps": steps, **overrides})
+        return path
+
+    cut_short = checkpoint(1, 100)
+    checkpoint(2, 101, total_timesteps=steps // 2)  # another sweep's run: not this one's to resume
+    damaged = checkpoint(3, 102)
+    damaged.write_bytes(damaged.read_bytes()[:500])
+    args = table1.Args(domains=("merge",), conditions=("none",), seeds=3, runs_dir=str(runs), skip_shipped=False)
+    argv = {seed: argv for _, _, _, seed, _, argv in table1.training_commands(args)}
+    assert argv[1][1:] == ["ppo_comm_merge.py", "--resume", str(cut_short)]
+    assert "--resume" not in argv[2] and "--resume" not in argv[3]  # trained from the start
+    finished = {"args": read_agent(cut_short, "merge", for_resume=True)["args"]}
+    (cut_short.parent / "eval.json").write_text(json.dumps(finished))  # it finished after all: nothing to do
+    assert 1 not in {seed for _, _, _, seed, _, _ in table1.training_commands(args)}

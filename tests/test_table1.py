@@ -337,7 +337,8 @@ def test_scripted_references_are_the_shipped_analyses(fixture_table):
     _, out = fixture_table
     result = json.loads((out / "table1.json").read_text())
     lander = json.loads((REPO / "results" / "scripted_lander.json").read_text())
-    row = next(r for r in lander["rows"] if r["penalty"] == 8.0)  # the fixture agents' (the default) penalty
+    # the fixture agents' design: the default, in which entering the zone costs 100 and ends the episode
+    row = next(r for r in lander["rows"] if (r["penalty"], r.get("ends_episode")) == (100.0, True))
     ref = result["domains"]["lander"]["scripted"]
     assert (ref["best_blind"]["mean"], ref["informed"]["mean"]) == (row["blind"], row["informed"])
     assert ref["informed"]["mean"] - ref["best_blind"]["mean"] >= 60  # the redesign: the message is worth acting on
@@ -347,7 +348,8 @@ def test_scripted_references_are_the_shipped_analyses(fixture_table):
     assert ref["best_blind"]["mean"] == max(
         merge["strategies"][name]["mean_return"] for name in ("always lane 1", "always lane 3", "middle lane", "start lane")
     )
-    assert len(ref["commit"]) >= 40 and "Scripted, no learning at zone_penalty 8" in (out / "table1.md").read_text()
+    assert len(ref["commit"]) >= 40
+    assert "Scripted, no learning at zone_penalty 100, ending the episode" in (out / "table1.md").read_text()
 
 
 def test_rlzoo_commands_parse_back_to_the_preset(tmp_path):
