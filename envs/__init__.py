@@ -13,6 +13,8 @@ Stage 1, messages and encoders
 Stage 2, environments and communication
     ``lander``, ``lander_scripted``   DangerZoneLander-v0, and scripted landers: what the message is worth
     ``merge``, ``merge_scripted``     SideMerge-v0, and scripted drivers: what the message is worth
+    ``overcooked``, ``overcooked_scripted``   KitchenOrders-v0 (Overcooked, a waiter who knows the order), and
+                      scripted cooks: what the message is worth
     ``highway_fast``  bit-identical, faster highway-env road, vehicles and observation for SideMerge
     ``comm``          the heuristic partner and the message slot of the observation (``CommWrapper``)
     ``partners``      unreliable partners: typos, chatter, deception, silence
@@ -34,3 +36,5 @@ if "DangerZoneLander-v0" not in registry:
     register(id="DangerZoneLander-v0", entry_point="envs.lander:DangerZoneLander", max_episode_steps=600)
 if "SideMerge-v0" not in registry:
     register(id="SideMerge-v0", entry_point="envs.merge:SideMergeEnv", max_episode_steps=256)
+if "KitchenOrders-v0" not in registry:
+    register(id="KitchenOrders-v0", entry_point="envs.overcooked:KitchenOrdersEnv", max_episode_steps=400)

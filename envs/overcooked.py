@@ -1,0 +1,237 @@
+"""Overcooked with an order only the partner knows: a learned cook and a scripted waiter (the paper's proposed
+multi-agent domain).
+
+``gym.make("KitchenOrders-v0")`` — registered in ``envs/__init__.py``, 400 steps per episode (Overcooked's
+standard horizon). Built on the MDP layer of the ``overcooked`` package (a maintained fork of
+HumanCompatibleAI's overcooked_ai), not its ``Overcooked`` multi-agent env, whose potential-based shaping
+crashes with random actions.
+"""
+
+from __future__ import annotations
+
+from collections import Counter, deque
+
+import gymnasium as gym
+import numpy as np
+from overcooked.mdp.actions import Action, Direction
+from overcooked.mdp.overcooked_mdp import OvercookedGridworld, OvercookedState
+
+# The two rooms: the cook (1) on the left with the onion (O) and tomato (T) dispensers, the waiter (2) on the
+# right with the dishes (D) and the serving window (S); the two pots (P) sit in the wall between them.
+LAYOUT = (
+    "XXXXXXX",
+    "O  P  S",
+    "X1 X 2X",
+    "T  P  D",
+    "XXXXXXX",
+)
+# the orders (the intents the waiter talks about) and their recipes
+ORDERS = {
+    "onion": ("onion", "onion", "onion"),
+    "tomato": ("tomato", "tomato", "tomato"),
+    "mixed": ("onion", "onion", "tomato"),
+}
+COOK_TIME = 10  # ticks a full pot cooks
+SOUP_REWARD = 20.0  # a delivered soup of the order (Overcooked's standard delivery reward); any other earns 0
+PLACEMENT_REWARD = 3.0  # shaping: an ingredient into a pot that the order still needs there (Overcooked's 3)
+ACTIONS = (Direction.NORTH, Direction.SOUTH, Direction.EAST, Direction.WEST, Action.STAY, Action.INTERACT)
+HELD = (None, "onion", "tomato", "dish", "soup")
+
+
+def needs(pot_ingredients, order: str) -> Counter:
+    """What a pot still lacks to become ``order``'s soup (an empty Counter when it cannot: it holds something
+    else, or is full)."""
+    missing = Counter(ORDERS[order]) - Counter(pot_ingredients)
+    extra = Counter(pot_ingredients) - Counter(ORDERS[order])
+    return Counter() if extra else missing
+
+
+class KitchenOrdersEnv(gym.Env):
+    """
+    ## Description
+    A two-room Overcooked kitchen. The learned agent is the cook: it fetches onions and tomatoes and fills
+    two pots, which the scripted waiter (``Waiter``) empties with a dish and serves. Each episode the
+    customers want one soup (``order``: ``onion``, ``tomato`` or ``mixed`` = two onions and a tomato), drawn
+    uniformly at reset, and each cook starts on a random cell of its room. Only the waiter knows the order;
+    the partner's message tells the cook (``envs.comm``). A soup of the order pays; any other soup earns
+    nothing and keeps its pot busy until the waiter takes it away.
+
+    ## Action Space
+    `Discrete(6)`: north, south, east, west (move, or turn to face a wall or counter), stay, interact (pick up
+    from a dispenser, put into a pot). Putting things down on the counters is disabled (it would hide state).
+
+    ## Observation Space
+    `Box(0, 1, (29,))`: the cook's position (x, y scaled to [0, 1]), facing (one-hot of 4) and what it holds
+    (one-hot of nothing, onion, tomato, dish, soup); the waiter's position and what it holds; for each pot
+    (top, bottom) its onions / 3, tomatoes / 3, whether it is cooking, the cooking time left / 10 and whether
+    its soup is ready; the share of the episode left. The order is never part of it.
+
+    ## Rewards
+    +20 for each soup of the order served (team reward), +3 for an ingredient into a pot that can still become
+    the order's soup and lacks that ingredient. Values of the message for scripted cooks:
+    ``python -m envs.overcooked_scripted``.
+
+    ## Episode Termination
+    Truncated after 400 steps (registration's `max_episode_steps`); never terminated.
+
+    ## Info
+    `order`, `soups` (served this episode), `right_soups` (of the order), `wrong_soups`.
+
+    ## Arguments
+    - `orders=tuple(ORDERS)`: the orders sampled at reset (uniformly); `reset(options={"order": "onion"})`
+      fixes one for that episode.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, orders=tuple(ORDERS)):
+        unknown = set(orders) - set(ORDERS)
+        if unknown or not orders:
+            raise ValueError(f"orders must be a non-empty subset of {tuple(ORDERS)}, got {orders}")
+        self.orders = tuple(orders)
+        self.mdp = OvercookedGridworld.from_grid(
+            list(LAYOUT),
+            params_to_overwrite={
+                "start_all_orders": [{"ingredients": list(r)} for r in ORDERS.values()],
+                "old_dynamics": True,  # a full pot starts cooking by itself
+                "cook_time": COOK_TIME,
+                "delivery_reward": SOUP_REWARD,
+            },
+        )
+        self.pots = sorted(self.mdp.get_pot_locations(), key=lambda p: p[1])  # top, bottom
+        self.width, self.height = self.mdp.width, self.mdp.height
+        floor = [(x, y) for y, row in enumerate(self.mdp.terrain_mtx) for x, c in enumerate(row) if c == " "]
+        self.rooms = ([c for c in floor if c[0] < self.width // 2], [c for c in floor if c[0] > self.width // 2])
+        self.action_space = gym.spaces.Discrete(len(ACTIONS))
+        self.observation_space = gym.spaces.Box(0.0, 1.0, (29,), np.float32)
+        self.waiter = Waiter(self)
+        self.state, self.order = None, self.orders[0]
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        order = (options or {}).get("order")
+        if order is None:
+            order = self.orders[int(self.np_random.integers(len(self.orders)))]
+        elif order not in ORDERS:
+            raise ValueError(f"unknown order {order!r}; known: {tuple(ORDERS)}")
+        self.order, self.t = order, 0
+        self.soups = self.right_soups = 0
+        # each cook starts on a random cell of its room, facing north
+        cells = [self.rooms[room][int(self.np_random.integers(len(self.rooms[room])))] for room in (0, 1)]
+        self.state = OvercookedState.from_player_positions(cells, all_orders=self.mdp.start_all_orders)
+        return self._obs(), self._info()
+
+    def step(self, action):
+        cook_action = ACTIONS[int(action)]
+        if cook_action == Action.INTERACT and self.facing_terrain(0) == "X":
+            cook_action = Action.STAY  # no putting down on counters
+        shaping = self._placement_reward(cook_action)
+        waiter_action = self.waiter.act(self.state)
+        served = self._served_soup(waiter_action)
+        self.state, _ = self.mdp.get_state_transition(self.state, (cook_action, waiter_action))
+        right = int(served is not None and Counter(served) == Counter(ORDERS[self.order]))
+        self.soups += served is not None
+        self.right_soups += right
+        self.t += 1
+        return self._obs(), SOUP_REWARD * right + shaping, False, False, self._info()
+
+    def facing_terrain(self, player: int) -> str:
+        """The terrain the player faces ('X' counter, 'P' pot, 'O', 'T', 'D', 'S', ' ' floor)."""
+        position, facing = self.state.players[player].position, self.state.players[player].orientation
+        x, y = position[0] + facing[0], position[1] + facing[1]
+        return self.mdp.get_terrain_type_at_pos((x, y))
+
+    def _placement_reward(self, cook_action) -> float:
+        cook = self.state.players[0]
+        if cook_action != Action.INTERACT or not cook.has_object() or self.facing_terrain(0) != "P":
+            return 0.0
+        ingredient = cook.get_object().name
+        pot = (cook.position[0] + cook.orientation[0], cook.position[1] + cook.orientation[1])
+        inside = self.pot_ingredients(pot)
+        return PLACEMENT_REWARD if ingredient in needs(inside, self.order) and len(inside) < 3 else 0.0
+
+    def pot_ingredients(self, pot) -> tuple:
+        return tuple(self.state.get_object(pot).ingredients) if self.state.has_object(pot) else ()
+
+    def _served_soup(self, waiter_action):
+        """The ingredients of the soup the waiter serves with ``waiter_action``, or None."""
+        waiter = self.state.players[1]
+        holds_soup = waiter.has_object() and waiter.get_object().name == "soup"
+        if waiter_action == Action.INTERACT and holds_soup and self.facing_terrain(1) == "S":
+            return tuple(waiter.get_object().ingredients)
+        return None
+
+    def _obs(self) -> np.ndarray:
+        obs = []
+        for index, player in enumerate(self.state.players):
+            x, y = player.position
+            obs += [x / (self.width - 1), y / (self.height - 1)]
+            if index == 0:
+                obs += [float(player.orientation == d) for d in Direction.ALL_DIRECTIONS]
+            held = player.get_object().name if player.has_object() else None
+            obs += [float(held == h) for h in HELD]
+        for pot in self.pots:
+            soup = self.state.get_object(pot) if self.state.has_object(pot) else None
+            ingredients = soup.ingredients if soup else []
+            obs += [ingredients.count("onion") / 3, ingredients.count("tomato") / 3]
+            cooking = bool(soup and soup.is_cooking)
+            obs += [float(cooking), soup.cook_time_remaining / COOK_TIME if cooking else 0.0]
+            obs += [float(bool(soup and soup.is_ready))]
+        obs.append(1.0 - self.t / 400)
+        return np.clip(np.array(obs, np.float32), 0.0, 1.0)
+
+    def _info(self) -> dict:
+        return {
+            "order": self.order,
+            "soups": self.soups,
+            "right_soups": self.right_soups,
+            "wrong_soups": self.soups - self.right_soups,
+        }
+
+
+def path_to(env: KitchenOrdersEnv, player: int, target_tiles, blocked=()) -> object:
+    """The first action of a shortest path that brings ``player`` next to one of ``target_tiles`` and facing
+    it (breadth-first over floor cells; moving against a non-floor tile turns without moving), or INTERACT
+    when it already faces one. STAY when none can be reached."""
+    state = env.state
+    start, facing = state.players[player].position, state.players[player].orientation
+    targets = set(target_tiles)
+    if (start[0] + facing[0], start[1] + facing[1]) in targets:
+        return Action.INTERACT
+    floor = {(x, y) for y, row in enumerate(env.mdp.terrain_mtx) for x, c in enumerate(row) if c == " "}
+    floor -= set(blocked)
+    first_move, queue = {start: None}, deque([start])  # cell -> the first action of the path to it
+    while queue:
+        cell = queue.popleft()
+        for d in Direction.ALL_DIRECTIONS:
+            if (cell[0] + d[0], cell[1] + d[1]) in targets:  # from here: turn to face it, then interact
+                return d if cell == start else first_move[cell]
+        for d in Direction.ALL_DIRECTIONS:
+            nxt = (cell[0] + d[0], cell[1] + d[1])
+            if nxt in floor and nxt not in first_move:
+                first_move[nxt] = d if cell == start else first_move[cell]
+                queue.append(nxt)
+    return Action.STAY
+
+
+class Waiter:
+    """The scripted partner: takes a dish, waits by the pots, plates the first soup that is ready (of the order
+    or not: a pot must be cleared to be used again) and serves it. It never touches an ingredient."""
+
+    def __init__(self, env: KitchenOrdersEnv):
+        self.env = env
+
+    def act(self, state):
+        env, waiter = self.env, state.players[1]
+        held = waiter.get_object().name if waiter.has_object() else None
+        cook = [state.players[0].position]
+        if held is None:
+            return path_to(env, 1, env.mdp.get_dish_dispenser_locations(), cook)
+        if held == "soup":
+            return path_to(env, 1, env.mdp.get_serving_locations(), cook)
+        # with a dish: plate a ready soup, else wait facing the pot that will be ready first
+        soups = {p: state.get_object(p) for p in env.pots if state.has_object(p)}
+        ready = [p for p, soup in soups.items() if soup.is_ready]
+        waiting = sorted(soups, key=lambda p: (not soups[p].is_cooking, -len(soups[p].ingredients)))
+        action = path_to(env, 1, (ready or waiting or env.pots)[:1], cook)
+        return action if ready or action != Action.INTERACT else Action.STAY

@@ -1,0 +1,124 @@
+"""Scripted cooks for KitchenOrders, and what the waiter's message is worth to them.
+
+A *plan* names the soup the cook makes in each pot (top, bottom): it fetches the ingredients that pot still
+lacks, fills it, and while both pots are busy fetches the first ingredient of the next soup and waits. A blind
+cook must keep one plan whatever the order; an informed one (told the order) makes the order's soup in both
+pots. Plans are chosen on tuning seeds and scored on other seeds, every order on every seed; the informed
+cook's lead is the value of the message before any learning (``python -m envs.overcooked_scripted``).
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+from overcooked.mdp.actions import Action
+
+from envs.overcooked import ACTIONS, ORDERS, KitchenOrdersEnv, needs, path_to
+
+PLANS = tuple(itertools.product(ORDERS, repeat=2))  # (top pot's soup, bottom pot's soup)
+TUNE_SEEDS, EVAL_SEEDS = range(20), range(1000, 1100)
+
+
+def cook_action(env: KitchenOrdersEnv, plan) -> int:
+    """The scripted cook's action (an index into ``envs.overcooked.ACTIONS``) for ``plan``."""
+    state = env.state
+    cook = state.players[0]
+    held = cook.get_object().name if cook.has_object() else None
+    idle = [not state.has_object(p) or state.get_object(p).is_idle for p in env.pots]
+    lacking = [needs(env.pot_ingredients(p), soup) if free else None for p, soup, free in zip(env.pots, plan, idle)]
+    if held is not None:  # into a pot whose soup lacks it; else hold it until one does
+        pots = [p for p, missing in zip(env.pots, lacking) if missing and held in missing]
+        action = path_to(env, 0, pots[:1]) if pots else Action.STAY
+    else:
+        missing = next((m for m in lacking if m), None)
+        if missing is None:  # both pots busy: fetch the first ingredient of the next soup in the top pot's plan
+            missing = {ORDERS[plan[0]][0]: 1}
+        ingredient = sorted(missing)[0]
+        dispensers = {"onion": env.mdp.get_onion_dispenser_locations(), "tomato": env.mdp.get_tomato_dispenser_locations()}
+        action = path_to(env, 0, dispensers[ingredient])
+    return ACTIONS.index(action)
+
+
+def play(plan, order: str, seed: int, env: KitchenOrdersEnv | None = None) -> dict:
+    """One episode of the scripted cook flying ``plan`` with the waiter: return, soups of the order, all soups."""
+    env = env or KitchenOrdersEnv()
+    env.reset(seed=seed, options={"order": order})
+    total = 0.0
+    for _ in range(400):
+        _, reward, _, _, info = env.step(cook_action(env, plan))
+        total += reward
+    return {"return": total, "right_soups": info["right_soups"], "soups": info["soups"]}
+
+
+def returns(plan_of: dict, seeds) -> np.ndarray:
+    """Per-seed return averaged over the orders, cooking ``plan_of[order]`` in each (a seed plays every order)."""
+    env = KitchenOrdersEnv()
+    return np.mean([[play(plan, order, seed, env)["return"] for seed in seeds] for order, plan in plan_of.items()], axis=0)
+
+
+def mean_and_se(per_seed: np.ndarray) -> tuple[float, float]:
+    return float(per_seed.mean()), float(per_seed.std(ddof=1) / np.sqrt(len(per_seed)))
+
+
+def value_of_information(plans=PLANS, tune_seeds=TUNE_SEEDS, eval_seeds=EVAL_SEEDS) -> dict:
+    """The best blind plan (chosen on ``tune_seeds``), the informed cook and the value of the message (their
+    paired difference, SE over seeds), scored on ``eval_seeds``."""
+    blind_plan = max(plans, key=lambda plan: returns(dict.fromkeys(ORDERS, plan), tune_seeds).mean())
+    blind = returns(dict.fromkeys(ORDERS, blind_plan), eval_seeds)
+    informed = returns({order: (order, order) for order in ORDERS}, eval_seeds)
+    env = KitchenOrdersEnv()
+    soups = {
+        name: np.mean([play(plan_of[o], o, s, env)["right_soups"] for o in ORDERS for s in eval_seeds])
+        for name, plan_of in (("blind", dict.fromkeys(ORDERS, blind_plan)), ("informed", {o: (o, o) for o in ORDERS}))
+    }
+    value, value_se = mean_and_se(informed - blind)
+    return {
+        "blind_plan": list(blind_plan),
+        "blind": mean_and_se(blind)[0],
+        "blind_se": mean_and_se(blind)[1],
+        "blind_right_soups": float(soups["blind"]),
+        "informed": mean_and_se(informed)[0],
+        "informed_se": mean_and_se(informed)[1],
+        "informed_right_soups": float(soups["informed"]),
+        "value": value,
+        "value_se": value_se,
+    }
+
+
+def main(out: str = "") -> None:
+    """Print what the waiter's message is worth to scripted cooks (about a minute on one core).
+
+    Args:
+        out: also write the figures, with the seeds and the commit, to this JSON file
+    """
+    r = value_of_information()
+    print(
+        f"{len(PLANS)} plans, chosen on seeds {TUNE_SEEDS.start}-{TUNE_SEEDS.stop - 1}, scored on seeds "
+        f"{EVAL_SEEDS.start}-{EVAL_SEEDS.stop - 1} x {len(ORDERS)} orders (mean return; +- is one SE)\n"
+    )
+    for name in ("blind", "informed"):
+        plan = f" {r['blind_plan']}" if name == "blind" else ""
+        print(f"{name}{plan}: {r[name]:.1f} +- {r[name + '_se']:.1f} ({r[name + '_right_soups']:.2f} soups of the order)")
+    print(f"value of the message: {r['value']:+.1f} +- {r['value_se']:.1f}")
+    if out:
+        from envs.files import git_commit, write_json_atomic
+
+        write_json_atomic(
+            out,
+            {
+                "command": "python -m envs.overcooked_scripted --out " + out,
+                "commit": git_commit(),
+                "plans": [list(p) for p in PLANS],
+                "tune_seeds": [TUNE_SEEDS.start, TUNE_SEEDS.stop],
+                "eval_seeds": [EVAL_SEEDS.start, EVAL_SEEDS.stop],
+                **r,
+            },
+        )
+        print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    import tyro
+
+    tyro.cli(main)
