@@ -46,7 +46,7 @@ from envs.sbert import DEFAULT_SBERT, embed
 
 @dataclass
 class Args:
-    domain: Literal["lander", "merge"] = "lander"
+    domain: Literal["lander", "merge", "overcooked"] = "lander"
     """which corpus: data/messages/<domain>.json"""
     backend: Literal["corpus", "openai", "file"] = "corpus"
     """corpus: use the corpus as it is (offline); openai: first ask an OpenAI-compatible endpoint for new
@@ -112,6 +112,11 @@ DOMAIN_BRIEFS = {
         "from the right, and the driver cannot tell which in advance. A spotter tells the driver from which side "
         "the merging vehicle approaches, so the driver can make room."
     ),
+    "overcooked": (
+        "Two cooks share a restaurant kitchen. The cook fills two pots with onions and tomatoes; a waiter, who has "
+        "taken the customers' order, plates and serves the soups. Only the waiter knows which soup the customers "
+        "ordered, and tells the cook. A soup that is not the order earns nothing."
+    ),
 }
 INTENT_BRIEFS = {
     "lander": {
@@ -124,11 +129,16 @@ INTENT_BRIEFS = {
         "left": "the merging vehicle comes from the LEFT",
         "right": "the merging vehicle comes from the RIGHT",
     },
+    "overcooked": {
+        "onion": "the customers ordered ONION SOUP: three onions in the pot, no tomato",
+        "tomato": "the customers ordered TOMATO SOUP: three tomatoes in the pot, no onion",
+        "mixed": "the customers ordered the MIXED SOUP: two onions and one tomato in the pot",
+    },
 }
 STYLE_BRIEF = (
     "Vary the wording as real people would: terse and long, imperative and descriptive, warnings, indirect "
-    "statements, negations, synonyms for the direction and the hazard, casual slang, realistic typos, ALL CAPS, "
-    "and messages of two or three sentences."
+    "statements, negations, synonyms for the key words (the direction, the hazard, the dish), casual slang, "
+    "realistic typos, ALL CAPS, and messages of two or three sentences."
 )
 RETRY_HTTP_CODES = {408, 409, 425, 429, 500, 502, 503, 504}
 

@@ -41,13 +41,13 @@ from envs.partners import TRAIN_MISLEADING, add_typos, add_wrong_clause, augment
 from envs.sbert import encode_texts, load_sbert, sbert_dimension
 from envs.vae import MessageVAE, load_checkpoint, save_checkpoint
 
-PAPER_LATENT_DIM = {"lander": 2, "merge": 32}
+PAPER_LATENT_DIM = {"lander": 2, "merge": 32, "overcooked": 8}  # overcooked: ours (not in the paper)
 
 
 @dataclass
 class Args:
     # I/O
-    domain: Literal["lander", "merge"] = "lander"
+    domain: Literal["lander", "merge", "overcooked"] = "lander"
     """which corpus to encode"""
     embeddings_dir: str = "data/embeddings"
     """where gen_messages.py wrote <domain>.npz"""

@@ -28,6 +28,9 @@ INTENTS = {
     "lander": ("left", "right", "center", "none"),
     # from which side the merging vehicle approaches
     "merge": ("left", "right"),
+    # the soup the customers ordered (Overcooked, envs/overcooked.py): three onions, three tomatoes, or two
+    # onions and a tomato
+    "overcooked": ("onion", "tomato", "mixed"),
 }
 SPLITS = ("train", "test")
 MIN_PHRASINGS_PER_INTENT = 150

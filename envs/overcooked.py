@@ -16,6 +16,8 @@ import numpy as np
 from overcooked.mdp.actions import Action, Direction
 from overcooked.mdp.overcooked_mdp import OvercookedGridworld, OvercookedState
 
+from envs.messages import INTENTS
+
 # The two rooms: the cook (1) on the left with the onion (O) and tomato (T) dispensers, the waiter (2) on the
 # right with the dishes (D) and the serving window (S); the two pots (P) sit in the wall between them.
 LAYOUT = (
@@ -25,12 +27,13 @@ LAYOUT = (
     "T  P  D",
     "XXXXXXX",
 )
-# the orders (the intents the waiter talks about) and their recipes
-ORDERS = {
+# the orders (the corpus intents the waiter talks about) and their recipes
+RECIPES = {
     "onion": ("onion", "onion", "onion"),
     "tomato": ("tomato", "tomato", "tomato"),
     "mixed": ("onion", "onion", "tomato"),
 }
+ORDERS = {order: RECIPES[order] for order in INTENTS["overcooked"]}
 COOK_TIME = 10  # ticks a full pot cooks
 SOUP_REWARD = 20.0  # a delivered soup of the order (Overcooked's standard delivery reward); any other earns 0
 PLACEMENT_REWARD = 3.0  # shaping: an ingredient into a pot that the order still needs there (Overcooked's 3)
