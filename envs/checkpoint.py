@@ -20,6 +20,7 @@ import torch
 
 from envs.cli import InputError
 from envs.manifest import DamagedFile, verify
+from envs.messages import INTENTS
 
 
 class CheckpointError(InputError):
@@ -105,7 +106,7 @@ def read_agent(path: Path | str, domain: str, *, for_resume: bool = False) -> di
     is_agent = "model" in saved and "args" in saved
     if not is_agent or saved.get("domain") != domain:
         hint = ""
-        if is_agent and saved.get("domain") in ("lander", "merge"):
+        if is_agent and saved.get("domain") in INTENTS:
             other = f"ppo_comm_{saved['domain']}.py"
             hint = f" (python {other} {'--resume' if for_resume else '--eval-only --checkpoint'} {path})"
         raise CheckpointError(f"{path} is {describe(saved)}; {script} takes {expected}{hint}")

@@ -9,6 +9,7 @@ crashes with random actions.
 
 from __future__ import annotations
 
+import os
 from collections import Counter, deque
 
 import gymnasium as gym
@@ -81,13 +82,17 @@ class KitchenOrdersEnv(gym.Env):
     `order`, `soups` (served this episode), `right_soups` (of the order), `wrong_soups`.
 
     ## Arguments
+    - `render_mode`: `"rgb_array"` frames as the overcooked package draws the kitchen.
     - `orders=tuple(ORDERS)`: the orders sampled at reset (uniformly); `reset(options={"order": "onion"})`
       fixes one for that episode.
     """
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 8}
 
-    def __init__(self, orders=tuple(ORDERS)):
+    def __init__(self, render_mode: str | None = None, orders=tuple(ORDERS)):
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.render_mode = render_mode
         unknown = set(orders) - set(ORDERS)
         if unknown or not orders:
             raise ValueError(f"orders must be a non-empty subset of {tuple(ORDERS)}, got {orders}")
@@ -137,6 +142,18 @@ class KitchenOrdersEnv(gym.Env):
         self.right_soups += right
         self.t += 1
         return self._obs(), SOUP_REWARD * right + shaping, False, False, self._info()
+
+    def render(self):
+        """The kitchen as the overcooked package draws it (an RGB array), with ``render_mode="rgb_array"``."""
+        if self.render_mode != "rgb_array":
+            return None
+        os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # no display, no sound card here
+        os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
+        import pygame
+        from overcooked.visualization.state_visualizer import StateVisualizer
+
+        surface = StateVisualizer().render_state(self.state, grid=self.mdp.terrain_mtx)
+        return np.ascontiguousarray(pygame.surfarray.array3d(surface).transpose(1, 0, 2))
 
     def facing_terrain(self, player: int) -> str:
         """The terrain the player faces ('X' counter, 'P' pot, 'O', 'T', 'D', 'S', ' ' floor)."""

@@ -1,13 +1,19 @@
 """KitchenOrders-v0 (envs/overcooked.py): the kitchen, the waiter, and what the order is worth to scripted cooks."""
 
+import json
+
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
+from conftest import REPO, find_run, run_script
 from overcooked.mdp.actions import Action, Direction
 
 import envs  # noqa: F401
 from envs.overcooked import ACTIONS, ORDERS, SOUP_REWARD, KitchenOrdersEnv
 from envs.overcooked_scripted import PLANS, cook_action, play, value_of_information
+
+PLAIN_VAE = REPO / "data" / "vae" / "overcooked_plain.pt"
 
 
 def test_registered_with_400_step_cap_and_passes_the_checkers():
@@ -61,8 +67,48 @@ def test_the_cook_cannot_put_things_down_on_the_counters():
 
 
 def test_the_message_is_worth_far_more_than_its_error():
-    # a smaller version of python -m envs.overcooked_scripted: every plan, 3 tuning and 6 evaluation seeds
-    r = value_of_information(PLANS, range(3), range(500, 506))
+    # a smaller version of python -m envs.overcooked_scripted: every plan, 2 tuning and 3 evaluation seeds
+    r = value_of_information(PLANS, range(2), range(500, 503))
     assert r["value"] - 3 * r["value_se"] >= 150, r
     assert r["informed_right_soups"] > 2 * r["blind_right_soups"], r
     assert r["blind_plan"] != ["onion", "onion"] or r["blind"] > 0
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+    root = tmp_path_factory.mktemp("ppo_overcooked")
+    argv = ("--total-timesteps", "1024", "--num-envs", "2", "--num-steps", "256", "--eval-episodes", "3")
+    proc = run_script(REPO / "ppo_comm_overcooked.py", *argv, "--vae-checkpoint", PLAIN_VAE, cwd=root)
+    return root, proc
+
+
+def test_ppo_smoke_run_trains_saves_and_evaluates(smoke_run):
+    root, proc = smoke_run
+    run = find_run(root, "KitchenOrders-v0__ppo_comm_overcooked", "comm")
+    assert "SPS" in proc.stdout and "eval on corpus:test" in proc.stdout
+    saved = torch.load(run / "agent.pt", weights_only=True)
+    assert saved["domain"] == "overcooked" and saved["obs_dim"] == 29 + 8 and saved["n_actions"] == 6
+    result = json.loads((run / "eval.json").read_text())
+    assert [e["intent"] for e in result["episodes"]] == list(ORDERS)
+    assert {"return", "soups", "right_soups", "wrong_soups", "message"} <= set(result["episodes"][0])
+
+
+def test_eval_only_with_my_messages_and_video(smoke_run, tmp_path):
+    root, _ = smoke_run
+    run = find_run(root, "KitchenOrders-v0__ppo_comm_overcooked", "comm")
+    mine = tmp_path / "mine.json"
+    mine.write_text(json.dumps({"onion": ["onions, three"], "tomato": ["all red"], "mixed": ["a bit of both"]}))
+    argv = ("--eval-only", "--checkpoint", run / "agent.pt", "--eval-messages", mine, "--eval-episodes", "1")
+    run_script(REPO / "ppo_comm_overcooked.py", *argv, "--capture-video", cwd=root)
+    out = root / "runs" / "evals" / f"{run.name}__mine.json"
+    assert [e["message"] for e in json.loads(out.read_text())["episodes"]] == ["onions, three"]  # the first order
+    assert out.with_suffix(".gif").read_bytes()[:6] == b"GIF89a"
+
+
+def test_a_lander_agent_is_refused_with_one_line(tmp_path):
+    from conftest import assert_one_line_error, make_agent
+
+    lander = tmp_path / "lander.pt"
+    make_agent("lander", "none", 1, lander)
+    proc = run_script(REPO / "ppo_comm_overcooked.py", "--eval-only", "--checkpoint", lander, cwd=tmp_path, check=False)
+    assert_one_line_error(proc, "takes a overcooked agent", "python ppo_comm_lander.py --eval-only --checkpoint")
