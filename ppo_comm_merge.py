@@ -293,12 +293,17 @@ def save_agent(path, agent, optimizer, args, iteration, global_step, obs_dim, n_
 RESUME_OPTIONS = ("total_timesteps", "save_every", "eval_episodes", "debug")  # what --resume may set anew
 
 
+def saved_args(saved) -> dict:
+    """A checkpoint's Args, with ENV_ARGS_ADDED's value for an env argument it predates (its env had none)."""
+    return {**ENV_ARGS_ADDED, **saved["args"]}
+
+
 def resumed_args(saved, resume) -> Args:
     """The Args of the run that ``saved`` (its agent.pt, at path ``resume``) continues, with this command line on
     top: the options of RESUME_OPTIONS (--total-timesteps only upwards); any other option that differs from the
     run's is an InputError that names it, so nothing given is dropped silently."""
     fields = Args.__dataclass_fields__
-    run = Args(**{k: tuple(v) if isinstance(v, list) else v for k, v in saved["args"].items() if k in fields})
+    run = Args(**{k: tuple(v) if isinstance(v, list) else v for k, v in saved_args(saved).items() if k in fields})
     run.resume = resume
     args = tyro.cli(Args, default=run, description=__doc__)  # the command line again, over the run's Args
     refused = [k for k in fields if getattr(args, k) != getattr(run, k) and k not in RESUME_OPTIONS]
@@ -412,7 +417,7 @@ if __name__ == "__main__":
             if not args.checkpoint:
                 raise InputError("--eval-only needs --checkpoint PATH")
             saved = read_agent(args.checkpoint, DOMAIN)
-            run_args = {**ENV_ARGS_ADDED, **saved["args"]}
+            run_args = saved_args(saved)
             for key in ("comm_mode", "message_dim", "vae_checkpoint", "env_id", "message_every", *ENV_ARGS):
                 setattr(args, key, run_args[key])  # the observation must be built as in training
             encoder = load_message_encoder(args, MessageSource.resolve(args.eval_messages, DOMAIN))

@@ -445,7 +445,7 @@ def load_agent(domain, checkpoint):
     (envs.checkpoint.read_agent: an agent of the domain, not damaged)."""
     script = importlib.import_module(Path(DOMAINS[domain]["script"]).stem)
     saved = read_agent(checkpoint, domain)
-    args = script.Args(**{k: v for k, v in saved["args"].items() if k in script.Args.__dataclass_fields__})
+    args = script.Args(**{k: v for k, v in script.saved_args(saved).items() if k in script.Args.__dataclass_fields__})
     args.checkpoint = str(checkpoint)
     agent = script.Agent(saved["obs_dim"], saved["n_actions"])
     agent.load_state_dict(saved["model"])

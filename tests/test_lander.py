@@ -361,3 +361,16 @@ def test_compare_on_known_values():
     assert result["welch_t"] == pytest.approx((13 - 2) / np.sqrt(va + vb))
     pooled = np.sqrt((3 * a.var(ddof=1) + 2 * b.var(ddof=1)) / 5)
     assert result["cohens_d"] == pytest.approx(11 / pooled)
+
+
+def test_an_agent_of_the_per_step_design_is_evaluated_in_it():
+    # shipped before zone_ends_episode existed: its checkpoint lacks the key, and its env must not get the new default
+    import table1
+
+    path = REPO / "data" / "agents" / "lander" / "rlzoo" / "comm_seed1.pt"
+    assert "zone_ends_episode" not in torch.load(path, weights_only=True)["args"]
+    _, args, _ = table1.load_agent("lander", path)
+    assert args.zone_penalty == 8.0 and args.zone_ends_episode is False
+    import ppo_comm_lander
+
+    assert ppo_comm_lander.env_kwargs(args) == {"zone_penalty": 8.0, "zone_ends_episode": False}
