@@ -42,6 +42,7 @@ from envs.sbert import encode_texts, load_sbert, sbert_dimension
 from envs.vae import MessageVAE, load_checkpoint, save_checkpoint
 
 PAPER_LATENT_DIM = {"lander": 2, "merge": 32, "overcooked": 8}  # overcooked: ours (not in the paper)
+COMMIT = git_commit()  # read at start: a checkout during a long run must not change what its checkpoint records
 
 
 @dataclass
@@ -454,7 +455,7 @@ if __name__ == "__main__":
         "n_train": int(fit_mask.sum()),
         "n_validation": int(validation_mask.sum()),
         "n_noisy_copies_vae": int(len(x_train) - fit_mask.sum()),
-        "git_commit": git_commit(),
+        "git_commit": COMMIT,
         "run_name": run_name,
     }
     save_checkpoint(out, model, mean, std, config, adapter)
