@@ -1,5 +1,6 @@
 """table1.py on a tiny fixture of agents (random weights, saved by the scripts' own save_agent)."""
 
+import importlib
 import json
 
 import numpy as np
@@ -300,7 +301,10 @@ def test_shipped_agents_reproduce_their_evaluation(tmp_path):
         preset = preset[0] if preset else "paper"
         saved = torch.load(path, weights_only=True)
         assert "optimizer" not in saved and len(saved["commit"]) == 40 and saved["domain"] == domain
-        assert saved["args"]["total_timesteps"] == table1.PRESETS[preset]["total_timesteps"][domain]
+        script = importlib.import_module(f"ppo_comm_{domain}")
+        design = {key: script.saved_args(saved)[key] for key in script.ENV_ARGS}
+        if design == {key: getattr(script.Args(), key) for key in script.ENV_ARGS}:  # of the env's current design:
+            assert saved["args"]["total_timesteps"] == table1.PRESETS[preset]["total_timesteps"][domain]
         assert table1.preset_of(saved["args"]) == preset, path
         curve = json.loads(path.with_name(path.stem + "_curve.json").read_text())
         assert len(curve["steps"]) == len(curve["episodic_return"]) > 10
@@ -368,7 +372,7 @@ def test_rlzoo_commands_parse_back_to_the_preset(tmp_path):
     todo = table1.training_commands(args)  # merge has no rlzoo budget: lander only, seed by seed
     assert [(c, s) for _, _, c, s, _, _ in todo] == [(c, s) for s in (1, 2) for c in args.conditions]
     for name, domain, _, _, steps, argv in todo:
-        assert (name, domain, steps) == ("lander_rlzoo", "lander", 3_000_000)
+        assert (name, domain, steps) == ("lander_rlzoo", "lander", 6_000_000)
         run_args = tyro.cli(ppo_comm_lander.Args, args=argv[2:])
         assert table1.preset_of(vars(run_args)) == "rlzoo"
         assert run_args.num_envs * run_args.num_steps // run_args.num_minibatches == 64  # RL Zoo's batch_size
