@@ -313,21 +313,29 @@ def condition_of(run_args: dict) -> str:
     return "comm"
 
 
+def run_files(args, domain, name):
+    """``<runs_dir>/<env_id>__*/<name>`` of the domain's runs, oldest run first (by the time in its name)."""
+    paths = glob.glob(str(Path(args.runs_dir) / f"{DOMAINS[domain]['env_id']}__*" / name))
+    return sorted(map(Path, paths), key=lambda p: int(p.parent.name.rsplit("__", 1)[-1]))
+
+
+def is_sweep_run(args, run_args, condition, preset) -> bool:
+    """Whether a run's Args make it a run of this sweep's ``condition`` with ``preset``."""
+    return (
+        run_args["exp_name"].startswith(tuple(args.exp_prefix))
+        and condition_of(run_args) == condition
+        and preset_of(run_args) == preset
+    )
+
+
 def finished_runs(args, domain, condition, preset="paper"):
     """Run directories of ``condition`` trained with ``preset`` that have an end-of-training eval.json (the last
     thing a run writes), by seed; the latest finished run of a seed wins."""
     runs = {}
-    for path in sorted(
-        glob.glob(str(Path(args.runs_dir) / f"{DOMAINS[domain]['env_id']}__*" / "eval.json")),
-        key=lambda p: int(Path(p).parent.name.rsplit("__", 1)[-1]),
-    ):
-        run_args = json.loads(Path(path).read_text())["args"]
-        if (
-            run_args["exp_name"].startswith(tuple(args.exp_prefix))
-            and condition_of(run_args) == condition
-            and preset_of(run_args) == preset
-        ):
-            runs[int(run_args["seed"])] = Path(path).parent
+    for path in run_files(args, domain, "eval.json"):
+        run_args = json.loads(path.read_text())["args"]
+        if is_sweep_run(args, run_args, condition, preset):
+            runs[int(run_args["seed"])] = path.parent
     return dict(sorted(runs.items()))
 
 
@@ -336,24 +344,16 @@ def interrupted_runs(args, domain, condition, preset, steps):
     short (a checkpoint, no eval.json), by seed; the latest of a seed wins. A damaged checkpoint is left out
     with a warning (that run is trained again from the start)."""
     runs = {}
-    for path in sorted(
-        glob.glob(str(Path(args.runs_dir) / f"{DOMAINS[domain]['env_id']}__*" / "agent.pt")),
-        key=lambda p: int(Path(p).parent.name.rsplit("__", 1)[-1]),
-    ):
-        if (Path(path).parent / "eval.json").exists():
+    for path in run_files(args, domain, "agent.pt"):
+        if (path.parent / "eval.json").exists():
             continue
         try:
             run_args = read_agent(path, domain, for_resume=True)["args"]
         except (InputError, OSError) as error:
             print(f"warning: not resuming {path}: {error}", file=sys.stderr)
             continue
-        if (
-            run_args["exp_name"].startswith(tuple(args.exp_prefix))
-            and condition_of(run_args) == condition
-            and preset_of(run_args) == preset
-            and run_args["total_timesteps"] == steps
-        ):
-            runs[int(run_args["seed"])] = Path(path)
+        if is_sweep_run(args, run_args, condition, preset) and run_args["total_timesteps"] == steps:
+            runs[int(run_args["seed"])] = path
     return runs
 
 

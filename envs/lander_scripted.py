@@ -107,23 +107,26 @@ def fly(plan: Plan, seed: int, env: DangerZoneLander | None = None, zone: str = 
     }
 
 
-def steps_in_zones(record: dict, zones: dict = ZONES) -> dict:
-    """Steps of a flight that end inside each zone, by the test of ``envs.lander.in_zone`` (bounds included)."""
+def inside_zones(record: dict, zones: dict = ZONES) -> dict:
+    """For each zone, which steps of a flight end inside it, by the test of ``envs.lander.in_zone`` (bounds
+    included)."""
     x, y = record["x"], record["y"]
-    counts = {"none": 0}
-    for zone, (x_min, x_max, y_min, y_max) in zones.items():
-        counts[zone] = int(np.sum((x_min <= x) & (x <= x_max) & (y_min <= y) & (y <= y_max)))
-    return counts
+    return {zone: (x0 <= x) & (x <= x1) & (y0 <= y) & (y <= y1) for zone, (x0, x1, y0, y1) in zones.items()}
+
+
+def steps_in_zones(record: dict, zones: dict = ZONES) -> dict:
+    """Steps of a flight that end inside each zone."""
+    return {"none": 0, **{zone: int(inside.sum()) for zone, inside in inside_zones(record, zones).items()}}
 
 
 def lander_until_entry(record: dict, zones: dict = ZONES) -> dict:
     """The Lunar Lander return of a flight up to and including its first step inside each zone (all of it for a
     zone it never enters): what it earns when entering the zone ends the episode (``zone_ends_episode``)."""
-    x, y, cumulative = record["x"], record["y"], np.cumsum(record["rewards"])
+    cumulative = np.cumsum(record["rewards"])
     until = {"none": float(cumulative[-1])}
-    for zone, (x_min, x_max, y_min, y_max) in zones.items():
-        inside = np.flatnonzero((x_min <= x) & (x <= x_max) & (y_min <= y) & (y <= y_max))
-        until[zone] = float(cumulative[inside[0]] if len(inside) else cumulative[-1])
+    for zone, inside in inside_zones(record, zones).items():
+        steps = np.flatnonzero(inside)
+        until[zone] = float(cumulative[steps[0]] if len(steps) else cumulative[-1])
     return until
 
 

@@ -109,6 +109,7 @@ class KitchenOrdersEnv(gym.Env):
         self.pots = sorted(self.mdp.get_pot_locations(), key=lambda p: p[1])  # top, bottom
         self.width, self.height = self.mdp.width, self.mdp.height
         floor = [(x, y) for y, row in enumerate(self.mdp.terrain_mtx) for x, c in enumerate(row) if c == " "]
+        self.floor = frozenset(floor)  # for path_to, which plans every step
         self.rooms = ([c for c in floor if c[0] < self.width // 2], [c for c in floor if c[0] > self.width // 2])
         self.action_space = gym.spaces.Discrete(len(ACTIONS))
         self.observation_space = gym.spaces.Box(0.0, 1.0, (29,), np.float32)
@@ -218,8 +219,7 @@ def path_to(env: KitchenOrdersEnv, player: int, target_tiles, blocked=()) -> obj
     targets = set(target_tiles)
     if (start[0] + facing[0], start[1] + facing[1]) in targets:
         return Action.INTERACT
-    floor = {(x, y) for y, row in enumerate(env.mdp.terrain_mtx) for x, c in enumerate(row) if c == " "}
-    floor -= set(blocked)
+    floor = env.floor - set(blocked)
     first_move, queue = {start: None}, deque([start])  # cell -> the first action of the path to it
     while queue:
         cell = queue.popleft()

@@ -51,10 +51,12 @@ def play(plan, order: str, seed: int, env: KitchenOrdersEnv | None = None) -> di
     return {"return": total, "right_soups": info["right_soups"], "soups": info["soups"]}
 
 
-def returns(plan_of: dict, seeds) -> np.ndarray:
-    """Per-seed return averaged over the orders, cooking ``plan_of[order]`` in each (a seed plays every order)."""
+def scores(plan_of: dict, seeds) -> dict:
+    """Per-seed return and soups of the order, averaged over the orders, cooking ``plan_of[order]`` in each (a
+    seed plays every order)."""
     env = KitchenOrdersEnv()
-    return np.mean([[play(plan, order, seed, env)["return"] for seed in seeds] for order, plan in plan_of.items()], axis=0)
+    games = [[play(plan, order, seed, env) for seed in seeds] for order, plan in plan_of.items()]
+    return {key: np.mean([[g[key] for g in row] for row in games], axis=0) for key in ("return", "right_soups")}
 
 
 def mean_and_se(per_seed: np.ndarray) -> tuple[float, float]:
@@ -64,14 +66,11 @@ def mean_and_se(per_seed: np.ndarray) -> tuple[float, float]:
 def value_of_information(plans=PLANS, tune_seeds=TUNE_SEEDS, eval_seeds=EVAL_SEEDS) -> dict:
     """The best blind plan (chosen on ``tune_seeds``), the informed cook and the value of the message (their
     paired difference, SE over seeds), scored on ``eval_seeds``."""
-    blind_plan = max(plans, key=lambda plan: returns(dict.fromkeys(ORDERS, plan), tune_seeds).mean())
-    blind = returns(dict.fromkeys(ORDERS, blind_plan), eval_seeds)
-    informed = returns({order: (order, order) for order in ORDERS}, eval_seeds)
-    env = KitchenOrdersEnv()
-    soups = {
-        name: np.mean([play(plan_of[o], o, s, env)["right_soups"] for o in ORDERS for s in eval_seeds])
-        for name, plan_of in (("blind", dict.fromkeys(ORDERS, blind_plan)), ("informed", {o: (o, o) for o in ORDERS}))
-    }
+    blind_plan = max(plans, key=lambda plan: scores(dict.fromkeys(ORDERS, plan), tune_seeds)["return"].mean())
+    blind_scores = scores(dict.fromkeys(ORDERS, blind_plan), eval_seeds)
+    informed_scores = scores({order: (order, order) for order in ORDERS}, eval_seeds)
+    blind, informed = blind_scores["return"], informed_scores["return"]
+    soups = {"blind": blind_scores["right_soups"].mean(), "informed": informed_scores["right_soups"].mean()}
     value, value_se = mean_and_se(informed - blind)
     return {
         "blind_plan": list(blind_plan),
