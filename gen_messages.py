@@ -46,7 +46,7 @@ from envs.sbert import DEFAULT_SBERT, embed
 
 @dataclass
 class Args:
-    domain: Literal["lander", "merge", "overcooked"] = "lander"
+    domain: Literal["lander", "merge", "overcooked", "overcooked_cook"] = "lander"
     """which corpus: data/messages/<domain>.json"""
     backend: Literal["corpus", "openai", "file"] = "corpus"
     """corpus: use the corpus as it is (offline); openai: first ask an OpenAI-compatible endpoint for new
@@ -117,6 +117,13 @@ DOMAIN_BRIEFS = {
         "taken the customers' order, plates and serves the soups. Only the waiter knows which soup the customers "
         "ordered, and tells the cook. A soup that is not the order earns nothing."
     ),
+    "overcooked_cook": (
+        "Two cooks share a restaurant kitchen with two pots, a top one and a bottom one. The cook fetches onions and "
+        "tomatoes and fills the pots; the waiter plates and serves the soups and can also fill a pot from its own "
+        "side. The cook tells the waiter which pot the cook is filling, so the waiter fills the other one, or that "
+        "the cook is filling both and the waiter should only plate and serve. The message is about the pots, never "
+        "about which soup to make."
+    ),
 }
 INTENT_BRIEFS = {
     "lander": {
@@ -133,6 +140,11 @@ INTENT_BRIEFS = {
         "onion": "the customers ordered ONION SOUP: three onions in the pot, no tomato",
         "tomato": "the customers ordered TOMATO SOUP: three tomatoes in the pot, no onion",
         "mixed": "the customers ordered the MIXED SOUP: two onions and one tomato in the pot",
+    },
+    "overcooked_cook": {
+        "top": "the cook is filling the TOP pot, so the waiter should fill the BOTTOM pot (and keep serving)",
+        "bottom": "the cook is filling the BOTTOM pot, so the waiter should fill the TOP pot (and keep serving)",
+        "both": "the cook is filling BOTH pots, so the waiter should not fill any pot: only plate and serve",
     },
 }
 STYLE_BRIEF = (

@@ -41,14 +41,14 @@ from envs.partners import TRAIN_MISLEADING, add_typos, add_wrong_clause, augment
 from envs.sbert import encode_texts, load_sbert, sbert_dimension
 from envs.vae import MessageVAE, load_checkpoint, save_checkpoint
 
-PAPER_LATENT_DIM = {"lander": 2, "merge": 32, "overcooked": 8}  # overcooked: ours (not in the paper)
+PAPER_LATENT_DIM = {"lander": 2, "merge": 32, "overcooked": 8, "overcooked_cook": 8}  # overcooked: ours (not in the paper)
 COMMIT = git_commit()  # read at start: a checkout during a long run must not change what its checkpoint records
 
 
 @dataclass
 class Args:
     # I/O
-    domain: Literal["lander", "merge", "overcooked"] = "lander"
+    domain: Literal["lander", "merge", "overcooked", "overcooked_cook"] = "lander"
     """which corpus to encode"""
     embeddings_dir: str = "data/embeddings"
     """where gen_messages.py wrote <domain>.npz"""

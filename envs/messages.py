@@ -31,6 +31,9 @@ INTENTS = {
     # the soup the customers ordered (Overcooked, envs/overcooked.py): three onions, three tomatoes, or two
     # onions and a tomato
     "overcooked": ("onion", "tomato", "mixed"),
+    # what the Overcooked cook tells the waiter (envs/overcooked_speech.py): which pot the cook fills, so the
+    # waiter fills the other one ("both": the cook fills both, the waiter only plates and serves)
+    "overcooked_cook": ("top", "bottom", "both"),
 }
 SPLITS = ("train", "test")
 MIN_PHRASINGS_PER_INTENT = 150

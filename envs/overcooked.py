@@ -20,13 +20,16 @@ from overcooked.mdp.overcooked_mdp import OvercookedGridworld, OvercookedState
 from envs.messages import INTENTS
 
 # The two rooms: the cook (1) on the left with the onion (O) and tomato (T) dispensers, the waiter (2) on the
-# right with the dishes (D) and the serving window (S); the two pots (P) sit in the wall between them.
+# right with the dishes (D), the serving window (S) and its own dispensers, mirrored (tomatoes at the top,
+# onions at the bottom); the two pots (P) sit in the wall between them. So a pot is quick to fill with onions
+# from the cook's side at the top and from the waiter's side at the bottom, and the other way round for
+# tomatoes: which pot each should take depends on the order.
 LAYOUT = (
-    "XXXXXXX",
+    "XXXXXTX",
     "O  P  S",
     "X1 X 2X",
     "T  P  D",
-    "XXXXXXX",
+    "XXXXXOX",
 )
 # the orders (the corpus intents the waiter talks about) and their recipes
 RECIPES = {
@@ -40,6 +43,7 @@ SOUP_REWARD = 20.0  # a delivered soup of the order (Overcooked's standard deliv
 PLACEMENT_REWARD = 3.0  # shaping: an ingredient into a pot that the order still needs there (Overcooked's 3)
 ACTIONS = (Direction.NORTH, Direction.SOUTH, Direction.EAST, Direction.WEST, Action.STAY, Action.INTERACT)
 HELD = (None, "onion", "tomato", "dish", "soup")
+ORDER_INGREDIENTS = ("onion", "tomato")
 
 
 def needs(pot_ingredients, order: str) -> Counter:
@@ -58,7 +62,9 @@ class KitchenOrdersEnv(gym.Env):
     customers want one soup (``order``: ``onion``, ``tomato`` or ``mixed`` = two onions and a tomato), drawn
     uniformly at reset, and each cook starts on a random cell of its room. Only the waiter knows the order;
     the partner's message tells the cook (``envs.comm``). A soup of the order pays; any other soup earns
-    nothing and keeps its pot busy until the waiter takes it away.
+    nothing and keeps its pot busy until the waiter takes it away. The waiter has dispensers too: told which
+    pot the cook fills (``tell_waiter``; the cook's own messages, ``envs.overcooked_speech``), it fills the
+    other one with the order's soup. Until then it only plates and serves.
 
     ## Action Space
     `Discrete(6)`: north, south, east, west (move, or turn to face a wall or counter), stay, interact (pick up
@@ -71,15 +77,16 @@ class KitchenOrdersEnv(gym.Env):
     its soup is ready; the share of the episode left. The order is never part of it.
 
     ## Rewards
-    +20 for each soup of the order served (team reward), +3 for an ingredient into a pot that can still become
-    the order's soup and lacks that ingredient. Values of the message for scripted cooks:
-    ``python -m envs.overcooked_scripted``.
+    +20 for each soup of the order served, +3 for an ingredient (put in by either cook) into a pot that can
+    still become the order's soup and lacks that ingredient: the team's reward, the waiter's work included.
+    Values of the messages for scripted cooks: ``python -m envs.overcooked_scripted``.
 
     ## Episode Termination
     Truncated after 400 steps (registration's `max_episode_steps`); never terminated.
 
     ## Info
-    `order`, `soups` (served this episode), `right_soups` (of the order), `wrong_soups`.
+    `order`, `soups` (served this episode), `right_soups` (of the order), `wrong_soups`, `waiter_plan` (what
+    the waiter takes the cook to have said: `top`, `bottom` or `both`).
 
     ## Arguments
     - `render_mode`: `"rgb_array"` frames as the overcooked package draws the kitchen.
@@ -125,6 +132,7 @@ class KitchenOrdersEnv(gym.Env):
             raise ValueError(f"unknown order {order!r}; known: {tuple(ORDERS)}")
         self.order, self.t = order, 0
         self.soups = self.right_soups = 0
+        self.waiter.plan = "both"  # until the cook says otherwise
         # each cook starts on a random cell of its room, facing north
         cells = [self.rooms[room][int(self.np_random.integers(len(self.rooms[room])))] for room in (0, 1)]
         self.state = OvercookedState.from_player_positions(cells, all_orders=self.mdp.start_all_orders)
@@ -134,8 +142,8 @@ class KitchenOrdersEnv(gym.Env):
         cook_action = ACTIONS[int(action)]
         if cook_action == Action.INTERACT and self.facing_terrain(0) == "X":
             cook_action = Action.STAY  # no putting down on counters
-        shaping = self._placement_reward(cook_action)
         waiter_action = self.waiter.act(self.state)
+        shaping = self._placement_reward(0, cook_action) + self._placement_reward(1, waiter_action)
         served = self._served_soup(waiter_action)
         self.state, _ = self.mdp.get_state_transition(self.state, (cook_action, waiter_action))
         right = int(served is not None and Counter(served) == Counter(ORDERS[self.order]))
@@ -143,6 +151,13 @@ class KitchenOrdersEnv(gym.Env):
         self.right_soups += right
         self.t += 1
         return self._obs(), SOUP_REWARD * right + shaping, False, False, self._info()
+
+    def tell_waiter(self, intent: str) -> None:
+        """What the waiter takes the cook to have said (one of ``COOK_INTENTS``); it keeps to it until told
+        otherwise, or until the episode ends."""
+        if intent not in COOK_INTENTS:
+            raise ValueError(f"the cook can say {COOK_INTENTS}, got {intent!r}")
+        self.waiter.plan = intent
 
     def render(self):
         """The kitchen as the overcooked package draws it (an RGB array), with ``render_mode="rgb_array"``."""
@@ -162,14 +177,20 @@ class KitchenOrdersEnv(gym.Env):
         x, y = position[0] + facing[0], position[1] + facing[1]
         return self.mdp.get_terrain_type_at_pos((x, y))
 
-    def _placement_reward(self, cook_action) -> float:
-        cook = self.state.players[0]
-        if cook_action != Action.INTERACT or not cook.has_object() or self.facing_terrain(0) != "P":
+    def _placement_reward(self, player: int, action) -> float:
+        cook = self.state.players[player]
+        if action != Action.INTERACT or not cook.has_object() or self.facing_terrain(player) != "P":
             return 0.0
         ingredient = cook.get_object().name
         pot = (cook.position[0] + cook.orientation[0], cook.position[1] + cook.orientation[1])
         inside = self.pot_ingredients(pot)
         return PLACEMENT_REWARD if ingredient in needs(inside, self.order) and len(inside) < 3 else 0.0
+
+    def dispensers(self, ingredient: str) -> list:
+        """Where ``ingredient`` (onion or tomato) is dispensed, in both rooms."""
+        if ingredient == "onion":
+            return self.mdp.get_onion_dispenser_locations()
+        return self.mdp.get_tomato_dispenser_locations()
 
     def pot_ingredients(self, pot) -> tuple:
         return tuple(self.state.get_object(pot).ingredients) if self.state.has_object(pot) else ()
@@ -207,6 +228,7 @@ class KitchenOrdersEnv(gym.Env):
             "soups": self.soups,
             "right_soups": self.right_soups,
             "wrong_soups": self.soups - self.right_soups,
+            "waiter_plan": self.waiter.plan,
         }
 
 
@@ -234,24 +256,46 @@ def path_to(env: KitchenOrdersEnv, player: int, target_tiles, blocked=()) -> obj
     return Action.STAY
 
 
+COOK_INTENTS = INTENTS["overcooked_cook"]  # what the cook can tell the waiter: the pot(s) the cook fills
+WAITER_POT = {"top": 1, "bottom": 0, "both": None}  # the pot (index into env.pots) the waiter then fills
+
+
 class Waiter:
-    """The scripted partner: takes a dish, waits by the pots, plates the first soup that is ready (of the order
-    or not: a pot must be cleared to be used again) and serves it. It never touches an ingredient."""
+    """The scripted partner. It plates the first soup that is ready (of the order or not: a pot must be cleared
+    to be used again) and serves it. Told by the cook which pot the cook fills (``plan``: ``top`` or
+    ``bottom``, ``envs.overcooked_speech``), it also fills the other pot with the order's soup from its own
+    dispensers; with ``both`` (the default, and all a silent cook gets) it never touches an ingredient. An
+    ingredient that no pot can take any more (the cook filled the pot first) goes in the bin."""
 
     def __init__(self, env: KitchenOrdersEnv):
         self.env = env
+        self.plan = "both"
 
     def act(self, state):
         env, waiter = self.env, state.players[1]
         held = waiter.get_object().name if waiter.has_object() else None
         cook = [state.players[0].position]
-        if held is None:
-            return path_to(env, 1, env.mdp.get_dish_dispenser_locations(), cook)
-        if held == "soup":
-            return path_to(env, 1, env.mdp.get_serving_locations(), cook)
-        # with a dish: plate a ready soup, else wait facing the pot that will be ready first
         soups = {p: state.get_object(p) for p in env.pots if state.has_object(p)}
         ready = [p for p, soup in soups.items() if soup.is_ready]
+        if held == "soup":
+            return path_to(env, 1, env.mdp.get_serving_locations(), cook)
+        if held in ORDER_INGREDIENTS:
+            takers = [p for p in self._pots() + env.pots if held in needs(env.pot_ingredients(p), env.order)]
+            if not takers:
+                waiter.remove_object()  # the bin
+                return Action.STAY
+            return path_to(env, 1, takers[:1], cook)
+        if held is None:
+            missing = needs(env.pot_ingredients(self._pots()[0]), env.order) if self._pots() and not ready else None
+            if missing:  # fetch what its pot lacks, onions first
+                return path_to(env, 1, env.dispensers(sorted(missing)[0]), cook)
+            return path_to(env, 1, env.mdp.get_dish_dispenser_locations(), cook)
+        # with a dish: plate a ready soup, else wait facing the pot that will be ready first
         waiting = sorted(soups, key=lambda p: (not soups[p].is_cooking, -len(soups[p].ingredients)))
         action = path_to(env, 1, (ready or waiting or env.pots)[:1], cook)
         return action if ready or action != Action.INTERACT else Action.STAY
+
+    def _pots(self) -> list:
+        """The pot the waiter fills under its plan (none with ``both``)."""
+        pot = WAITER_POT[self.plan]
+        return [] if pot is None else [self.env.pots[pot]]

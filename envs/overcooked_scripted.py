@@ -14,7 +14,7 @@ import itertools
 import numpy as np
 from overcooked.mdp.actions import Action
 
-from envs.overcooked import ACTIONS, ORDERS, KitchenOrdersEnv, needs, path_to
+from envs.overcooked import ACTIONS, COOK_INTENTS, ORDERS, KitchenOrdersEnv, needs, path_to
 
 PLANS = tuple(itertools.product(ORDERS, repeat=2))  # (top pot's soup, bottom pot's soup)
 TUNE_SEEDS, EVAL_SEEDS = range(20), range(1000, 1100)
@@ -35,15 +35,16 @@ def cook_action(env: KitchenOrdersEnv, plan) -> int:
         if missing is None:  # both pots busy: fetch the first ingredient of the next soup in the top pot's plan
             missing = {ORDERS[plan[0]][0]: 1}
         ingredient = sorted(missing)[0]
-        dispensers = {"onion": env.mdp.get_onion_dispenser_locations(), "tomato": env.mdp.get_tomato_dispenser_locations()}
-        action = path_to(env, 0, dispensers[ingredient])
+        action = path_to(env, 0, env.dispensers(ingredient))
     return ACTIONS.index(action)
 
 
-def play(plan, order: str, seed: int, env: KitchenOrdersEnv | None = None) -> dict:
-    """One episode of the scripted cook flying ``plan`` with the waiter: return, soups of the order, all soups."""
+def play(plan, order: str, seed: int, env: KitchenOrdersEnv | None = None, said: str = "both") -> dict:
+    """One episode of the scripted cook cooking ``plan`` with the waiter, who was told ``said`` at the start
+    (``both``: what a silent cook leaves it with): return, soups of the order, all soups."""
     env = env or KitchenOrdersEnv()
     env.reset(seed=seed, options={"order": order})
+    env.tell_waiter(said)
     total = 0.0
     for _ in range(400):
         _, reward, _, _, info = env.step(cook_action(env, plan))
@@ -51,11 +52,11 @@ def play(plan, order: str, seed: int, env: KitchenOrdersEnv | None = None) -> di
     return {"return": total, "right_soups": info["right_soups"], "soups": info["soups"]}
 
 
-def scores(plan_of: dict, seeds) -> dict:
-    """Per-seed return and soups of the order, averaged over the orders, cooking ``plan_of[order]`` in each (a
-    seed plays every order)."""
-    env = KitchenOrdersEnv()
-    games = [[play(plan, order, seed, env) for seed in seeds] for order, plan in plan_of.items()]
+def scores(plan_of: dict, seeds, said_of: dict | None = None) -> dict:
+    """Per-seed return and soups of the order, averaged over the orders, cooking ``plan_of[order]`` in each and
+    telling the waiter ``said_of[order]`` (default: nothing) (a seed plays every order)."""
+    env, said_of = KitchenOrdersEnv(), said_of or dict.fromkeys(plan_of, "both")
+    games = [[play(plan, order, seed, env, said_of[order]) for seed in seeds] for order, plan in plan_of.items()]
     return {key: np.mean([[g[key] for g in row] for row in games], axis=0) for key in ("return", "right_soups")}
 
 
@@ -85,8 +86,32 @@ def value_of_information(plans=PLANS, tune_seeds=TUNE_SEEDS, eval_seeds=EVAL_SEE
     }
 
 
+def value_of_speaking(tune_seeds=TUNE_SEEDS, eval_seeds=EVAL_SEEDS) -> dict:
+    """What the cook's own message is worth to an informed cook (the order's soup in whichever pot is free):
+    silent (the waiter only serves), the best single thing to tell the waiter whatever the order, and the best
+    thing to tell it for each order (both chosen on ``tune_seeds``), scored on ``eval_seeds``. ``speaking`` and
+    ``adapting`` are the paired differences of the last with the silent and with the fixed cook."""
+
+    def informed(said_of, seeds):
+        return scores({order: (order, order) for order in said_of}, seeds, said_of)
+
+    tuned = {(order, said): informed({order: said}, tune_seeds)["return"].mean() for order in ORDERS for said in COOK_INTENTS}
+    adaptive = {order: max(COOK_INTENTS, key=lambda said: tuned[order, said]) for order in ORDERS}
+    fixed = max(COOK_INTENTS, key=lambda said: np.mean([tuned[order, said] for order in ORDERS]))
+    cooks = {"silent": dict.fromkeys(ORDERS, "both"), "fixed": dict.fromkeys(ORDERS, fixed), "adaptive": adaptive}
+    results = {name: informed(said_of, eval_seeds) for name, said_of in cooks.items()}
+    out = {"fixed_said": fixed, "adaptive_said": adaptive}
+    for name, r in results.items():
+        out[name], out[name + "_se"] = mean_and_se(r["return"])
+        out[name + "_right_soups"] = float(r["right_soups"].mean())
+    for name, baseline in (("speaking", "silent"), ("adapting", "fixed")):
+        out[name], out[name + "_se"] = mean_and_se(results["adaptive"]["return"] - results[baseline]["return"])
+    return out
+
+
 def main(out: str = "") -> None:
-    """Print what the waiter's message is worth to scripted cooks (about a minute on one core).
+    """Print what the waiter's message, and the cook's own, are worth to scripted cooks (about 6 minutes on one
+    core).
 
     Args:
         out: also write the figures, with the seeds and the commit, to this JSON file
@@ -100,6 +125,15 @@ def main(out: str = "") -> None:
         plan = f" {r['blind_plan']}" if name == "blind" else ""
         print(f"{name}{plan}: {r[name]:.1f} +- {r[name + '_se']:.1f} ({r[name + '_right_soups']:.2f} soups of the order)")
     print(f"value of the message: {r['value']:+.1f} +- {r['value_se']:.1f}")
+    speech = value_of_speaking()
+    print(f"\nthe informed cook telling the waiter which pot it fills ({', '.join(COOK_INTENTS)}; both = silent):")
+    said = ", ".join(f"{order}: {s}" for order, s in speech["adaptive_said"].items())
+    for name, what in (("silent", "both"), ("fixed", speech["fixed_said"]), ("adaptive", said)):
+        print(f"{name} ({what}): {speech[name]:.1f} +- {speech[name + '_se']:.1f} ({speech[name + '_right_soups']:.2f} soups)")
+    print(
+        f"value of speaking: {speech['speaking']:+.1f} +- {speech['speaking_se']:.1f}; "
+        f"of saying what the order needs: {speech['adapting']:+.1f} +- {speech['adapting_se']:.1f}"
+    )
     if out:
         from envs.files import git_commit, write_json_atomic
 
@@ -112,6 +146,7 @@ def main(out: str = "") -> None:
                 "tune_seeds": [TUNE_SEEDS.start, TUNE_SEEDS.stop],
                 "eval_seeds": [EVAL_SEEDS.start, EVAL_SEEDS.stop],
                 **r,
+                "speaking": speech,
             },
         )
         print(f"wrote {out}")
