@@ -1,11 +1,13 @@
 """PPO with communication (paper Algorithm 1) on the Overcooked kitchen, in CleanRL's ppo.py structure.
 
-A deliberate near-copy of ppo_comm_lander.py (`diff` the two: only the domain differs). The cook hears the waiter's
-message; it does not speak yet (issue 16).
+A deliberate near-copy of ppo_comm_lander.py (`diff` the two: the domain, and the cook's own messages). The cook
+hears the waiter's message; with --speak-every N it also tells the waiter, every N steps, which pot it fills (a
+second action head), in words the waiter reads through its own encoder (envs/overcooked_speech.py).
 
     python ppo_comm_overcooked.py --comm-mode comm      # the paper's method (message latent from the VAE)
     python ppo_comm_overcooked.py --comm-mode none      # same network, zeros instead of the message
     python ppo_comm_overcooked.py --comm-mode oracle    # one-hot of the true order (upper bound)
+    python ppo_comm_overcooked.py --comm-mode comm --speak-every 1   # two-way: the cook speaks too
     python ppo_comm_overcooked.py --resume runs/<run>/agent.pt --total-timesteps 4000000  # train a run on
     python ppo_comm_overcooked.py --eval-only --checkpoint runs/<run>/agent.pt --eval-messages my.json
                                                         # -> runs/evals/<run>__my.json
@@ -37,13 +39,15 @@ from envs.comm import CommWrapper, MessageSource, PrecomputedLatents, check_sour
 from envs.evaluation import evaluate_policy, info_at, save_gif, summarise, write_eval
 from envs.files import atomic_path, git_commit
 from envs.messages import INTENTS
+from envs.overcooked_speech import SPEECH_DOMAIN, CookSpeech, WaiterReading
 from envs.partners import UnreliablePartner
 from envs.wrappers import FinalInfoOnly
 
 DOMAIN = "overcooked"
 INTENT_OPTION = "order"  # reset(options={"order": ...}) and info["order"]
 ENV_ARGS = ()  # Args passed to gym.make (and restored from a checkpoint by --eval-only)
-ENV_ARGS_ADDED = {}  # their value in checkpoints made before they existed
+SPEECH_ARGS = ("speak_every", "waiter_encoder")  # the cook's voice, restored by --eval-only too
+ENV_ARGS_ADDED = {"speak_every": 0, "waiter_encoder": "overcooked_cook"}  # their value in older checkpoints
 
 
 def episode_facts(info) -> dict[str, float]:
@@ -53,6 +57,7 @@ def episode_facts(info) -> dict[str, float]:
         "soups": float(info["soups"]),
         "right_soups": float(info["right_soups"]),
         "wrong_soups": float(info["wrong_soups"]),
+        **{key: float(value) for key, value in info.items() if key == "understood" or key.startswith("said_")},
     }
 
 
@@ -137,6 +142,16 @@ class Args:
     partner_silence: tuple[float, float] = (0.0, 0.0)
     """training partner drops each message (zeros in the slot) with a probability drawn per episode from
     [low, high]; 0 0: never silent"""
+    speak_every: int = 0
+    """the cook tells the waiter which pot it fills (top, bottom, or both: the waiter only serves) every N steps,
+    from the first, with a second action head (0: the cook is silent and the waiter only serves)"""
+    waiter_encoder: str = "overcooked_cook"
+    """how the waiter reads the cook: a shipped VAE of the cook's corpus by name or a checkpoint path (nearest
+    intent centroid of the latent); exact: it knows the intent the cook chose (the oracle's channel)"""
+    cook_train_messages: str = "train"
+    """phrasings the cook's intents are said as in training: a split of the overcooked_cook corpus or a JSON file"""
+    cook_eval_messages: str = "test"
+    """phrasings the cook's intents are said as in evaluation (default: unseen wording)"""
 
     # Checkpoints and evaluation
     runs_dir: str = "runs"
@@ -185,6 +200,9 @@ def make_env(
     render_mode=None,
     partner=None,
     training=False,
+    cook_source=None,
+    waiter_reading=None,
+    speak_every=0,
 ):
     def thunk():
         env = gym.make(env_id, render_mode=render_mode, **env_kwargs)
@@ -199,6 +217,8 @@ def make_env(
             message_dim=message_dim,
             partner=partner,
         )
+        if speak_every:
+            env = CookSpeech(env, cook_source, waiter_reading, speak_every=speak_every)
         return FinalInfoOnly(env) if training else env  # the training loop reads only final_info
 
     return thunk
@@ -213,6 +233,9 @@ def layer_init(layer, std=np.sqrt(2), bias_const=0.0):
 class Agent(nn.Module):
     def __init__(self, obs_dim, n_actions):
         super().__init__()
+        # n_actions: the moves, or [moves, the cook's intents] for a cook that speaks: then the actor's logits
+        # are split into one categorical per head (CleanRL's ppo_multidiscrete.py)
+        self.nvec = None if isinstance(n_actions, int) else [int(n) for n in n_actions]
         self.critic = nn.Sequential(
             layer_init(nn.Linear(obs_dim, 64)),
             nn.Tanh(),
@@ -225,7 +248,7 @@ class Agent(nn.Module):
             nn.Tanh(),
             layer_init(nn.Linear(64, 64)),
             nn.Tanh(),
-            layer_init(nn.Linear(64, n_actions), std=0.01),
+            layer_init(nn.Linear(64, sum(self.nvec) if self.nvec else n_actions), std=0.01),
         )
 
     def get_value(self, x):
@@ -233,6 +256,12 @@ class Agent(nn.Module):
 
     def get_action_and_value(self, x, action=None):
         logits = self.actor(x)
+        if self.nvec is not None:
+            heads = [Categorical(logits=part, validate_args=False) for part in torch.split(logits, self.nvec, dim=1)]
+            if action is None:
+                action = torch.stack([head.sample() for head in heads], dim=1)
+            logprob = torch.stack([head.log_prob(a) for head, a in zip(heads, action.T)]).sum(0)
+            return action, logprob, torch.stack([head.entropy() for head in heads]).sum(0), self.critic(x)
         probs = Categorical(logits=logits, validate_args=False)  # the actor's logits are finite: skip the checks
         if action is None:
             action = probs.sample()
@@ -242,6 +271,13 @@ class Agent(nn.Module):
         """Rollout sampling: the same draws as ``get_action_and_value(x)`` (tested) without building a torch
         ``Categorical``, which at 4 envs on a CPU costs more than the MLP; returns (action, logprob). The critic
         is left out: the training loop evaluates it on the whole rollout at once."""
+        if self.nvec is not None:  # one draw per head, in the order get_action_and_value samples them
+            chosen, logprob = [], 0.0
+            for part in torch.split(self.actor(x), self.nvec, dim=-1):
+                log_probs = torch.log_softmax(part, dim=-1)
+                chosen.append(torch.multinomial(log_probs.exp(), 1, True).squeeze(-1))
+                logprob = logprob + log_probs.gather(-1, chosen[-1].unsqueeze(-1)).squeeze(-1)
+            return torch.stack(chosen, dim=-1), logprob
         log_probs = torch.log_softmax(self.actor(x), dim=-1)
         action = torch.multinomial(log_probs.exp(), 1, True).squeeze(-1)
         return action, log_probs.gather(-1, action.unsqueeze(-1)).squeeze(-1)
@@ -350,10 +386,21 @@ def load_message_encoder(args, *sources):
     return encoder
 
 
+def load_waiter_reading(args, *sources):
+    """How the waiter understands the phrasings of the cook's message ``sources`` (envs.overcooked_speech;
+    None for a silent cook or the exact channel)."""
+    if not args.speak_every or args.waiter_encoder == "exact":
+        return None
+    from envs.encoder import load_encoder
+
+    return WaiterReading(load_encoder(args.waiter_encoder, SPEECH_DOMAIN, on_unknown=args.on_unknown), sources)
+
+
 def run_evaluation(args, agent, encoder, out_path, device, partner=None):
     """Episodes (--eval-actions: greedy or sampled) on the evaluation phrasings (default: unseen wording) ->
     ``out_path`` (JSON); ``partner`` (envs.partners) replaces the truthful partner, e.g. table1.py's liar."""
     source = MessageSource.resolve(args.eval_messages, DOMAIN)
+    cook_source = MessageSource.resolve(args.cook_eval_messages, SPEECH_DOMAIN) if args.speak_every else None
     env = make_env(
         args.env_id,
         comm_mode=args.comm_mode,
@@ -364,6 +411,9 @@ def run_evaluation(args, agent, encoder, out_path, device, partner=None):
         env_kwargs=env_kwargs(args),
         render_mode="rgb_array" if args.capture_video else None,
         partner=partner,
+        cook_source=cook_source,
+        waiter_reading=load_waiter_reading(args, cook_source) if cook_source else None,
+        speak_every=args.speak_every,
     )()
     start = time.time()
     episodes, frames = evaluate_policy(
@@ -388,6 +438,7 @@ def run_evaluation(args, agent, encoder, out_path, device, partner=None):
         {
             "comm_mode": args.comm_mode,
             "eval_messages": source.name,
+            **({"cook_eval_messages": cook_source.name} if cook_source else {}),
             **partner_info,
             "vae_checkpoint": args.vae_checkpoint,
             "checkpoint": args.checkpoint,
@@ -420,7 +471,7 @@ if __name__ == "__main__":
                 raise InputError("--eval-only needs --checkpoint PATH")
             saved = read_agent(args.checkpoint, DOMAIN)
             run_args = saved_args(saved)
-            for key in ("comm_mode", "message_dim", "vae_checkpoint", "env_id", "message_every", *ENV_ARGS):
+            for key in ("comm_mode", "message_dim", "vae_checkpoint", "env_id", "message_every", *ENV_ARGS, *SPEECH_ARGS):
                 setattr(args, key, run_args[key])  # the observation must be built as in training
             encoder = load_message_encoder(args, MessageSource.resolve(args.eval_messages, DOMAIN))
         agent = Agent(saved["obs_dim"], saved["n_actions"]).to(device)
@@ -436,6 +487,8 @@ if __name__ == "__main__":
             args = resumed_args(saved, args.resume)
         train_source = MessageSource.resolve(args.train_messages, DOMAIN)
         eval_source = MessageSource.resolve(args.eval_messages, DOMAIN)  # heard at the end, checked now
+        cook_train_source = MessageSource.resolve(args.cook_train_messages, SPEECH_DOMAIN)
+        cook_eval_source = MessageSource.resolve(args.cook_eval_messages, SPEECH_DOMAIN)
     args.batch_size = int(args.num_envs * args.num_steps)
     args.minibatch_size = int(args.batch_size // args.num_minibatches)
     args.num_iterations = args.total_timesteps // args.batch_size
@@ -468,6 +521,7 @@ if __name__ == "__main__":
     # always was (a VAE's construction draws from torch's generator), and must read every phrasing of the run
     with bad_input_exits(args.debug):
         encoder = load_message_encoder(args, train_source, eval_source)
+        waiter_reading = load_waiter_reading(args, cook_train_source, cook_eval_source)
     writer = SummaryWriter(str(run_dir))
     writer.add_text(
         "hyperparameters",
@@ -488,14 +542,17 @@ if __name__ == "__main__":
                 env_kwargs=env_kwargs(args),
                 partner=partner,
                 training=True,
+                cook_source=cook_train_source,
+                waiter_reading=waiter_reading,
+                speak_every=args.speak_every,
             )
             for _ in range(args.num_envs)
         ],
         autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
     )
-    assert isinstance(envs.single_action_space, gym.spaces.Discrete), "only discrete action space is supported"
     obs_dim = int(np.prod(envs.single_observation_space.shape))
-    n_actions = int(envs.single_action_space.n)
+    space = envs.single_action_space  # the moves, or [moves, the cook's intents] when it speaks
+    n_actions = int(space.n) if isinstance(space, gym.spaces.Discrete) else [int(n) for n in space.nvec]
 
     agent = Agent(obs_dim, n_actions).to(device)
     # fused: Adam's update in one kernel instead of a Python loop over the 12 tensors (same rule; rounding differs

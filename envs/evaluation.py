@@ -33,9 +33,10 @@ def evaluate_policy(
     ``seed + k``), on one (Comm-wrapped) env. ``actions``: ``greedy`` takes the actor's argmax; ``sampled``
     draws from its softmax (as CleanRL's ``ppo_eval.py``) with a ``torch.Generator`` seeded with the
     episode's seed, so an agent's episode k is the same whatever else is evaluated before it or how many
-    episodes there are. ``episode_facts(final_info) -> dict`` adds what else an episode is judged by (zone
-    entered, crashed, ...). Returns one dict per episode and, if asked, the first episode's frames with the
-    message the agent heard at each."""
+    episodes there are. An agent with several action heads (``agent.nvec``: the actor's logits split per head,
+    as the Overcooked cook that speaks) gets one choice per head. ``episode_facts(final_info) -> dict`` adds
+    what else an episode is judged by (zone entered, crashed, ...). Returns one dict per episode and, if asked,
+    the first episode's frames with the message the agent heard at each (and what it said, if it speaks)."""
     if actions not in ACTIONS:
         raise ValueError(f"actions must be one of {ACTIONS}, got {actions!r}")
     episodes, frames = [], []
@@ -46,13 +47,17 @@ def evaluate_policy(
         total, length, done = 0.0, 0, False
         while not done:
             if record_first and k == 0:
-                frames.append((env.render(), info.get("message", "")))
+                said = f"\ncook: {info['cook_message']}" if info.get("cook_message") else ""
+                frames.append((env.render(), info.get("message", "") + said))
             logits = agent.actor(torch.as_tensor(obs, dtype=torch.float32, device=device)[None])
-            if generator is None:
-                action = logits.argmax(1)
-            else:
-                action = torch.multinomial(torch.softmax(logits, dim=1), 1, generator=generator)
-            obs, reward, terminated, truncated, info = env.step(int(action.item()))
+            heads = getattr(agent, "nvec", None)  # an agent with several action heads: one choice per head
+            chosen = []
+            for part in torch.split(logits, heads, dim=1) if heads else (logits,):
+                if generator is None:
+                    chosen.append(int(part.argmax(1).item()))
+                else:
+                    chosen.append(int(torch.multinomial(torch.softmax(part, dim=1), 1, generator=generator).item()))
+            obs, reward, terminated, truncated, info = env.step(np.array(chosen) if heads else chosen[0])
             total += float(reward)
             length += 1
             done = terminated or truncated
@@ -173,16 +178,18 @@ def write_eval(path, episodes, summary, meta: dict) -> None:
 
 
 def save_gif(frames, path, fps: int = 25, caption_prefix: str = "partner: ") -> None:
-    """Frames ``[(rgb array, message)]`` -> an animated GIF with the message written under each frame."""
+    """Frames ``[(rgb array, message)]`` -> an animated GIF with the message written under each frame (a message
+    with a newline on two lines: the partner's, then the agent's own)."""
     from PIL import Image, ImageDraw
 
     images = []
+    lines = max((len(message.split("\n")) for _, message in frames), default=1)  # a second: the agent's own
     for frame, message in frames[::2]:  # every second frame keeps files small at 25 fps
         image = Image.fromarray(frame)
-        canvas = Image.new("RGB", (image.width, image.height + 28), (0, 0, 0))
+        canvas = Image.new("RGB", (image.width, image.height + 16 + 12 * lines), (0, 0, 0))
         canvas.paste(image, (0, 0))
-        text = (caption_prefix + message)[:95]
-        ImageDraw.Draw(canvas).text((6, image.height + 8), text, fill=(255, 255, 255))
+        for row, text in enumerate((caption_prefix + message).split("\n")):
+            ImageDraw.Draw(canvas).text((6, image.height + 8 + 12 * row), text[:95], fill=(255, 255, 255))
         images.append(canvas)
     if not images:
         raise ValueError("no frames to write")

@@ -10,10 +10,13 @@ from conftest import REPO, find_run, run_script
 from overcooked.mdp.actions import Action, Direction
 
 import envs  # noqa: F401
-from envs.overcooked import ACTIONS, ORDERS, SOUP_REWARD, KitchenOrdersEnv
-from envs.overcooked_scripted import PLANS, cook_action, play, value_of_information
+from envs.comm import MessageSource
+from envs.overcooked import ACTIONS, COOK_INTENTS, ORDERS, SOUP_REWARD, KitchenOrdersEnv
+from envs.overcooked_scripted import PLANS, cook_action, play, value_of_information, value_of_speaking
+from envs.overcooked_speech import SPEECH_DOMAIN, CookSpeech, WaiterReading
 
 PLAIN_VAE = REPO / "data" / "vae" / "overcooked_plain.pt"
+COOK_VAE = REPO / "data" / "vae" / "overcooked_cook.pt"
 
 
 def test_registered_with_400_step_cap_and_passes_the_checkers():
@@ -74,11 +77,75 @@ def test_the_message_is_worth_far_more_than_its_error():
     assert r["blind_plan"] != ["onion", "onion"] or r["blind"] > 0
 
 
+def test_the_waiter_fills_only_the_pot_the_cook_leaves_it():
+    env = KitchenOrdersEnv()
+    filled = {}
+    for said in COOK_INTENTS:
+        env.reset(seed=2, options={"order": "mixed"})
+        env.tell_waiter(said)
+        pots = set()
+        for _ in range(120):
+            waiter = env.state.players[1]
+            holds = waiter.get_object().name if waiter.has_object() else None
+            before = [env.pot_ingredients(p) for p in env.pots]
+            _, _, _, _, info = env.step(ACTIONS.index(Action.STAY))  # the cook stands still
+            if holds in ("onion", "tomato"):
+                pots |= {k for k, p in enumerate(env.pots) if env.pot_ingredients(p) != before[k]}
+        filled[said] = pots
+        assert info["waiter_plan"] == said
+        if said == "both":
+            assert info["soups"] == 0
+        else:  # the waiter alone cooks and serves the order's soup in its pot
+            assert info["soups"] > 0 and info["right_soups"] == info["soups"]
+    assert filled == {"top": {1}, "bottom": {0}, "both": set()}  # told "top", it fills the bottom pot
+    with pytest.raises(ValueError, match="the cook can say"):
+        env.tell_waiter("left")
+
+
+def test_telling_the_waiter_which_pot_is_worth_far_more_than_its_error():
+    # a smaller version of python -m envs.overcooked_scripted: 2 tuning and 3 evaluation seeds
+    r = value_of_speaking(range(2), range(500, 503))
+    assert r["speaking"] - 3 * r["speaking_se"] >= 60, r
+    assert r["fixed_said"] != "both" and r["adaptive"] >= r["fixed"] > r["silent"], r
+    silent = value_of_information(PLANS[:1], range(1), range(500, 503))  # the silent cook is the informed cook
+    assert r["silent"] == pytest.approx(silent["informed"])
+
+
+def test_the_cooks_words_reach_the_waiter_through_the_wrapper():
+    source = MessageSource(SPEECH_DOMAIN, {"top": ["mine is the top"], "bottom": ["low one"], "both": ["both"]}, "mine")
+    env = CookSpeech(KitchenOrdersEnv(), source, None, speak_every=3)
+    assert env.action_space == gym.spaces.MultiDiscrete([6, 3])
+    env.reset(seed=0)
+    plans = []
+    for t in range(6):  # says top, then bottom from step 1: heard at steps 0 and 3 only
+        _, _, _, _, info = env.step(np.array([4, 0 if t == 0 else 1]))
+        plans.append(info["waiter_plan"])
+    assert plans == ["top"] * 3 + ["bottom"] * 3
+    assert info["cook_message"] == "low one" and info["cook_intent"] == "bottom"
+    assert info["said_top"] == info["said_bottom"] == 0.5 and info["understood"] == 1.0
+    with pytest.raises(ValueError, match="overcooked_cook"):
+        CookSpeech(KitchenOrdersEnv(), MessageSource.from_corpus("overcooked", "test"), None)
+
+
+def test_the_waiter_understands_the_cooks_unseen_wording():
+    # the shipped encoder of the cook's corpus, read as the waiter reads it: the nearest intent centroid
+    from envs.encoder import MessageEncoder
+
+    test = MessageSource.from_corpus(SPEECH_DOMAIN, "test")
+    mine = {"top": ["I've got the top pot"], "bottom": ["the bottom pot is mine"], "both": ["just serve, I do both pots"]}
+    mine = MessageSource(SPEECH_DOMAIN, mine, "mine")
+    reading = WaiterReading(MessageEncoder(COOK_VAE), [test, mine])
+    metrics = json.loads(COOK_VAE.with_name("overcooked_cook_metrics.json").read_text())
+    assert reading.accuracy(test) == pytest.approx(metrics["held_out_intent_accuracy_centroid"], abs=1e-9)
+    assert reading.accuracy(test) >= 0.90 and reading.accuracy(mine) == 1.0
+
+
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory):
     root = tmp_path_factory.mktemp("ppo_overcooked")
     argv = ("--total-timesteps", "1024", "--num-envs", "2", "--num-steps", "256", "--eval-episodes", "3")
-    proc = run_script(REPO / "ppo_comm_overcooked.py", *argv, "--vae-checkpoint", PLAIN_VAE, cwd=root)
+    speaks = ("--speak-every", "2", "--waiter-encoder", COOK_VAE)  # two-way: the cook speaks too
+    proc = run_script(REPO / "ppo_comm_overcooked.py", *argv, "--vae-checkpoint", PLAIN_VAE, *speaks, cwd=root)
     return root, proc
 
 
@@ -87,10 +154,12 @@ def test_ppo_smoke_run_trains_saves_and_evaluates(smoke_run):
     run = find_run(root, "KitchenOrders-v0__ppo_comm_overcooked", "comm")
     assert "SPS" in proc.stdout and "eval on corpus:test" in proc.stdout
     saved = torch.load(run / "agent.pt", weights_only=True)
-    assert saved["domain"] == "overcooked" and saved["obs_dim"] == 29 + 8 and saved["n_actions"] == 6
+    assert saved["domain"] == "overcooked" and saved["obs_dim"] == 29 + 8 and saved["n_actions"] == [6, 3]
     result = json.loads((run / "eval.json").read_text())
     assert [e["intent"] for e in result["episodes"]] == list(ORDERS)
-    assert {"return", "soups", "right_soups", "wrong_soups", "message"} <= set(result["episodes"][0])
+    assert {"return", "soups", "right_soups", "wrong_soups", "message", "understood"} <= set(result["episodes"][0])
+    said = [sum(e[f"said_{i}"] for i in COOK_INTENTS) for e in result["episodes"]]
+    assert said == pytest.approx([1.0] * 3) and result["cook_eval_messages"] == "corpus:test"
 
 
 def test_eval_only_with_my_messages_and_video(smoke_run, tmp_path):

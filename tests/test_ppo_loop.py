@@ -181,13 +181,17 @@ def test_fused_adam_is_adam():
     assert ((nets[0](x) - y) ** 2).mean() < 0.9 * (y**2).mean()  # and it learned something
 
 
-@pytest.mark.parametrize("script", ["ppo_comm_lander", "ppo_comm_merge"])
-def test_rollout_sampling_matches_the_categorical(script):
+@pytest.mark.parametrize(
+    "script, n_actions",
+    [("ppo_comm_lander", 5), ("ppo_comm_merge", 5), ("ppo_comm_overcooked", 5), ("ppo_comm_overcooked", [5, 3])],
+)
+def test_rollout_sampling_matches_the_categorical(script, n_actions):
     # Agent.act replaces torch's Categorical in the rollout for speed; it must draw the same actions with the
-    # same log-probabilities, or the PPO ratio would be computed against the wrong policy
+    # same log-probabilities, or the PPO ratio would be computed against the wrong policy ([5, 3]: the
+    # Overcooked cook that speaks, one categorical per action head)
     agent_class = __import__(script).Agent
     torch.manual_seed(0)
-    agent = agent_class(12, 5)
+    agent = agent_class(12, n_actions)
     obs = torch.randn(256, 12) * 3
     for seed in range(10):
         torch.manual_seed(seed)
@@ -196,7 +200,11 @@ def test_rollout_sampling_matches_the_categorical(script):
         fast_action, fast_logprob = agent.act(obs)
         assert torch.equal(action, fast_action)
         torch.testing.assert_close(logprob, fast_logprob)
-    assert len(set(action.tolist())) == 5  # every action drawn: the comparison covers the whole distribution
+        _, again, _, _ = agent.get_action_and_value(obs, action)  # the update's log-probability of the same draw
+        torch.testing.assert_close(again, logprob)
+    heads = action.T if action.dim() == 2 else action[None]
+    for head, n in zip(heads, [n_actions] if isinstance(n_actions, int) else n_actions):
+        assert len(set(head.tolist())) == n  # every action drawn: the comparison covers the whole distribution
 
 
 @pytest.mark.parametrize("obs_dim", [10, 27, 416])  # lander, merge and merge with frozen SBERT messages
