@@ -57,6 +57,15 @@ DOMAINS = {  # the script and environment of each domain, its paper budget and w
         "facts": ("crashed",),
         "scripted": "results/scripted_merge.json",
     },
+    # beyond the paper: the cook hears the order; in two_way it also tells the waiter which pot it fills
+    "overcooked": {
+        "script": "ppo_comm_overcooked.py",
+        "env_id": "KitchenOrders-v0",
+        "total_timesteps": 3_000_000,
+        "facts": ("right_soups", "wrong_soups"),
+        "scripted": "results/scripted_overcooked.json",
+        "speaks": True,
+    },
 }
 # Training hyperparameters on top of the scripts' defaults (CleanRL's PPO, which the paper used) and budgets.
 # rlzoo: RL Baselines3 Zoo's tuned PPO for LunarLander (hyperparams/ppo.yml: 16 envs x 1024 steps, minibatch 64,
@@ -94,6 +103,9 @@ CONDITIONS = {
     "comm_plain": {"comm_mode": "comm", "vae_checkpoint": "{domain}_plain"},
     "comm": {"comm_mode": "comm", "vae_checkpoint": "{domain}"},
     "oracle": {"comm_mode": "oracle", "vae_checkpoint": "{domain}"},
+    # the agent speaks too (Overcooked: the cook tells the waiter which pot it fills, every step); only in the
+    # domains whose DOMAINS entry "speaks"
+    "two_way": {"comm_mode": "comm", "vae_checkpoint": "{domain}", "speak_every": "1"},
     # beyond Table 1 (robustness.py): trained with a population of partners that lie with a probability drawn
     # per episode from [0, 0.5]; not in the default --conditions
     "comm_population": {"comm_mode": "comm", "vae_checkpoint": "{domain}", "partner_deception": "0 0.5"},
@@ -112,12 +124,13 @@ CONDITIONS = {
 }
 # the choices of --domains, --presets, --conditions: tyro refuses any other
 Domain, Preset, Condition = Literal[tuple(DOMAINS)], Literal[tuple(PRESETS)], Literal[tuple(CONDITIONS)]
-PAPER_LATENT_DIM = {"lander": 2, "merge": 32}  # paper A.1 / A.2: the size of comm_plain's latent
+PAPER_LATENT_DIM = {"lander": 2, "merge": 32, "overcooked": 8}  # paper A.1 / A.2 (overcooked: ours): comm_plain's
 LABELS = {
     "none": "w/o comm (`none`)",
     "comm_plain": "w/ comm, plain VAE (the paper's method)",
     "comm": "w/ comm, intent-aware encoder (ours)",
     "oracle": "oracle (true intent, upper bound)",
+    "two_way": "two-way: hears (intent-aware) and speaks",
     "comm_population": "w/ comm, intent-aware, trained with deceptive partners",
     "comm_robust": "w/ comm, robust encoder (noise-augmented)",
     "comm_keywords": "w/ comm, keyword rules (templated baseline)",
@@ -128,8 +141,11 @@ LABELS = {
 
 def condition_spec(condition: str, domain: str) -> dict | None:
     """The training arguments of a condition in a domain ({domain}, {n_intents} filled in); None where the
-    condition is another name for one that exists (a plain VAE of the paper's latent size is comm_plain)."""
+    condition is another name for one that exists (a plain VAE of the paper's latent size is comm_plain) or
+    does not exist there (two_way where the agent cannot speak)."""
     if condition == f"comm_plain_z{PAPER_LATENT_DIM[domain]}":
+        return None
+    if "speak_every" in CONDITIONS[condition] and not DOMAINS[domain].get("speaks"):
         return None
     return {k: v.format(domain=domain, n_intents=len(INTENTS[domain])) for k, v in CONDITIONS[condition].items()}
 
@@ -296,6 +312,10 @@ def condition_of(run_args: dict) -> str:
     silent = any(float(x) for x in run_args.get("partner_silence", ()))
     if deceptive or silent:
         return "comm_population" if run_args["comm_mode"] == "comm" and not silent else "other_partner"
+    if run_args.get("speak_every"):  # the agent speaks too
+        plain = Path(str(run_args["vae_checkpoint"])).stem.endswith("_plain")
+        exact = run_args.get("waiter_encoder") == "exact"
+        return "two_way" if run_args["comm_mode"] == "comm" and not plain and not exact else "other_speaker"
     if run_args["comm_mode"] != "comm":
         return run_args["comm_mode"]
     encoder = str(run_args["vae_checkpoint"])
@@ -367,7 +387,7 @@ def training_commands(args):
         done, specs, cut_short = {}, {}, {}
         for condition in args.conditions:
             specs[condition] = condition_spec(condition, domain)
-            if specs[condition] is None:
+            if specs[condition] is None and condition.startswith("comm_plain_z"):
                 print(
                     f"{domain}: {condition} is comm_plain ({PAPER_LATENT_DIM[domain]}-d), not trained twice", file=sys.stderr
                 )
@@ -405,6 +425,8 @@ def training_commands(args):
                     argv += ["--message-dim", spec["message_dim"]]
                 if "partner_deception" in spec:
                     argv += ["--partner-deception", *spec["partner_deception"].split()]
+                if "speak_every" in spec:
+                    argv += ["--speak-every", spec["speak_every"]]
                 if args.runs_dir != "runs":
                     argv += ["--runs-dir", args.runs_dir]
                 # one thread per run: the envs step in the run's own process unless it has the machine alone
@@ -550,7 +572,8 @@ def scripted_references(domain, results) -> dict | None:
     """The scripted best-blind and informed strategies of a domain as its shipped analysis
     (``DOMAINS[domain]["scripted"]``) scored them, for the setting of the agents' evaluations ``results``
     (lander: their zone penalty): {"source", "command", "commit", "best_blind" / "informed": {"name", "mean",
-    "se", facts}}; None if the file is not there or has no row for that setting."""
+    "se", facts}} (overcooked also "informed_speaking": the informed cook that tells the waiter which pot it
+    fills); None if the file is not there or has no row for that setting."""
     path = Path(__file__).resolve().parent / DOMAINS[domain]["scripted"]
     if not path.exists():
         return None
@@ -566,6 +589,18 @@ def scripted_references(domain, results) -> dict | None:
                 "crashed": strategies[data[role]]["crash_rate"],
             }
             for role in ("best_blind", "informed")
+        }
+    if domain == "overcooked":
+
+        def role(name, figures, key):
+            soups = figures[key + "_right_soups"]
+            return {"name": name, "mean": figures[key], "se": figures[key + "_se"], "right_soups": soups}
+
+        told = ", ".join(f"{order}: {said}" for order, said in data["speaking"]["adaptive_said"].items())
+        return meta | {
+            "best_blind": role(f"{' + '.join(data['blind_plan'])} soups", data, "blind"),
+            "informed": role("the order's soup", data, "informed"),
+            "informed_speaking": role(f"and telling the waiter which pot it fills: {told}", data["speaking"], "adaptive"),
         }
     designs = {(r["args"].get("zone_penalty", 1.0), r["args"].get("zone_ends_episode", False)) for r in results}
     row = next(
@@ -705,11 +740,12 @@ def scripted_lines(block, facts) -> list[str]:
     ref = block["scripted"]
     if ref is None:
         return [f"Scripted references: not shipped for this setting ({DOMAINS[block['domain']]['scripted']})", ""]
-    blind, informed = ref["best_blind"], ref["informed"]
+    blind, informed, speaking = ref["best_blind"], ref["informed"], ref.get("informed_speaking")
+    strategies = [("best blind", blind), ("informed", informed)] + ([("informed", speaking)] if speaking else [])
     described = [
         f"{name} ({r['name']}) {r['mean']:.2f} +- {r['se']:.2f}, "
         + ", ".join(f"{fact} {r[fact]:.2f}" for fact in facts if fact in r)
-        for name, r in (("best blind", blind), ("informed", informed))
+        for name, r in strategies
     ]
     where = "".join(
         f"; `{c}` {block['rows'][c]['mean'] - blind['mean']:+.2f} from the best blind"
@@ -719,9 +755,12 @@ def scripted_lines(block, facts) -> list[str]:
     penalty = ""
     if "penalty" in ref:
         penalty = f" at zone_penalty {ref['penalty']:g}" + (", ending the episode" if ref["ends_episode"] else "")
+    spoken = ""
+    if speaking:
+        spoken = f" {described[2]}: speaking is worth {speaking['mean'] - informed['mean']:+.2f} more."
     return [
         f"Scripted, no learning{penalty} (`{ref['command']}`, commit {ref['commit'][:7]}): {described[0]}; "
-        f"{described[1]}: the message is worth {informed['mean'] - blind['mean']:+.2f} to them{where}.",
+        f"{described[1]}: the message is worth {informed['mean'] - blind['mean']:+.2f} to them{where}.{spoken}",
         "",
     ]
 

@@ -442,6 +442,22 @@ def test_encoder_conditions_in_table1():
         assert table1.condition_of(spec) == condition
 
 
+def test_two_way_condition_in_table1(tmp_path):
+    # the Overcooked cook that speaks: a condition of that domain only, told apart from the cooks that do not
+    import table1
+
+    assert table1.condition_spec("two_way", "lander") is None and table1.condition_spec("two_way", "merge") is None
+    spec = table1.condition_spec("two_way", "overcooked")
+    assert table1.condition_of(spec) == "two_way" and table1.condition_of({**spec, "speak_every": 0}) == "comm"
+    assert table1.condition_of({**spec, "waiter_encoder": "exact"}) == "other_speaker"
+    assert table1.condition_of({**spec, "vae_checkpoint": "overcooked_plain"}) == "other_speaker"
+    argv = ("--print-commands", "--domains", "overcooked", "--conditions", "comm", "two_way", "--seeds", "1")
+    proc = run_script(REPO / "table1.py", *argv, "--runs-dir", tmp_path, "--agents-dir", tmp_path / "none")
+    commands = proc.stdout.splitlines()
+    assert len(commands) == 2 and all("ppo_comm_overcooked.py" in c and "--total-timesteps 3000000" in c for c in commands)
+    assert ["--speak-every 1" in c for c in commands] == [False, True]
+
+
 def test_choices_are_checked_by_the_command_line():
     """--domains, --presets and --conditions accept the names table1.py defines, and nothing else (tyro
     exits 2 before anything runs), in both table1.py and robustness.py, which share the choices."""
