@@ -174,6 +174,16 @@ def test_eval_only_with_my_messages_and_video(smoke_run, tmp_path):
     assert out.with_suffix(".gif").read_bytes()[:6] == b"GIF89a"
 
 
+def test_a_two_way_run_resumes_with_its_voice(smoke_run):
+    root, _ = smoke_run
+    run = find_run(root, "KitchenOrders-v0__ppo_comm_overcooked", "comm")
+    argv = ("--resume", run / "agent.pt", "--total-timesteps", "1536", "--eval-episodes", "0")
+    proc = run_script(REPO / "ppo_comm_overcooked.py", *argv, cwd=root)
+    assert "resuming" in proc.stdout and (run / "eval_step1024.json").exists()
+    resumed = torch.load(run / "agent.pt", weights_only=True)
+    assert resumed["iteration"] == 3 and resumed["n_actions"] == [6, 3] and resumed["args"]["speak_every"] == 2
+
+
 def test_a_lander_agent_is_refused_with_one_line(tmp_path):
     from conftest import assert_one_line_error, make_agent
 
