@@ -474,6 +474,8 @@ if __name__ == "__main__":
             for key in ("comm_mode", "message_dim", "vae_checkpoint", "env_id", "message_every", *ENV_ARGS, *SPEECH_ARGS):
                 setattr(args, key, run_args[key])  # the observation must be built as in training
             encoder = load_message_encoder(args, MessageSource.resolve(args.eval_messages, DOMAIN))
+            if args.speak_every:  # the cook's phrasings and the waiter's encoder, checked here too
+                load_waiter_reading(args, MessageSource.resolve(args.cook_eval_messages, SPEECH_DOMAIN))
         agent = Agent(saved["obs_dim"], saved["n_actions"]).to(device)
         agent.load_state_dict(saved["model"])
         # into --eval-dir, named after the agent and the messages: nothing beside the checkpoint is replaced
@@ -487,6 +489,8 @@ if __name__ == "__main__":
             args = resumed_args(saved, args.resume)
         train_source = MessageSource.resolve(args.train_messages, DOMAIN)
         eval_source = MessageSource.resolve(args.eval_messages, DOMAIN)  # heard at the end, checked now
+        if args.speak_every < 0:
+            raise InputError(f"--speak-every {args.speak_every}: must be >= 0 (0: the cook is silent)")
         cook_train_source = MessageSource.resolve(args.cook_train_messages, SPEECH_DOMAIN)
         cook_eval_source = MessageSource.resolve(args.cook_eval_messages, SPEECH_DOMAIN)
     args.batch_size = int(args.num_envs * args.num_steps)

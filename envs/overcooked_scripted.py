@@ -1,10 +1,12 @@
-"""Scripted cooks for KitchenOrders, and what the waiter's message is worth to them.
+"""Scripted cooks for KitchenOrders, and what the waiter's message and the cook's own are worth to them.
 
 A *plan* names the soup the cook makes in each pot (top, bottom): it fetches the ingredients that pot still
 lacks, fills it, and while both pots are busy fetches the first ingredient of the next soup and waits. A blind
 cook must keep one plan whatever the order; an informed one (told the order) makes the order's soup in both
 pots. Plans are chosen on tuning seeds and scored on other seeds, every order on every seed; the informed
-cook's lead is the value of the message before any learning (``python -m envs.overcooked_scripted``).
+cook's lead is the value of the message before any learning (``python -m envs.overcooked_scripted``). The
+informed cook that also tells the waiter which pot it fills (``value_of_speaking``) gives the value of the
+cook's own message.
 """
 
 from __future__ import annotations

@@ -174,6 +174,20 @@ def test_eval_only_with_my_messages_and_video(smoke_run, tmp_path):
     assert out.with_suffix(".gif").read_bytes()[:6] == b"GIF89a"
 
 
+def test_bad_speech_input_stops_with_one_line(smoke_run, tmp_path):
+    from conftest import assert_one_line_error
+
+    root, _ = smoke_run
+    proc = run_script(REPO / "ppo_comm_overcooked.py", "--speak-every", "-1", cwd=tmp_path, check=False)
+    assert_one_line_error(proc, "--speak-every -1", ">= 0")
+    mine = tmp_path / "mine.json"
+    mine.write_text(json.dumps({"top": ["mine is the top one"]}))
+    run = find_run(root, "KitchenOrders-v0__ppo_comm_overcooked", "comm")
+    argv = ("--eval-only", "--checkpoint", run / "agent.pt", "--cook-eval-messages", mine)
+    proc = run_script(REPO / "ppo_comm_overcooked.py", *argv, cwd=tmp_path, check=False)
+    assert_one_line_error(proc, "mine.json", "no phrasings for bottom, both")
+
+
 def test_a_two_way_run_resumes_with_its_voice(smoke_run):
     root, _ = smoke_run
     run = find_run(root, "KitchenOrders-v0__ppo_comm_overcooked", "comm")
