@@ -600,7 +600,7 @@ def scripted_references(domain, results) -> dict | None:
         return meta | {
             "best_blind": role(f"{' + '.join(data['blind_plan'])} soups", data, "blind"),
             "informed": role("the order's soup", data, "informed"),
-            "informed_speaking": role(f"and telling the waiter which pot it fills: {told}", data["speaking"], "adaptive"),
+            "informed_speaking": role(f"telling the waiter which pot it fills: {told}", data["speaking"], "adaptive"),
         }
     designs = {(r["args"].get("zone_penalty", 1.0), r["args"].get("zone_ends_episode", False)) for r in results}
     row = next(
@@ -674,7 +674,7 @@ def tabulate(evals, blocks, paper, messages, eval_actions=("greedy",)):
             "scripted": scripted_references(domain, [r for s in conditions.values() for r in s[eval_actions[0]]]),
         }
         block.update({f"rows_{actions}": condition_rows(domain, conditions, actions) for actions in eval_actions[1:]})
-        table[section] = {**block, "paper": paper["table1"][domain]}
+        table[section] = {**block, "paper": paper["table1"].get(domain)}  # None: a domain the paper did not run
     wrong = {domain: derangement(INTENTS[domain]) for _, domain, _ in blocks}
     return {
         "messages": messages,
@@ -741,7 +741,7 @@ def scripted_lines(block, facts) -> list[str]:
     if ref is None:
         return [f"Scripted references: not shipped for this setting ({DOMAINS[block['domain']]['scripted']})", ""]
     blind, informed, speaking = ref["best_blind"], ref["informed"], ref.get("informed_speaking")
-    strategies = [("best blind", blind), ("informed", informed)] + ([("informed", speaking)] if speaking else [])
+    strategies = [("best blind", blind), ("informed", informed)] + ([("informed and speaking", speaking)] if speaking else [])
     described = [
         f"{name} ({r['name']}) {r['mean']:.2f} +- {r['se']:.2f}, "
         + ", ".join(f"{fact} {r[fact]:.2f}" for fact in facts if fact in r)
@@ -838,7 +838,9 @@ def markdown(result) -> str:
             *scripted_lines(block, facts),
             f"Paper: w/ comm {paper['comm']['mean']} +- {paper['comm']['se']}, w/o comm "
             f"{paper['none']['mean']} +- {paper['none']['se']}, Cohen's d {paper['cohens_d']}, "
-            f"p < {paper['p_below']}.",
+            f"p < {paper['p_below']}."
+            if paper
+            else "Paper: not a domain of the paper (it proposes Overcooked as future work).",
             "",
         ]
         for mode in others:
