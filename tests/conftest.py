@@ -183,7 +183,7 @@ def session_encoder():
     return get
 
 
-PLAIN = {"lander": str(REPO / "data" / "vae" / "lander_plain.pt"), "merge": str(REPO / "data" / "vae" / "merge_plain.pt")}
+PLAIN = {domain: str(REPO / "data" / "vae" / f"{domain}_plain.pt") for domain in ("lander", "merge", "overcooked")}
 
 
 def make_agent(domain, comm_mode, seed, path, **overrides):
@@ -191,12 +191,17 @@ def make_agent(domain, comm_mode, seed, path, **overrides):
     ``overrides`` say otherwise)."""
     import torch
 
+    from envs.messages import INTENTS
+
     script = importlib.import_module(f"ppo_comm_{domain}")
-    base_dim = {"lander": 8, "merge": 25}[domain]
-    message_dim = overrides.get("message_dim", {"lander": 2, "merge": 32}[domain])
-    obs_dim = base_dim + ({"lander": 4, "merge": 2}[domain] if comm_mode == "oracle" else message_dim)
+    base_dim = {"lander": 8, "merge": 25, "overcooked": 29}[domain]
+    message_dim = overrides.get("message_dim", {"lander": 2, "merge": 32, "overcooked": 8}[domain])
+    obs_dim = base_dim + (len(INTENTS[domain]) if comm_mode == "oracle" else message_dim)
+    n_actions = {"lander": 4, "merge": 5, "overcooked": 6}[domain]
+    if overrides.get("speak_every"):  # the Overcooked cook that speaks: a second action head
+        n_actions = [n_actions, len(INTENTS["overcooked_cook"])]
     torch.manual_seed(seed)
-    agent = script.Agent(obs_dim, 4 if domain == "lander" else 5)
+    agent = script.Agent(obs_dim, n_actions)
     optimizer = torch.optim.Adam(agent.parameters())
     args = script.Args(comm_mode=comm_mode, seed=seed, **{"vae_checkpoint": PLAIN[domain], **overrides})
-    script.save_agent(path, agent, optimizer, args, 1, 0, obs_dim, 4 if domain == "lander" else 5)
+    script.save_agent(path, agent, optimizer, args, 1, 0, obs_dim, n_actions)

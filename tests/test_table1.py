@@ -458,6 +458,27 @@ def test_two_way_condition_in_table1(tmp_path):
     assert ["--speak-every 1" in c for c in commands] == [False, True]
 
 
+def test_an_overcooked_table_with_a_cook_that_speaks(tmp_path):
+    # table1.py --domains overcooked end to end on untrained agents: the two-way cook is evaluated with its voice,
+    # lied to like the others, and the block has the scripted cooks but no paper line
+    from conftest import make_agent
+
+    (tmp_path / "overcooked").mkdir()
+    make_agent("overcooked", "none", 1, tmp_path / "overcooked" / "none_seed1.pt")
+    make_agent("overcooked", "comm", 1, tmp_path / "overcooked" / "two_way_seed1.pt", speak_every=1)
+    argv = ("--domains", "overcooked", "--conditions", "none", "two_way", "--episodes", "1", "--eval-actions", "greedy")
+    run_script(REPO / "table1.py", *argv, "--agents-dir", tmp_path, "--out-dir", tmp_path / "out", "--no-plots", "--jobs", "1")
+    result = json.loads((tmp_path / "out" / "table1.json").read_text())
+    block = result["domains"]["overcooked"]
+    assert set(block["rows"]) == {"none", "two_way"} and block["paper"] is None
+    assert block["scripted"]["informed_speaking"]["mean"] > block["scripted"]["informed"]["mean"]
+    spoken = json.loads((tmp_path / "out" / "evals" / "overcooked_two_way_seed1.json").read_text())["episodes"][0]
+    assert spoken["said_top"] + spoken["said_bottom"] + spoken["said_both"] == pytest.approx(1.0)
+    assert (tmp_path / "out" / "evals" / "overcooked_two_way_seed1_greedy_wrong.json").exists()
+    text = (tmp_path / "out" / "table1.md").read_text()
+    assert "two-way: hears (intent-aware) and speaks" in text and "not a domain of the paper" in text
+
+
 def test_choices_are_checked_by_the_command_line():
     """--domains, --presets and --conditions accept the names table1.py defines, and nothing else (tyro
     exits 2 before anything runs), in both table1.py and robustness.py, which share the choices."""
