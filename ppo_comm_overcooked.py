@@ -396,11 +396,20 @@ def load_waiter_reading(args, *sources):
     return WaiterReading(load_encoder(args.waiter_encoder, SPEECH_DOMAIN, on_unknown=args.on_unknown), sources)
 
 
+def cook_voice(args, messages) -> dict:
+    """``make_env``'s cook_source, waiter_reading and speak_every for an agent's Args, the cook's intents said as
+    ``messages`` (a corpus split or a JSON file); {} for a silent cook."""
+    if not args.speak_every:
+        return {}
+    source = MessageSource.resolve(messages, SPEECH_DOMAIN)
+    return {"cook_source": source, "waiter_reading": load_waiter_reading(args, source), "speak_every": args.speak_every}
+
+
 def run_evaluation(args, agent, encoder, out_path, device, partner=None):
     """Episodes (--eval-actions: greedy or sampled) on the evaluation phrasings (default: unseen wording) ->
     ``out_path`` (JSON); ``partner`` (envs.partners) replaces the truthful partner, e.g. table1.py's liar."""
     source = MessageSource.resolve(args.eval_messages, DOMAIN)
-    cook_source = MessageSource.resolve(args.cook_eval_messages, SPEECH_DOMAIN) if args.speak_every else None
+    voice = cook_voice(args, args.cook_eval_messages)
     env = make_env(
         args.env_id,
         comm_mode=args.comm_mode,
@@ -411,9 +420,7 @@ def run_evaluation(args, agent, encoder, out_path, device, partner=None):
         env_kwargs=env_kwargs(args),
         render_mode="rgb_array" if args.capture_video else None,
         partner=partner,
-        cook_source=cook_source,
-        waiter_reading=load_waiter_reading(args, cook_source) if cook_source else None,
-        speak_every=args.speak_every,
+        **voice,
     )()
     start = time.time()
     episodes, frames = evaluate_policy(
@@ -438,7 +445,7 @@ def run_evaluation(args, agent, encoder, out_path, device, partner=None):
         {
             "comm_mode": args.comm_mode,
             "eval_messages": source.name,
-            **({"cook_eval_messages": cook_source.name} if cook_source else {}),
+            **({"cook_eval_messages": voice["cook_source"].name} if voice else {}),
             **partner_info,
             "vae_checkpoint": args.vae_checkpoint,
             "checkpoint": args.checkpoint,
@@ -474,8 +481,7 @@ if __name__ == "__main__":
             for key in ("comm_mode", "message_dim", "vae_checkpoint", "env_id", "message_every", *ENV_ARGS, *SPEECH_ARGS):
                 setattr(args, key, run_args[key])  # the observation must be built as in training
             encoder = load_message_encoder(args, MessageSource.resolve(args.eval_messages, DOMAIN))
-            if args.speak_every:  # the cook's phrasings and the waiter's encoder, checked here too
-                load_waiter_reading(args, MessageSource.resolve(args.cook_eval_messages, SPEECH_DOMAIN))
+            cook_voice(args, args.cook_eval_messages)  # the cook's phrasings and the waiter's encoder, checked here
         agent = Agent(saved["obs_dim"], saved["n_actions"]).to(device)
         agent.load_state_dict(saved["model"])
         # into --eval-dir, named after the agent and the messages: nothing beside the checkpoint is replaced

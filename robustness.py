@@ -77,7 +77,7 @@ HARDER_NOISE = {
 }
 # the agents of the scenario and partner tables; agents trained with other encoders (table1's comm_keywords,
 # comm_sbert, comm_plain_z<K>) are evaluated in the partners section only and tabled with the encoders
-MAIN_CONDITIONS = ("none", "comm_plain", "comm", "oracle", "comm_population", "comm_robust")
+MAIN_CONDITIONS = ("none", "comm_plain", "comm", "two_way", "oracle", "comm_population", "comm_robust")
 ENCODER_CONDITIONS = ("comm_keywords", "comm_sbert", *(f"comm_plain_z{k}" for k in table1.PLAIN_LATENT_SIZES))
 
 
@@ -156,6 +156,7 @@ def evaluate_setting(task):
     torch.set_num_threads(1)
     domain, path, source, latents, env_extra, partner, episodes, seed = task
     script, run_args, agent = table1.load_agent(domain, path)
+    voice = script.cook_voice(run_args, run_args.cook_eval_messages) if hasattr(script, "cook_voice") else {}
     env = script.make_env(
         run_args.env_id,
         comm_mode=run_args.comm_mode,
@@ -165,6 +166,7 @@ def evaluate_setting(task):
         message_dim=run_args.message_dim,
         env_kwargs={**script.env_kwargs(run_args), **env_extra},
         partner=partner,
+        **voice,  # an agent that speaks (the Overcooked cook) says unseen wording of its own corpus
     )()
     rows, _ = evaluate_policy(env, agent, list(INTENTS[domain]), episodes, seed, script.INTENT_OPTION, script.episode_facts)
     env.close()

@@ -42,14 +42,14 @@ def cook_action(env: KitchenOrdersEnv, plan) -> int:
 
 
 def play(plan, order: str, seed: int, env: KitchenOrdersEnv | None = None, said: str = "both") -> dict:
-    """One episode of the scripted cook cooking ``plan`` with the waiter, who was told ``said`` at the start
-    (``both``: what a silent cook leaves it with): return, soups of the order, all soups."""
+    """One episode of the scripted cook cooking ``plan`` (None: it stands still) with the waiter, who was told
+    ``said`` at the start (``both``: what a silent cook leaves it with): return, soups of the order, all soups."""
     env = env or KitchenOrdersEnv()
     env.reset(seed=seed, options={"order": order})
     env.tell_waiter(said)
     total = 0.0
     for _ in range(400):
-        _, reward, _, _, info = env.step(cook_action(env, plan))
+        _, reward, _, _, info = env.step(ACTIONS.index(Action.STAY) if plan is None else cook_action(env, plan))
         total += reward
     return {"return": total, "right_soups": info["right_soups"], "soups": info["soups"]}
 
@@ -92,7 +92,8 @@ def value_of_speaking(tune_seeds=TUNE_SEEDS, eval_seeds=EVAL_SEEDS) -> dict:
     """What the cook's own message is worth to an informed cook (the order's soup in whichever pot is free):
     silent (the waiter only serves), the best single thing to tell the waiter whatever the order, and the best
     thing to tell it for each order (both chosen on ``tune_seeds``), scored on ``eval_seeds``. ``speaking`` and
-    ``adapting`` are the paired differences of the last with the silent and with the fixed cook."""
+    ``adapting`` are the paired differences of the last with the silent and with the fixed cook;
+    ``waiter_alone``, a cook that says the fixed thing and then stands still: what the waiter makes by itself."""
 
     def informed(said_of, seeds):
         return scores({order: (order, order) for order in said_of}, seeds, said_of)
@@ -102,6 +103,7 @@ def value_of_speaking(tune_seeds=TUNE_SEEDS, eval_seeds=EVAL_SEEDS) -> dict:
     fixed = max(COOK_INTENTS, key=lambda said: np.mean([tuned[order, said] for order in ORDERS]))
     cooks = {"silent": dict.fromkeys(ORDERS, "both"), "fixed": dict.fromkeys(ORDERS, fixed), "adaptive": adaptive}
     results = {name: informed(said_of, eval_seeds) for name, said_of in cooks.items()}
+    results["waiter_alone"] = scores(dict.fromkeys(ORDERS), eval_seeds, cooks["fixed"])
     out = {"fixed_said": fixed, "adaptive_said": adaptive}
     for name, r in results.items():
         out[name], out[name + "_se"] = mean_and_se(r["return"])
@@ -136,6 +138,8 @@ def main(out: str = "") -> None:
         f"value of speaking: {speech['speaking']:+.1f} +- {speech['speaking_se']:.1f}; "
         f"of saying what the order needs: {speech['adapting']:+.1f} +- {speech['adapting_se']:.1f}"
     )
+    alone = f"{speech['waiter_alone']:.1f} +- {speech['waiter_alone_se']:.1f} ({speech['waiter_alone_right_soups']:.2f} soups)"
+    print(f"a cook that says {speech['fixed_said']} and stands still (the waiter alone): {alone}")
     if out:
         from envs.files import git_commit, write_json_atomic
 

@@ -106,7 +106,7 @@ def test_telling_the_waiter_which_pot_is_worth_far_more_than_its_error():
     # a smaller version of python -m envs.overcooked_scripted: 2 tuning and 3 evaluation seeds
     r = value_of_speaking(range(2), range(500, 503))
     assert r["speaking"] - 3 * r["speaking_se"] >= 60, r
-    assert r["fixed_said"] != "both" and r["adaptive"] >= r["fixed"] > r["silent"], r
+    assert r["fixed_said"] != "both" and r["adaptive"] >= r["fixed"] > r["silent"] > r["waiter_alone"] > 0, r
     silent = value_of_information(PLANS[:1], range(1), range(500, 503))  # the silent cook is the informed cook
     assert r["silent"] == pytest.approx(silent["informed"])
 
