@@ -54,6 +54,7 @@ SCENARIOS = {
             }
         },
     },
+    "overcooked": {"training kitchen": {}},  # no variations of the kitchen yet
     "merge": {
         "training merge point (200-300 m)": {},
         "early merge (120-180 m)": {"config": {"merge_x_range": [120.0, 180.0]}},

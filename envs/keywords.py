@@ -45,6 +45,14 @@ RULES = {
             ("right", ["right", "passenger side", "ramp", "on-ramp"]),
         ],
     ),
+    "overcooked": (
+        "onion",
+        [
+            ("mixed", ["mixed", "mix", "combo", "combination", "blend", "two onions", "one tomato", "a tomato"]),
+            ("tomato", ["tomato", "tomatoes"]),
+            ("onion", ["onion", "onions"]),
+        ],
+    ),
 }
 
 

@@ -50,7 +50,7 @@ CHATTER = (
 # Harder noise: a clause that names a wrong intent (``{wrong}``) without saying anything about this episode
 # (misleading chatter), and one that says a wrong intent is *not* the case (a negation, consistent with the
 # message). A reader of keywords trips on both; a reader of meaning should not. Per domain, since the words
-# that name an intent differ (the lander names zones, merge the side a vehicle comes from).
+# that name an intent differ (the lander names zones, merge the side a vehicle comes from, overcooked a soup).
 MISLEADING_CHATTER = {
     "lander": (
         "The {wrong} landing light was out last week, anyway.",
@@ -64,13 +64,28 @@ MISLEADING_CHATTER = {
         "I parked on the {wrong} this morning.",
         "Radio check from the {wrong} booth.",
     ),
+    "overcooked": (
+        "The {wrong} soup sold out at lunch, anyway.",
+        "Yesterday's special was the {wrong} soup, nothing to do with now.",
+        "Someone asked about {wrong} soup last week, ignore that.",
+        "The {wrong} soup recipe card fell off the wall.",
+    ),
 }
 NEGATIONS = {
     "lander": ("The {wrong} is clear.", "Nothing on the {wrong}.", "No danger on the {wrong}."),
     "merge": ("Not from the {wrong}.", "Nothing coming from the {wrong}.", "The {wrong} is clear."),
+    "overcooked": ("Not the {wrong} soup.", "Nobody wants {wrong} soup.", "No {wrong} soup today."),
 }
-# the words that name a place, per intent ("none" names none: a lander episode without a zone)
-PLACE_WORDS = {"left": ("left",), "right": ("right",), "center": ("center", "middle")}
+# the words that name each intent in a wrong clause: a place, or a soup ("none" names none: a lander episode
+# without a zone)
+PLACE_WORDS = {
+    "left": ("left",),
+    "right": ("right",),
+    "center": ("center", "middle"),
+    "onion": ("onion",),  # overcooked names soups, not places
+    "tomato": ("tomato",),
+    "mixed": ("mixed",),
+}
 
 _LETTERS = string.ascii_lowercase
 
@@ -186,10 +201,16 @@ TRAIN_MISLEADING = {
         "I had lunch at the diner on the {wrong} side.",
         "Yesterday the {wrong} exit was closed, doesn't matter now.",
     ),
+    "overcooked": (
+        "The {wrong} soup was popular last week.",
+        "My cousin makes a great {wrong} soup.",
+        "The {wrong} soup pot got scrubbed this morning, whatever.",
+    ),
 }
 TRAIN_NEGATIONS = {
     "lander": ("The {wrong} side is safe.", "All quiet on the {wrong}.", "Nothing to worry about on the {wrong}."),
     "merge": ("Nobody on the {wrong}.", "Not the {wrong} side.", "The {wrong} side is empty."),
+    "overcooked": ("No one ordered {wrong} soup.", "Skip the {wrong} soup.", "Forget the {wrong} soup."),
 }
 
 

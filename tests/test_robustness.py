@@ -46,7 +46,7 @@ def test_noisy_sources_are_valid_and_reproducible(domain):
     assert differs > 0.95 and {len(v) for v in noisy.phrasings.values()} == {len(v) for v in test.phrasings.values()}
 
 
-@pytest.mark.parametrize("domain", ["lander", "merge"])
+@pytest.mark.parametrize("domain", ["lander", "merge", "overcooked"])
 def test_harder_noise_names_only_wrong_intents(domain):
     """Misleading chatter and negations add one clause that names a place of another intent of the domain
     (never the true one, never a place the domain lacks), reproducibly; rates of 0 leave the older
@@ -167,6 +167,8 @@ def test_keyword_rules():
         "left",
         "left",
     ]
+    cooks = KeywordIntentClassifier("overcooked").predict(["ONION SOUP", "two onions and a tomato", "all red", "hm"])
+    assert cooks == ["onion", "mixed", "onion", "onion"], "rigid: all red is tomato soup, unread"
     with pytest.raises(TypeError):
         lander.predict("left")
     with pytest.raises(ValueError, match="no keyword rules"):

@@ -162,8 +162,9 @@ def test_noise_augmentation_copies_only_what_it_is_given():
     assert copies == noisy_copies(args, pairs, intents, 1) and copies != noisy_copies(args, pairs, intents, 2)
     assert np.mean([text != source for (text, _), (source, _) in zip(copies, [p for p in pairs for _ in range(2)])]) > 0.8
     assert not {normalise(text) for text, _ in copies} & test
-    templates = [s for d in ("lander", "merge") for s in (*MISLEADING_CHATTER[d], *NEGATIONS[d])]
-    evaluation = [*CHATTER, *(s.format(wrong=w) for s in templates for w in ("left", "right", "center", "middle"))]
+    templates = [s for d in ("lander", "merge", "overcooked") for s in (*MISLEADING_CHATTER[d], *NEGATIONS[d])]
+    words = ("left", "right", "center", "middle", "onion", "tomato", "mixed")
+    evaluation = [*CHATTER, *(s.format(wrong=w) for s in templates for w in words)]
     assert not any(sentence in text for text, _ in copies for sentence in evaluation)
     silent = SimpleNamespace(seed=1, domain="lander", augment_copies=1, **{k: 0.0 for k in noise})
     assert noisy_copies(silent, pairs, intents, 1) == pairs
