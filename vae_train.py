@@ -115,6 +115,9 @@ class Args:
     """probability that a copy gets a clause naming a wrong intent in passing ("The left exit was closed yesterday")"""
     augment_negation: float = 0.25
     """probability that a copy gets a clause denying a wrong intent ("Not the left side.")"""
+    augment_consistency: float = 0.0
+    """weight of a consistency term in the SBERT fine-tuning: 1 - the cosine between each noisy copy's embedding and
+    its clean phrasing's (held fixed), pulling the two together (0: off, the intent loss alone)"""
     validation_fraction: float = 0.0
     """hold this fraction of each intent's train phrasings out of fine-tuning and VAE training, and report the
     accuracy on them clean, at 10/20/30% typos and with a misleading clause: the data to tune on, never test (with
@@ -187,11 +190,18 @@ def noisy_copies(args, pairs, intents, seed):
     ]
 
 
+def copy_sources(indices, pairs, copies) -> list[str]:
+    """The clean phrasing of each noisy copy at ``indices`` of an epoch's ``pairs + noisy_copies(...)``: copy c of
+    pair p sits at len(pairs) + p * copies + c."""
+    return [pairs[(i - len(pairs)) // copies][0] for i in indices]
+
+
 def finetune_sbert(args, sbert_model, pairs, texts, writer):
     """Our extension: LoRA-adapt SBERT so that the phrasings of each intent embed apart from the others.
 
-    Trains on ``pairs`` of (text, intent id), with ``--augment-copies`` fresh noisy copies of each every epoch;
-    returns the adapted embeddings of all ``texts``, the adapter to store in the checkpoint, and the adapted model.
+    Trains on ``pairs`` of (text, intent id), with ``--augment-copies`` fresh noisy copies of each every epoch
+    (and, with ``--augment-consistency``, each copy's embedding pulled toward its clean phrasing's); returns the
+    adapted embeddings of all ``texts``, the adapter to store in the checkpoint, and the adapted model.
     """
     sbert = load_sbert(sbert_model, fresh=True)
     wrapped = add_lora(sbert, args.lora_rank, args.lora_alpha)
@@ -215,7 +225,7 @@ def finetune_sbert(args, sbert_model, pairs, texts, writer):
         epoch_pairs = pairs + noisy_copies(args, pairs, intents, epoch) if args.augment_copies else pairs
         labels = torch.tensor([k for _, k in epoch_pairs])
         permutation = torch.randperm(len(epoch_pairs), generator=generator)
-        total, correct = 0.0, 0
+        total, correct, consistency_total = 0.0, 0, 0.0
         for start in range(0, len(epoch_pairs), args.finetune_batch_size):
             # linear decay of the step size to 0 over the whole fine-tuning, as CleanRL anneals its LR
             step += 1
@@ -224,6 +234,14 @@ def finetune_sbert(args, sbert_model, pairs, texts, writer):
             z = sbert(sbert.preprocess([epoch_pairs[i][0] for i in mb_inds]))["sentence_embedding"]
             logits = head(z) / args.finetune_temperature
             loss = F.cross_entropy(logits, labels[mb_inds])
+            noisy = [j for j, i in enumerate(mb_inds.tolist()) if i >= len(pairs)] if args.augment_consistency else []
+            if noisy:
+                sources = copy_sources([int(mb_inds[j]) for j in noisy], pairs, args.augment_copies)
+                with torch.no_grad():
+                    clean = sbert(sbert.preprocess(sources))["sentence_embedding"]
+                consistency = (1.0 - F.cosine_similarity(z[noisy], clean, dim=1)).mean()
+                loss = loss + args.augment_consistency * consistency
+                consistency_total += consistency.item() * len(noisy)
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
@@ -231,6 +249,8 @@ def finetune_sbert(args, sbert_model, pairs, texts, writer):
             correct += int((logits.argmax(1) == labels[mb_inds]).sum())
         writer.add_scalar("losses/finetune_intent", total / len(epoch_pairs), epoch)
         writer.add_scalar("charts/finetune_train_accuracy", correct / len(epoch_pairs), epoch)
+        if args.augment_consistency and args.augment_copies:
+            writer.add_scalar("losses/finetune_consistency", consistency_total / (len(epoch_pairs) - len(pairs)), epoch)
         elapsed = time.time() - start_time
         print(
             f"  finetune epoch {epoch}/{args.finetune_epochs}  intent loss {total / len(epoch_pairs):.4f}  "
@@ -362,6 +382,7 @@ if __name__ == "__main__":
             "finetune_temperature",
             "finetune_mirror",
             "augment_copies",
+            "augment_consistency",
             "validation_fraction",
             "n_finetune_phrasings",
             "seed",

@@ -168,6 +168,13 @@ def test_noise_augmentation_copies_only_what_it_is_given():
     assert not any(sentence in text for text, _ in copies for sentence in evaluation)
     silent = SimpleNamespace(seed=1, domain="lander", augment_copies=1, **{k: 0.0 for k in noise})
     assert noisy_copies(silent, pairs, intents, 1) == pairs
+    # --augment-consistency pulls each copy toward the phrasing it was made from: with no noise a copy is that
+    # phrasing, so copy_sources must give back the copies themselves
+    from vae_train import copy_sources
+
+    unchanged = noisy_copies(SimpleNamespace(**{**vars(silent), "augment_copies": 3}), pairs, intents, 1)
+    indices = list(range(len(pairs), len(pairs) + len(unchanged)))
+    assert copy_sources(indices, pairs, 3) == [text for text, _ in unchanged]
 
 
 def test_robust_encoder_trains_validates_and_loads(tiny_workspace):
@@ -180,13 +187,14 @@ def test_robust_encoder_trains_validates_and_loads(tiny_workspace):
         tiny_workspace,
         out,
         *("--finetune-epochs", "1", "--intent-weight", "1", "--lora-rank", "2"),
-        *("--augment-copies", "2", "--validation-fraction", "0.25"),
+        *("--augment-copies", "2", "--validation-fraction", "0.25", "--augment-consistency", "0.5"),
     )
     assert "+ 2 noisy copies of each" in proc.stdout and "validation (held-out train phrasings)" in proc.stdout
     metrics = json.loads(out.with_name("robust_metrics.json").read_text())
     config = metrics["config"]
     n_train = sum(len(v["train"]) for v in tiny_corpus()["intents"].values())
     assert config["variant"] == "robust" and config["n_validation"] == 2 * 4  # a quarter of 8 per intent
+    assert config["augment_consistency"] == 0.5
     assert config["n_train"] == n_train - 8 and config["n_noisy_copies_vae"] == 2 * config["n_train"]
     assert list(metrics["validation"]) == ["clean", "typos 0.1", "typos 0.2", "typos 0.3", "misleading"]
     assert all(0.0 <= v <= 1.0 for v in metrics["validation"].values())
