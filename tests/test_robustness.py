@@ -296,6 +296,25 @@ def test_robustness_tables_and_plots(robustness_run):
     assert "lander/comm_sbert" in result["runs"]["partners"]["lander"]["missing"]
 
 
+def test_robustness_evaluates_a_cook_that_speaks(tmp_path):
+    # the Overcooked two-way cook keeps its voice under every partner; untrained, it still tells the waiter a pot
+    # two times in three, and the waiter cooks: the silent untrained cook makes nothing
+    (tmp_path / "agents" / "overcooked").mkdir(parents=True)
+    make_agent("overcooked", "none", 1, tmp_path / "agents" / "overcooked" / "none_seed1.pt")
+    make_agent("overcooked", "comm", 1, tmp_path / "agents" / "overcooked" / "two_way_seed1.pt", speak_every=1)
+    argv = ("--sections", "partners", "--domains", "overcooked", "--conditions", "none", "two_way", "--jobs", "1")
+    run_script(
+        REPO / "robustness.py",
+        *argv,
+        *("--agents-dir", tmp_path / "agents", "--out-dir", tmp_path / "out", "--episodes", "3"),
+        *("--phrasings-per-intent", "3", "--no-keep-previous"),
+    )
+    curves = json.loads((tmp_path / "out" / "robustness.json").read_text())["partners"]["overcooked"]
+    clean = curves["typos"]["0"]
+    assert clean["none"]["mean"] == 0.0 and clean["two_way"]["mean"] > 0.0
+    assert "| partner | level | none | two_way |" in (tmp_path / "out" / "robustness.md").read_text()
+
+
 def test_robustness_silence_equals_no_message(robustness_run):
     # a comm agent whose partner never speaks sees exactly what the same weights see in mode none
     import robustness
