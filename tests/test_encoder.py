@@ -138,10 +138,11 @@ def nearest_centroid_accuracy(encoder, domain):
 @pytest.mark.parametrize("domain", sorted(INTENTS))
 def test_shipped_encoder_understands_unseen_wording(domain, session_encoder):
     encoder = session_encoder(domain)
-    assert encoder.latent_dim == {"lander": 2, "merge": 32, "overcooked": 8}[domain]
+    assert encoder.latent_dim == {"lander": 2, "merge": 32, "overcooked": 8, "overcooked_cook": 8}[domain]
     accuracy = nearest_centroid_accuracy(encoder, domain)
-    # the shipped encoders' measured accuracies are 0.950, 0.988 and 0.944 (docs/encoders.md, docs/overcooked.md)
-    assert accuracy >= {"lander": 0.95, "merge": 0.95, "overcooked": 0.93}[domain]
+    # the shipped encoders' measured accuracies are 0.950, 0.988, 0.944 and 0.956 (docs/encoders.md,
+    # docs/overcooked.md: the waiter's order and the cook's pot)
+    assert accuracy >= {"lander": 0.95, "merge": 0.95, "overcooked": 0.93, "overcooked_cook": 0.94}[domain]
     metrics = json.loads(checkpoint_path(domain).with_name(f"{domain}_metrics.json").read_text())
     assert abs(metrics["held_out_intent_accuracy_centroid"] - accuracy) < 0.01, "metrics file is stale"
 
