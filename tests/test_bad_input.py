@@ -483,7 +483,7 @@ def test_help_says_what_the_script_does(script):
         flag = help_text[help_text.index("--torch-deterministic") : help_text.index("--cuda")]
         assert "cudnn.deterministic" in flag and "=False" not in flag
     if script == "table1.py":
-        assert "--domains [{lander,merge}" in help_text
+        assert "--domains [{lander,merge,overcooked}" in help_text
     if script == "robustness.py":
         assert "--sections [{scenarios,partners,encoders,timing}" in help_text
-        assert "--domains [{lander,merge}" in help_text
+        assert "--domains [{lander,merge,overcooked}" in help_text
