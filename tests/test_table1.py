@@ -492,7 +492,7 @@ def test_choices_are_checked_by_the_command_line():
     assert tyro.cli(robustness.Args, args=["--preset", "rlzoo"]).preset == "rlzoo"
     for script, argv in (
         (table1.Args, ["--conditions", "comm_typo"]),
-        (table1.Args, ["--domains", "overcooked"]),
+        (table1.Args, ["--domains", "atari"]),
         (table1.Args, ["--presets", "sb3"]),
         (robustness.Args, ["--conditions", "comm_typo"]),
         (robustness.Args, ["--preset", "sb3"]),
