@@ -1,4 +1,5 @@
-"""Where and how fast the shipped rlzoo lander agents come down: per condition and true zone, the steps spent at
+"""Where and how fast the rlzoo lander agents of the per-step design (8 per step in the zone; since moved to
+data/agents/legacy/lander_zone_penalty8/rlzoo/) come down: per condition and true zone, the steps spent at
 the zones' altitudes (0.3 <= y <= 1.0) and the mean x there, over the Table 1 evaluation episodes (greedy, test
 wording, seeds 100000+k, zone k mod 4). Written to answer "does the agent fly around the zone?" (issue 13).
 
@@ -57,7 +58,7 @@ if __name__ == "__main__":
     print("| condition | seeds | " + " | ".join(f"{z}: steps at zone altitudes, mean x" for z in ZONES) + " |")
     print("|---|---|" + "---|" * len(ZONES))
     for condition in ("none", "comm_plain", "comm", "oracle"):
-        paths = sorted(Path("data/agents/lander/rlzoo").glob(f"{condition}_seed*.pt"))
+        paths = sorted(Path("data/agents/legacy/lander_zone_penalty8/rlzoo").glob(f"{condition}_seed*.pt"))
         pooled_steps, pooled_x = {z: [] for z in ZONES}, {z: [] for z in ZONES}
         for path in paths:
             steps, xs = descent(path)
