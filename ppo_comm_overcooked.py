@@ -144,7 +144,8 @@ class Args:
     [low, high]; 0 0: never silent"""
     speak_every: int = 0
     """the cook tells the waiter which pot it fills (top, bottom, or both: the waiter only serves) every N steps,
-    from the first, with a second action head (0: the cook is silent and the waiter only serves)"""
+    from the first, with a second action head (0: the cook is silent and the waiter only serves). Between messages
+    the head's choice goes unused; its log-probability still enters the update (variance, no bias)"""
     waiter_encoder: str = "overcooked_cook"
     """how the waiter reads the cook: a shipped VAE of the cook's corpus by name or a checkpoint path (nearest
     intent centroid of the latent); exact: it knows the intent the cook chose (the oracle's channel)"""
