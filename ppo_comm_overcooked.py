@@ -387,14 +387,21 @@ def load_message_encoder(args, *sources):
     return encoder
 
 
+_WAITER_ENCODERS = {}  # (--waiter-encoder, --on-unknown) -> the encoder, loaded once per process
+
+
 def load_waiter_reading(args, *sources):
     """How the waiter understands the phrasings of the cook's message ``sources`` (envs.overcooked_speech;
-    None for a silent cook or the exact channel)."""
+    None for a silent cook or the exact channel). Its encoder is loaded once per process: the end-of-training
+    evaluation, --eval-only's check and robustness.py's settings reuse it."""
     if not args.speak_every or args.waiter_encoder == "exact":
         return None
     from envs.encoder import load_encoder
 
-    return WaiterReading(load_encoder(args.waiter_encoder, SPEECH_DOMAIN, on_unknown=args.on_unknown), sources)
+    key = (args.waiter_encoder, args.on_unknown)
+    if key not in _WAITER_ENCODERS:
+        _WAITER_ENCODERS[key] = load_encoder(args.waiter_encoder, SPEECH_DOMAIN, on_unknown=args.on_unknown)
+    return WaiterReading(_WAITER_ENCODERS[key], sources)
 
 
 def cook_voice(args, messages) -> dict:

@@ -40,6 +40,7 @@ def evaluate_policy(
     if actions not in ACTIONS:
         raise ValueError(f"actions must be one of {ACTIONS}, got {actions!r}")
     episodes, frames = [], []
+    heads = getattr(agent, "nvec", None)  # an agent with several action heads: one choice per head
     for k in range(n_episodes):
         intent = intents[k % len(intents)]
         obs, info = env.reset(seed=seed + k, options={intent_option: intent})
@@ -50,7 +51,6 @@ def evaluate_policy(
                 said = f"\ncook: {info['cook_message']}" if info.get("cook_message") else ""
                 frames.append((env.render(), info.get("message", "") + said))
             logits = agent.actor(torch.as_tensor(obs, dtype=torch.float32, device=device)[None])
-            heads = getattr(agent, "nvec", None)  # an agent with several action heads: one choice per head
             chosen = []
             for part in torch.split(logits, heads, dim=1) if heads else (logits,):
                 if generator is None:

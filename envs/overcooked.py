@@ -279,14 +279,15 @@ class Waiter:
         ready = [p for p, soup in soups.items() if soup.is_ready]
         if held == "soup":
             return path_to(env, 1, env.mdp.get_serving_locations(), cook)
+        own = self._pots()
         if held in ORDER_INGREDIENTS:
-            takers = [p for p in self._pots() + env.pots if held in needs(env.pot_ingredients(p), env.order)]
+            takers = [p for p in own + env.pots if held in needs(env.pot_ingredients(p), env.order)]
             if not takers:
                 waiter.remove_object()  # the bin
                 return Action.STAY
             return path_to(env, 1, takers[:1], cook)
         if held is None:
-            missing = needs(env.pot_ingredients(self._pots()[0]), env.order) if self._pots() and not ready else None
+            missing = needs(env.pot_ingredients(own[0]), env.order) if own and not ready else None
             if missing:  # fetch what its pot lacks, onions first
                 return path_to(env, 1, env.dispensers(sorted(missing)[0]), cook)
             return path_to(env, 1, env.mdp.get_dish_dispenser_locations(), cook)
