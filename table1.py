@@ -49,6 +49,8 @@ DOMAINS = {  # the script and environment of each domain, its paper budget and w
         "facts": ("steps_in_zone", "entered_zone", "landed"),
         "scripted": "results/scripted_lander.json",
         "fact_intents": {"steps_in_zone": ("left", "right", "center"), "entered_zone": ("left", "right", "center")},
+        "intent_name": "zone",
+        "intent_facts": ("entered_zone", "landed"),  # the by-intent table: where the agent flies, per zone
     },
     "merge": {
         "script": "ppo_comm_merge.py",
@@ -56,6 +58,8 @@ DOMAINS = {  # the script and environment of each domain, its paper budget and w
         "total_timesteps": 200_000,
         "facts": ("crashed",),
         "scripted": "results/scripted_merge.json",
+        "intent_name": "side",
+        "intent_facts": ("crashed",),
     },
     # beyond the paper: the cook hears the order; in two_way it also tells the waiter which pot it fills
     "overcooked": {
@@ -64,6 +68,8 @@ DOMAINS = {  # the script and environment of each domain, its paper budget and w
         "total_timesteps": 3_000_000,
         "facts": ("right_soups", "wrong_soups"),
         "scripted": "results/scripted_overcooked.json",
+        "intent_name": "order",
+        "intent_facts": ("right_soups",),
         "speaks": True,
     },
 }
@@ -629,10 +635,33 @@ def scripted_references(domain, results) -> dict | None:
     }
 
 
+def by_intent(domain, episodes_per_seed) -> dict[str, dict]:
+    """``{intent: {"mean", "se", "episodes", and each of the domain's intent_facts that applies to it}}``, the
+    episodes of all seeds pooled per intent (a lander zone can be entered only where there is one)."""
+    intents = dict.fromkeys(e["intent"] for episodes in episodes_per_seed for e in episodes)
+    applies = DOMAINS[domain].get("fact_intents", {})
+    result = {}
+    for intent in intents:
+        episodes = [e for seed in episodes_per_seed for e in seed if e["intent"] == intent]
+        returns = np.array([e["return"] for e in episodes], dtype=np.float64)
+        result[intent] = {
+            "episodes": len(episodes),
+            "mean": float(returns.mean()),
+            "se": float(returns.std(ddof=1) / np.sqrt(len(returns))) if len(returns) > 1 else float("nan"),
+            **{
+                fact: float(np.mean([e[fact] for e in episodes]))
+                for fact in DOMAINS[domain]["intent_facts"]
+                if intent in applies.get(fact, (intent,))
+            },
+        }
+    return result
+
+
 def condition_rows(domain, conditions, actions):
-    """One row per condition for one action mode: the episodes of all seeds pooled (mean, SE, facts), the IQM
-    with its stratified bootstrap CI; against `none`, Cohen's d, Welch's p and the probability of improvement
-    with its CI; for a condition that hears a message, the wrong-message episodes pooled and true vs wrong."""
+    """One row per condition for one action mode: the episodes of all seeds pooled (mean, SE, facts, and per
+    intent: ``by_intent``), the IQM with its stratified bootstrap CI; against `none`, Cohen's d, Welch's p and
+    the probability of improvement with its CI; for a condition that hears a message, the wrong-message
+    episodes pooled (and per intent) and true vs wrong."""
     rows, returns, scores = {}, {}, {}
     for condition, settings in conditions.items():
         results = settings[actions]
@@ -644,10 +673,13 @@ def condition_rows(domain, conditions, actions):
                 "messages": sorted({r["eval_messages"] for r in results}),
                 "total_timesteps": sorted({r["args"]["total_timesteps"] for r in results}),
                 "iqm": interval_estimate(pooled_iqm, scores[condition]),
+                "by_intent": by_intent(domain, episodes_per_seed),
             }
         )
         if f"{actions}_wrong" in settings:
-            wrong, wrong_returns = pool(domain, [r["episodes"] for r in settings[f"{actions}_wrong"]])
+            wrong_episodes = [r["episodes"] for r in settings[f"{actions}_wrong"]]
+            wrong, wrong_returns = pool(domain, wrong_episodes)
+            wrong["by_intent"] = by_intent(domain, wrong_episodes)
             rows[condition].update({"wrong_message": wrong, "true_vs_wrong": compare(returns[condition], wrong_returns)})
     compare_with_baseline(rows, returns, "none")
     for condition in conditions:
@@ -765,12 +797,36 @@ def scripted_lines(block, facts) -> list[str]:
     ]
 
 
+def intent_lines(block) -> list[str]:
+    """The headline rows per intent (the true intent of the episode: the zone, the side, the order): return and
+    the domain's intent facts, with the true message and, below, the wrong one."""
+    rows, domain = block["rows"], block["domain"]
+    intents = [i for i in INTENTS[domain] if any(i in row["by_intent"] for row in rows.values())]
+    short = {"entered_zone": "entered", "right_soups": "right soups"}
+
+    def cell(figures):
+        facts = ", ".join(f"{short.get(f, f)} {figures[f]:.2f}" for f in DOMAINS[domain]["intent_facts"] if f in figures)
+        return f"{figures['mean']:.1f}" + (f" ({facts})" if facts else "")
+
+    lines = ["| condition | message | " + " | ".join(intents) + " |", "|---|---|" + "---|" * len(intents)]
+    for condition, row in rows.items():
+        for name, figures in (("true", row), ("wrong", row.get("wrong_message"))):
+            if figures is not None and (name == "true" or hears_message(condition)):
+                per = figures["by_intent"]
+                lines.append(
+                    f"| {LABELS[condition] if name == 'true' else ''} | {name if hears_message(condition) else 'none'} | "
+                    + " | ".join(cell(per[i]) if i in per else "" for i in intents)
+                    + " |"
+                )
+    return lines
+
+
 def markdown(result) -> str:
     headline, others = result["headline_actions"], result["eval_actions"][1:]
-    cycles = "; ".join(
-        f"{domain} " + (" <-> ".join(wrong) if len(wrong) == 2 else " -> ".join([*wrong, next(iter(wrong))]))
+    cycles = {
+        domain: " <-> ".join(wrong) if len(wrong) == 2 else " -> ".join([*wrong, next(iter(wrong))])
         for domain, wrong in result["wrong_intent"].items()
-    )
+    }
     why = " (argmax, as in the shipped agents' recorded evaluations; the paper does not say which it used)"
     lines = [
         f"# Table 1, reproduced (messages: {result['messages']})",
@@ -786,7 +842,8 @@ def markdown(result) -> str:
         "mean return beats a `none` seed's, ties half, averaged over intents), with the same CI. Seeds, not "
         "episodes, are the unit of both: with 1-2 seeds the intervals are wide and P takes few values.",
         "",
-        f"Wrong msg: the same episodes with a partner that names a wrong intent every episode ({cycles}); "
+        f"Wrong msg: the same episodes with a partner that names a wrong intent every episode "
+        f"({'; '.join(f'{domain} {cycle}' for domain, cycle in cycles.items())}); "
         "true vs wrong: Cohen's d and Welch's p of the true-message return against it. An agent that reads "
         "the message does clearly worse when lied to (d > 0); `none` hears no message (n/a). Gap closed: "
         "(condition - `none`) / (`oracle` - `none`), of the mean return. Lander's steps_in_zone (mean steps "
@@ -836,6 +893,13 @@ def markdown(result) -> str:
             *table_lines(block["rows"], main, facts),
             "",
             *scripted_lines(block, facts),
+            f"By the episode's true {DOMAINS[domain]['intent_name']} ({headline} actions; wrong: the partner names the "
+            f"next {DOMAINS[domain]['intent_name']} of {cycles[domain]}): the return and, in brackets, "
+            + ", ".join(DOMAINS[domain]["intent_facts"])
+            + ".",
+            "",
+            *intent_lines(block),
+            "",
             f"Paper: w/ comm {paper['comm']['mean']} +- {paper['comm']['se']}, w/o comm "
             f"{paper['none']['mean']} +- {paper['none']['se']}, Cohen's d {paper['cohens_d']}, "
             f"p < {paper['p_below']}."

@@ -135,6 +135,37 @@ def test_table1_new_columns_on_fixture_agents(fixture_table):
     assert "lander left -> right -> center -> none -> left; merge left <-> right" in text
 
 
+def test_by_intent_rows_are_the_episodes_of_each_intent(fixture_table):
+    _, out = fixture_table
+    result = json.loads((out / "table1.json").read_text())
+    text = (out / "table1.md").read_text()
+    for domain, facts in (("lander", ("entered_zone", "landed")), ("merge", ("crashed",))):
+        rows = result["domains"][domain]["rows"]
+        for condition, row in rows.items():
+            for name, setting in (("true", ""), ("wrong", "_greedy_wrong")):
+                if name == "wrong" and condition == "none":
+                    assert "wrong_message" not in row
+                    continue
+                per = (row if name == "true" else row["wrong_message"])["by_intent"]
+                episodes = [e for seed in episodes_of(out, domain, condition, setting) for e in seed]
+                assert set(per) == {e["intent"] for e in episodes}
+                for intent, figures in per.items():
+                    mine = [e for e in episodes if e["intent"] == intent]
+                    assert figures["episodes"] == len(mine)
+                    assert figures["mean"] == pytest.approx(np.mean([e["return"] for e in mine]))
+                    for fact in facts:  # the lander's zone-free episodes have no zone to enter
+                        if domain == "lander" and intent == "none" and fact == "entered_zone":
+                            assert fact not in figures
+                        else:
+                            assert figures[fact] == pytest.approx(np.mean([e[fact] for e in mine]))
+        intents = INTENTS[domain]
+        assert f"| condition | message | {' | '.join(intents)} |" in text
+    lander = result["domains"]["lander"]["rows"]["comm_plain"]["by_intent"]["left"]
+    label = "w/ comm, plain VAE (the paper's method)"
+    assert f"| {label} | true | {lander['mean']:.1f} (entered {lander['entered_zone']:.2f}" in text
+    assert "By the episode's true zone (greedy actions; wrong: the partner names the next zone of left -> right" in text
+
+
 def test_my_messages_and_bad_input(fixture_agents, tmp_path):
     mine = tmp_path / "mine.json"
     mine.write_text(json.dumps({"left": ["car from the left"], "right": ["car from the right"]}))
