@@ -145,7 +145,8 @@ class Args:
     speak_every: int = 0
     """the cook tells the waiter which pot it fills (top, bottom, or both: the waiter only serves) every N steps,
     from the first, with a second action head (0: the cook is silent and the waiter only serves). Between messages
-    the head's choice goes unused; its log-probability still enters the update (variance, no bias)"""
+    the head's choice goes unused but its log-probability still enters PPO's ratio and clipping, and the cook does
+    not observe what it last said: Table 1's two_way speaks every step (1)"""
     waiter_encoder: str = "overcooked_cook"
     """how the waiter reads the cook: a shipped VAE of the cook's corpus by name or a checkpoint path (nearest
     intent centroid of the latent); exact: it knows the intent the cook chose (the oracle's channel)"""
@@ -363,11 +364,16 @@ def resumed_args(saved, resume) -> Args:
 
 def eval_path(args) -> Path:
     """Where --eval-only writes: <eval_dir, default runs_dir/evals>/<agent>__<messages>.json, the agent named by its
-    folder and file (a run's agent.pt by its run directory), the messages by their corpus split or file name."""
+    folder and file (a run's agent.pt by its run directory), the messages by their corpus split or file name (and
+    __cook-<messages> for the cook's own, when a speaking cook says other than unseen wording)."""
     checkpoint = Path(args.checkpoint)
     agent = checkpoint.parent.name if checkpoint.stem == "agent" else f"{checkpoint.parent.name}_{checkpoint.stem}"
-    messages = args.eval_messages if args.eval_messages in ("train", "test") else Path(args.eval_messages).stem
-    return Path(args.eval_dir or Path(args.runs_dir) / "evals") / f"{agent}__{messages}.json"
+
+    def name(messages):
+        return messages if messages in ("train", "test") else Path(messages).stem
+
+    cook = f"__cook-{name(args.cook_eval_messages)}" if args.speak_every and args.cook_eval_messages != "test" else ""
+    return Path(args.eval_dir or Path(args.runs_dir) / "evals") / f"{agent}__{name(args.eval_messages)}{cook}.json"
 
 
 def env_kwargs(args) -> dict:

@@ -316,12 +316,13 @@ def condition_of(run_args: dict) -> str:
     partner was unreliable (then it is none of the paper's conditions)."""
     deceptive = any(float(x) for x in run_args.get("partner_deception", ()))
     silent = any(float(x) for x in run_args.get("partner_silence", ()))
+    if run_args.get("speak_every"):  # the agent speaks too: two_way is table1's own setting only
+        ours = int(run_args["speak_every"]) == int(CONDITIONS["two_way"]["speak_every"]) and run_args["comm_mode"] == "comm"
+        ours = ours and Path(str(run_args["vae_checkpoint"])).stem == "overcooked" and not deceptive and not silent
+        waiter = Path(str(run_args.get("waiter_encoder", "overcooked_cook"))).stem  # the default, before it was saved
+        return "two_way" if ours and waiter == "overcooked_cook" else "other_speaker"
     if deceptive or silent:
         return "comm_population" if run_args["comm_mode"] == "comm" and not silent else "other_partner"
-    if run_args.get("speak_every"):  # the agent speaks too
-        plain = Path(str(run_args["vae_checkpoint"])).stem.endswith("_plain")
-        exact = run_args.get("waiter_encoder") == "exact"
-        return "two_way" if run_args["comm_mode"] == "comm" and not plain and not exact else "other_speaker"
     if run_args["comm_mode"] != "comm":
         return run_args["comm_mode"]
     encoder = str(run_args["vae_checkpoint"])

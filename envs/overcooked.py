@@ -143,7 +143,10 @@ class KitchenOrdersEnv(gym.Env):
         if cook_action == Action.INTERACT and self.facing_terrain(0) == "X":
             cook_action = Action.STAY  # no putting down on counters
         waiter_action = self.waiter.act(self.state)
-        shaping = self._placement_reward(0, cook_action) + self._placement_reward(1, waiter_action)
+        # the MDP moves the cook first: an ingredient both put into one pot this step is judged after the cook's
+        cook_reward, cook_put = self._placement(0, cook_action)
+        waiter_reward, _ = self._placement(1, waiter_action, cook_put)
+        shaping = cook_reward + waiter_reward
         served = self._served_soup(waiter_action)
         self.state, _ = self.mdp.get_state_transition(self.state, (cook_action, waiter_action))
         right = int(served is not None and Counter(served) == Counter(ORDERS[self.order]))
@@ -177,14 +180,22 @@ class KitchenOrdersEnv(gym.Env):
         x, y = position[0] + facing[0], position[1] + facing[1]
         return self.mdp.get_terrain_type_at_pos((x, y))
 
-    def _placement_reward(self, player: int, action) -> float:
+    def _placement(self, player: int, action, before=None) -> tuple[float, tuple | None]:
+        """The shaping reward of ``player``'s ``action`` and, if it puts an ingredient into a pot that can
+        take it, (that pot, the ingredient); ``before`` is such a placement by the other player earlier in the
+        same step, counted in the pot's contents."""
         cook = self.state.players[player]
         if action != Action.INTERACT or not cook.has_object() or self.facing_terrain(player) != "P":
-            return 0.0
+            return 0.0, None
         ingredient = cook.get_object().name
+        if ingredient not in ORDER_INGREDIENTS:
+            return 0.0, None
         pot = (cook.position[0] + cook.orientation[0], cook.position[1] + cook.orientation[1])
-        inside = self.pot_ingredients(pot)
-        return PLACEMENT_REWARD if ingredient in needs(inside, self.order) and len(inside) < 3 else 0.0
+        inside = self.pot_ingredients(pot) + ((before[1],) if before is not None and before[0] == pot else ())
+        soup = self.state.get_object(pot) if self.state.has_object(pot) else None
+        if len(inside) >= 3 or (soup is not None and not soup.is_idle):
+            return 0.0, None  # the pot takes nothing more
+        return (PLACEMENT_REWARD if ingredient in needs(inside, self.order) else 0.0), (pot, ingredient)
 
     def dispensers(self, ingredient: str) -> list:
         """Where ``ingredient`` (onion or tomato) is dispensed, in both rooms."""
@@ -264,8 +275,8 @@ class Waiter:
     """The scripted partner. It plates the first soup that is ready (of the order or not: a pot must be cleared
     to be used again) and serves it. Told by the cook which pot the cook fills (``plan``: ``top`` or
     ``bottom``, ``envs.overcooked_speech``), it also fills the other pot with the order's soup from its own
-    dispensers; with ``both`` (the default, and all a silent cook gets) it never touches an ingredient. An
-    ingredient that no pot can take any more (the cook filled the pot first) goes in the bin."""
+    dispensers, and never the cook's; with ``both`` (the default, and all a silent cook gets) it never touches
+    an ingredient. An ingredient its pot can no longer take (the cook got there first) goes in the bin."""
 
     def __init__(self, env: KitchenOrdersEnv):
         self.env = env
@@ -281,7 +292,7 @@ class Waiter:
             return path_to(env, 1, env.mdp.get_serving_locations(), cook)
         own = self._pots()
         if held in ORDER_INGREDIENTS:
-            takers = [p for p in own + env.pots if held in needs(env.pot_ingredients(p), env.order)]
+            takers = [p for p in own if held in needs(env.pot_ingredients(p), env.order)]
             if not takers:
                 waiter.remove_object()  # the bin
                 return Action.STAY

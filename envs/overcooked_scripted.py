@@ -1,12 +1,13 @@
 """Scripted cooks for KitchenOrders, and what the waiter's message and the cook's own are worth to them.
 
-A *plan* names the soup the cook makes in each pot (top, bottom): it fetches the ingredients that pot still
-lacks, fills it, and while both pots are busy fetches the first ingredient of the next soup and waits. A blind
+A *plan* names the soup the cook makes in each pot (top, bottom; None: a pot it leaves to the waiter): it
+fetches the ingredients that pot still lacks, fills it, and while its pots are busy fetches the first ingredient
+of the next soup and waits. A blind
 cook must keep one plan whatever the order; an informed one (told the order) makes the order's soup in both
 pots. Plans are chosen on tuning seeds and scored on other seeds, every order on every seed; the informed
 cook's lead is the value of the message before any learning (``python -m envs.overcooked_scripted``). The
-informed cook that also tells the waiter which pot it fills (``value_of_speaking``) gives the value of the
-cook's own message.
+informed cook that also tells the waiter which pot it fills, and then fills only that one
+(``value_of_speaking``), gives the value of the cook's own message.
 """
 
 from __future__ import annotations
@@ -28,14 +29,17 @@ def cook_action(env: KitchenOrdersEnv, plan) -> int:
     cook = state.players[0]
     held = cook.get_object().name if cook.has_object() else None
     idle = [not state.has_object(p) or state.get_object(p).is_idle for p in env.pots]
-    lacking = [needs(env.pot_ingredients(p), soup) if free else None for p, soup, free in zip(env.pots, plan, idle)]
+    lacking = [
+        needs(env.pot_ingredients(p), soup) if free and soup is not None else None
+        for p, soup, free in zip(env.pots, plan, idle)
+    ]
     if held is not None:  # into a pot whose soup lacks it; else hold it until one does
         pots = [p for p, missing in zip(env.pots, lacking) if missing and held in missing]
         action = path_to(env, 0, pots[:1]) if pots else Action.STAY
     else:
         missing = next((m for m in lacking if m), None)
-        if missing is None:  # both pots busy: fetch the first ingredient of the next soup in the top pot's plan
-            missing = {ORDERS[plan[0]][0]: 1}
+        if missing is None:  # its pots busy: fetch the first ingredient of its next soup (the top pot's first)
+            missing = {ORDERS[next(soup for soup in plan if soup is not None)][0]: 1}
         ingredient = sorted(missing)[0]
         action = path_to(env, 0, env.dispensers(ingredient))
     return ACTIONS.index(action)
@@ -88,23 +92,46 @@ def value_of_information(plans=PLANS, tune_seeds=TUNE_SEEDS, eval_seeds=EVAL_SEE
     }
 
 
+FILLS = ("its pot", "any free pot")  # after naming a pot, the speaking cook fills only it, or either when free
+
+
+def speaking_plan(order: str, said: str, fills: str) -> tuple:
+    """The plan of an informed cook that told the waiter ``said``: the order's soup in the pot it named (with
+    ``both``, or ``fills="any free pot"``: in either pot, as the silent informed cook)."""
+    if said == "both" or fills == "any free pot":
+        return (order, order)
+    return (order, None) if said == "top" else (None, order)
+
+
 def value_of_speaking(tune_seeds=TUNE_SEEDS, eval_seeds=EVAL_SEEDS) -> dict:
-    """What the cook's own message is worth to an informed cook (the order's soup in whichever pot is free):
-    silent (the waiter only serves), the best single thing to tell the waiter whatever the order, and the best
-    thing to tell it for each order (both chosen on ``tune_seeds``), scored on ``eval_seeds``. ``speaking`` and
-    ``adapting`` are the paired differences of the last with the silent and with the fixed cook;
-    ``waiter_alone``, a cook that says the fixed thing and then stands still: what the waiter makes by itself."""
+    """What the cook's own message is worth to an informed cook: silent (the waiter only serves), the best
+    single thing to tell the waiter whatever the order, and the best thing to tell it for each order, each
+    with the better of ``FILLS`` for that order (all chosen on ``tune_seeds``), scored on ``eval_seeds``.
+    ``speaking`` and ``adapting`` are the paired differences of the last with the silent and with the fixed
+    cook; ``waiter_alone``, a cook that says the fixed thing and then stands still: what the waiter makes by
+    itself."""
 
-    def informed(said_of, seeds):
-        return scores({order: (order, order) for order in said_of}, seeds, said_of)
+    def informed(choice_of, seeds):  # choice_of: {order: (said, fills)}
+        plans = {order: speaking_plan(order, said, fills) for order, (said, fills) in choice_of.items()}
+        return scores(plans, seeds, {order: said for order, (said, _) in choice_of.items()})
 
-    tuned = {(order, said): informed({order: said}, tune_seeds)["return"].mean() for order in ORDERS for said in COOK_INTENTS}
-    adaptive = {order: max(COOK_INTENTS, key=lambda said: tuned[order, said]) for order in ORDERS}
-    fixed = max(COOK_INTENTS, key=lambda said: np.mean([tuned[order, said] for order in ORDERS]))
-    cooks = {"silent": dict.fromkeys(ORDERS, "both"), "fixed": dict.fromkeys(ORDERS, fixed), "adaptive": adaptive}
-    results = {name: informed(said_of, eval_seeds) for name, said_of in cooks.items()}
-    results["waiter_alone"] = scores(dict.fromkeys(ORDERS), eval_seeds, cooks["fixed"])
-    out = {"fixed_said": fixed, "adaptive_said": adaptive}
+    choices = [(said, fills) for said in COOK_INTENTS for fills in FILLS if said != "both" or fills == FILLS[1]]
+    tuned = {(order, c): informed({order: c}, tune_seeds)["return"].mean() for order in ORDERS for c in choices}
+    adaptive = {order: max(choices, key=lambda c: tuned[order, c]) for order in ORDERS}
+
+    def fixed_choice(said):  # the better fill for each order, saying ``said`` whatever the order
+        return {order: max((c for c in choices if c[0] == said), key=lambda c: tuned[order, c]) for order in ORDERS}
+
+    fixed = max(COOK_INTENTS, key=lambda said: np.mean([tuned[o, c] for o, c in fixed_choice(said).items()]))
+    cooks = {"silent": fixed_choice("both"), "fixed": fixed_choice(fixed), "adaptive": adaptive}
+    results = {name: informed(choice_of, eval_seeds) for name, choice_of in cooks.items()}
+    results["waiter_alone"] = scores(dict.fromkeys(ORDERS), eval_seeds, dict.fromkeys(ORDERS, fixed))
+    out = {
+        "fixed_said": fixed,
+        "fixed_fills": {order: fills for order, (_, fills) in cooks["fixed"].items()},
+        "adaptive_said": {order: said for order, (said, _) in adaptive.items()},
+        "adaptive_fills": {order: fills for order, (_, fills) in adaptive.items()},
+    }
     for name, r in results.items():
         out[name], out[name + "_se"] = mean_and_se(r["return"])
         out[name + "_right_soups"] = float(r["right_soups"].mean())
@@ -131,7 +158,7 @@ def main(out: str = "") -> None:
     print(f"value of the message: {r['value']:+.1f} +- {r['value_se']:.1f}")
     speech = value_of_speaking()
     print(f"\nthe informed cook telling the waiter which pot it fills ({', '.join(COOK_INTENTS)}; both = silent):")
-    said = ", ".join(f"{order}: {s}" for order, s in speech["adaptive_said"].items())
+    said = ", ".join(f"{o}: {s} ({speech['adaptive_fills'][o]})" for o, s in speech["adaptive_said"].items())
     for name, what in (("silent", "both"), ("fixed", speech["fixed_said"]), ("adaptive", said)):
         print(f"{name} ({what}): {speech[name]:.1f} +- {speech[name + '_se']:.1f} ({speech[name + '_right_soups']:.2f} soups)")
     print(

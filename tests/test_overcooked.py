@@ -102,6 +102,55 @@ def test_the_waiter_fills_only_the_pot_the_cook_leaves_it():
         env.tell_waiter("left")
 
 
+def test_the_waiter_never_fills_the_cooks_pot_even_when_the_cook_fills_its_own():
+    # a cook that says "bottom" and then fills either pot when it is free takes the waiter's top pot now and
+    # then (for a mixed order): the waiter bins what its pot can no longer take instead of putting it into the
+    # cook's (which it did 15 times in this episode before it was fixed)
+    env, order = KitchenOrdersEnv(), "mixed"
+    env.reset(seed=1, options={"order": order})
+    env.tell_waiter("bottom")
+    act, into_cooks_pot, binned = env.waiter.act, [], []
+
+    def watched(state):
+        waiter = state.players[1]
+        held = waiter.get_object().name if waiter.has_object() else None
+        action = act(state)
+        if held in ("onion", "tomato"):
+            facing = (waiter.position[0] + waiter.orientation[0], waiter.position[1] + waiter.orientation[1])
+            if action == Action.INTERACT and facing == env.pots[1]:
+                into_cooks_pot.append(env.t)
+            if not waiter.has_object():
+                binned.append(env.t)
+        return action
+
+    env.waiter.act = watched
+    for _ in range(400):
+        _, _, _, _, info = env.step(cook_action(env, (order, order)))
+    assert into_cooks_pot == [] and info["right_soups"] > 10
+    assert binned, "the cook never beat the waiter to its pot: the case is not exercised"
+
+
+def test_two_ingredients_into_one_pot_in_one_step_are_judged_one_after_the_other():
+    from overcooked.mdp.overcooked_mdp import ObjectState, OvercookedState, PlayerState, SoupState
+
+    env = KitchenOrdersEnv()
+    env.waiter.act = lambda state: Action.INTERACT
+    top = env.pots[0]  # (3, 1): the cook reaches it from (2, 1) facing east, the waiter from (4, 1) facing west
+    for inside, expected in (((1, 0), 3.0), ((1, 1), 3.0), ((0, 0), 6.0)):
+        env.reset(seed=0, options={"order": "mixed"})  # two onions and a tomato
+        players = [
+            PlayerState((2, 1), Direction.EAST, ObjectState("onion", (2, 1))),
+            PlayerState((4, 1), Direction.WEST, ObjectState("onion", (4, 1))),
+        ]
+        objects = {top: SoupState.get_soup(top, *inside)} if sum(inside) else {}
+        env.state = OvercookedState(players, objects, all_orders=env.mdp.start_all_orders)
+        _, reward, _, _, _ = env.step(ACTIONS.index(Action.INTERACT))
+        # [onion] + onion + onion: the cook's makes two onions (+3), the waiter's a third the order lacks (0);
+        # [onion, tomato] + onion fills the pot (+3) and the waiter's is refused (0); an empty pot takes both
+        assert reward == expected, (inside, reward)
+        assert len(env.pot_ingredients(top)) == min(sum(inside) + 2, 3)
+
+
 def test_telling_the_waiter_which_pot_is_worth_far_more_than_its_error():
     # a smaller version of python -m envs.overcooked_scripted: 2 tuning and 3 evaluation seeds
     r = value_of_speaking(range(2), range(500, 503))
@@ -125,6 +174,21 @@ def test_the_cooks_words_reach_the_waiter_through_the_wrapper():
     assert info["said_top"] == info["said_bottom"] == 0.5 and info["understood"] == 1.0
     with pytest.raises(ValueError, match="overcooked_cook"):
         CookSpeech(KitchenOrdersEnv(), MessageSource.from_corpus("overcooked", "test"), None)
+
+
+def test_the_waiter_acts_on_what_it_understands_not_on_what_was_meant():
+    source = MessageSource(SPEECH_DOMAIN, {"top": ["mine is the top"], "bottom": ["low one"], "both": ["both"]}, "mine")
+
+    class Misreads:  # takes "top" for "bottom"
+        def understand(self, text):
+            return {"mine is the top": "bottom", "low one": "bottom", "both": "both"}[text]
+
+    env = CookSpeech(KitchenOrdersEnv(), source, Misreads(), speak_every=1)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.array([4, 0]))  # says top
+    assert (info["cook_intent"], info["waiter_plan"], info["understood"]) == ("top", "bottom", 0.0)
+    _, _, _, _, info = env.step(np.array([4, 1]))  # says bottom, understood
+    assert (info["waiter_plan"], info["understood"]) == ("bottom", 0.5)
 
 
 def test_the_waiter_understands_the_cooks_unseen_wording():
@@ -172,6 +236,11 @@ def test_eval_only_with_my_messages_and_video(smoke_run, tmp_path):
     out = root / "runs" / "evals" / f"{run.name}__mine.json"
     assert [e["message"] for e in json.loads(out.read_text())["episodes"]] == ["onions, three"]  # the first order
     assert out.with_suffix(".gif").read_bytes()[:6] == b"GIF89a"
+    # the cook saying its train phrasings is another evaluation, written beside that one, not over it
+    before = out.read_bytes()
+    run_script(REPO / "ppo_comm_overcooked.py", *argv, "--cook-eval-messages", "train", cwd=root)
+    other = out.with_name(f"{run.name}__mine__cook-train.json")
+    assert json.loads(other.read_text())["cook_eval_messages"] == "corpus:train" and out.read_bytes() == before
 
 
 def test_bad_speech_input_stops_with_one_line(smoke_run, tmp_path):

@@ -8,6 +8,7 @@ import pytest
 import torch
 from conftest import REPO, make_agent, run_script
 
+from envs.comm import MessageSource
 from envs.messages import INTENTS
 
 
@@ -482,6 +483,10 @@ def test_two_way_condition_in_table1(tmp_path):
     assert table1.condition_of(spec) == "two_way" and table1.condition_of({**spec, "speak_every": 0}) == "comm"
     assert table1.condition_of({**spec, "waiter_encoder": "exact"}) == "other_speaker"
     assert table1.condition_of({**spec, "vae_checkpoint": "overcooked_plain"}) == "other_speaker"
+    # only table1's own setting is two_way: speaking every step, the waiter reading with the shipped encoder
+    assert table1.condition_of({**spec, "waiter_encoder": "data/vae/overcooked_cook.pt"}) == "two_way"
+    for other in ({"speak_every": 5}, {"waiter_encoder": "overcooked_cook_plain"}, {"partner_deception": [0.0, 0.5]}):
+        assert table1.condition_of({**spec, **other}) == "other_speaker", other
     argv = ("--print-commands", "--domains", "overcooked", "--conditions", "comm", "two_way", "--seeds", "1")
     proc = run_script(REPO / "table1.py", *argv, "--runs-dir", tmp_path, "--agents-dir", tmp_path / "none")
     commands = proc.stdout.splitlines()
@@ -503,9 +508,15 @@ def test_an_overcooked_table_with_a_cook_that_speaks(tmp_path):
     block = result["domains"]["overcooked"]
     assert set(block["rows"]) == {"none", "two_way"} and block["paper"] is None
     assert block["scripted"]["informed_speaking"]["mean"] > block["scripted"]["informed"]["mean"]
-    spoken = json.loads((tmp_path / "out" / "evals" / "overcooked_two_way_seed1.json").read_text())["episodes"][0]
-    assert spoken["said_top"] + spoken["said_bottom"] + spoken["said_both"] == pytest.approx(1.0)
-    assert (tmp_path / "out" / "evals" / "overcooked_two_way_seed1_greedy_wrong.json").exists()
+    true = json.loads((tmp_path / "out" / "evals" / "overcooked_two_way_seed1.json").read_text())
+    wrong = json.loads((tmp_path / "out" / "evals" / "overcooked_two_way_seed1_greedy_wrong.json").read_text())
+    # both speak unseen wording and hear the waiter; lied to, the waiter names the next order, the cook's voice stays
+    assert true["cook_eval_messages"] == wrong["cook_eval_messages"] == "corpus:test"
+    assert wrong["partner"] == "WrongIntentPartner()" and "partner" not in true
+    waiter_test = MessageSource.from_corpus("overcooked", "test").phrasings
+    lie = dict(zip(INTENTS["overcooked"], [*INTENTS["overcooked"][1:], INTENTS["overcooked"][0]]))
+    assert wrong["episodes"][0]["message"] in waiter_test[lie[wrong["episodes"][0]["intent"]]]
+    assert true["episodes"][0]["message"] in waiter_test[true["episodes"][0]["intent"]]
     text = (tmp_path / "out" / "table1.md").read_text()
     assert "two-way: hears (intent-aware) and speaks" in text and "not a domain of the paper" in text
 
