@@ -333,6 +333,8 @@ def condition_of(run_args: dict) -> str:
     stem = Path(encoder).stem
     if stem.endswith("_plain"):
         return "comm_plain"
+    if stem.endswith("_robust"):  # vae_train.py --augment-copies
+        return "comm_robust"
     size = re.search(r"_plain_z(\d+)$", stem)
     if size:
         paper = any(stem == f"{domain}_plain_z{k}" for domain, k in PAPER_LATENT_DIM.items())

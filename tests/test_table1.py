@@ -463,13 +463,15 @@ def test_encoder_conditions_in_table1():
         "lander_plain_z32": "comm_plain_z32",
         "data/vae/merge.pt": "comm",
         "runs/x/lander_plain_z8.pt": "comm_plain_z8",
+        "merge_robust": "comm_robust",
+        "runs/vae/lander_robust.pt": "comm_robust",
     }
     for encoder, condition in expected.items():
         assert table1.condition_of({"comm_mode": "comm", "vae_checkpoint": encoder}) == condition, encoder
     assert table1.condition_spec("comm_plain_z2", "lander") is None  # the 2-d plain VAE is lander's comm_plain
     assert table1.condition_spec("comm_plain_z2", "merge")["vae_checkpoint"] == "merge_plain_z2"
     assert table1.condition_spec("comm_keywords", "lander")["message_dim"] == "4"
-    for condition in ("comm_keywords", "comm_sbert", "comm_plain_z8"):  # the spec trains what condition_of names
+    for condition in ("comm_keywords", "comm_sbert", "comm_plain_z8", "comm_robust"):  # trains what condition_of names
         spec = table1.condition_spec(condition, "merge")
         assert table1.condition_of(spec) == condition
 
