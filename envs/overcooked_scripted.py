@@ -6,8 +6,8 @@ of the next soup and waits. A blind
 cook must keep one plan whatever the order; an informed one (told the order) makes the order's soup in both
 pots. Plans are chosen on tuning seeds and scored on other seeds, every order on every seed; the informed
 cook's lead is the value of the message before any learning (``python -m envs.overcooked_scripted``). The
-informed cook that also tells the waiter which pot it fills, and then fills only that one
-(``value_of_speaking``), gives the value of the cook's own message.
+informed cook that also tells the waiter which pot it fills, and then fills only that one or either, whichever
+scores more (``value_of_speaking``), gives the value of the cook's own message.
 """
 
 from __future__ import annotations
