@@ -639,25 +639,17 @@ def scripted_references(domain, results) -> dict | None:
 
 
 def by_intent(domain, episodes_per_seed) -> dict[str, dict]:
-    """``{intent: {"mean", "se", "episodes", and each of the domain's intent_facts that applies to it}}``, the
-    episodes of all seeds pooled per intent (a lander zone can be entered only where there is one)."""
+    """``{intent: pool_seeds' summary of that intent's episodes}``, with each of the domain's intent_facts that
+    applies to the intent (a lander zone can be entered only where there is one)."""
     intents = dict.fromkeys(e["intent"] for episodes in episodes_per_seed for e in episodes)
     applies = DOMAINS[domain].get("fact_intents", {})
-    result = {}
-    for intent in intents:
-        episodes = [e for seed in episodes_per_seed for e in seed if e["intent"] == intent]
-        returns = np.array([e["return"] for e in episodes], dtype=np.float64)
-        result[intent] = {
-            "episodes": len(episodes),
-            "mean": float(returns.mean()),
-            "se": float(returns.std(ddof=1) / np.sqrt(len(returns))) if len(returns) > 1 else float("nan"),
-            **{
-                fact: float(np.mean([e[fact] for e in episodes]))
-                for fact in DOMAINS[domain]["intent_facts"]
-                if intent in applies.get(fact, (intent,))
-            },
-        }
-    return result
+    return {
+        intent: pool_seeds(
+            [[e for e in episodes if e["intent"] == intent] for episodes in episodes_per_seed],
+            [fact for fact in DOMAINS[domain]["intent_facts"] if intent in applies.get(fact, (intent,))],
+        )[0]
+        for intent in intents
+    }
 
 
 def condition_rows(domain, conditions, actions):
@@ -814,13 +806,14 @@ def intent_lines(block) -> list[str]:
     lines = ["| condition | message | " + " | ".join(intents) + " |", "|---|---|" + "---|" * len(intents)]
     for condition, row in rows.items():
         for name, figures in (("true", row), ("wrong", row.get("wrong_message"))):
-            if figures is not None and (name == "true" or hears_message(condition)):
-                per = figures["by_intent"]
-                lines.append(
-                    f"| {LABELS[condition] if name == 'true' else ''} | {name if hears_message(condition) else 'none'} | "
-                    + " | ".join(cell(per[i]) if i in per else "" for i in intents)
-                    + " |"
-                )
+            if figures is None:  # no wrong message for a condition that hears none
+                continue
+            per = figures["by_intent"]
+            lines.append(
+                f"| {LABELS[condition] if name == 'true' else ''} | {name if hears_message(condition) else 'none'} | "
+                + " | ".join(cell(per[i]) if i in per else "" for i in intents)
+                + " |"
+            )
     return lines
 
 
