@@ -39,6 +39,7 @@ from envs.files import git_commit, write_json_atomic
 from envs.messages import INTENTS, MIRRORED_INTENTS, load_corpus, mirror_phrasing, normalise
 from envs.partners import TRAIN_MISLEADING, add_typos, add_wrong_clause, augment
 from envs.sbert import encode_texts, load_sbert, sbert_dimension
+from envs.spelling import SpellingCorrector, known_words, vocabulary
 from envs.vae import MessageVAE, load_checkpoint, save_checkpoint
 
 PAPER_LATENT_DIM = {"lander": 2, "merge": 32, "overcooked": 8, "overcooked_cook": 8}  # overcooked: ours (not in the paper)
@@ -118,6 +119,10 @@ class Args:
     augment_consistency: float = 0.0
     """weight of a consistency term in the SBERT fine-tuning: 1 - the cosine between each noisy copy's embedding and
     its clean phrasing's (held fixed), pulling the two together (0: off, the intent loss alone)"""
+    spelling_correction: bool = False
+    """before SBERT reads a phrasing (here and in MessageEncoder), correct each word its tokenizer does not know to the
+    nearest word of the fitted train phrasings (envs/spelling.py): the copies' typos are mostly undone before
+    embedding (beyond the paper)"""
     validation_fraction: float = 0.0
     """hold this fraction of each intent's train phrasings out of fine-tuning and VAE training, and report the
     accuracy on them clean, at 10/20/30% typos and with a misleading clause: the data to tune on, never test (with
@@ -168,20 +173,24 @@ def finetune_phrasings(args, texts, intent_ids, train_mask, intents):
     return pairs
 
 
-def noisy_copies(args, pairs, intents, seed):
-    """``--augment-copies`` noisy copies of each (text, intent id) pair, reproducible from ``seed``."""
+def noisy_copies(args, pairs, intents, seed, read=None):
+    """``--augment-copies`` noisy copies of each (text, intent id) pair, reproducible from ``seed``, each passed
+    through ``read`` (the spelling correction) if given."""
     rng = np.random.default_rng([args.seed, seed, 7919])
+    read = read or (lambda text: text)
     return [
         (
-            augment(
-                text,
-                intents[k],
-                args.domain,
-                rng,
-                args.augment_max_typo_rate,
-                args.augment_chatter,
-                args.augment_misleading,
-                args.augment_negation,
+            read(
+                augment(
+                    text,
+                    intents[k],
+                    args.domain,
+                    rng,
+                    args.augment_max_typo_rate,
+                    args.augment_chatter,
+                    args.augment_misleading,
+                    args.augment_negation,
+                )
             ),
             k,
         )
@@ -196,12 +205,13 @@ def copy_sources(indices, pairs, copies) -> list[str]:
     return [pairs[(i - len(pairs)) // copies][0] for i in indices]
 
 
-def finetune_sbert(args, sbert_model, pairs, texts, writer):
+def finetune_sbert(args, sbert_model, pairs, texts, writer, read=None):
     """Our extension: LoRA-adapt SBERT so that the phrasings of each intent embed apart from the others.
 
     Trains on ``pairs`` of (text, intent id), with ``--augment-copies`` fresh noisy copies of each every epoch
     (and, with ``--augment-consistency``, each copy's embedding pulled toward its clean phrasing's); returns the
-    adapted embeddings of all ``texts``, the adapter to store in the checkpoint, and the adapted model.
+    adapted embeddings of all ``texts``, the adapter to store in the checkpoint, and the adapted model. ``read``
+    (the spelling correction) is applied to every noisy copy.
     """
     sbert = load_sbert(sbert_model, fresh=True)
     wrapped = add_lora(sbert, args.lora_rank, args.lora_alpha)
@@ -222,7 +232,7 @@ def finetune_sbert(args, sbert_model, pairs, texts, writer):
     n_epoch = len(pairs) * (1 + args.augment_copies)
     total_steps = args.finetune_epochs * math.ceil(n_epoch / args.finetune_batch_size)
     for epoch in range(1, args.finetune_epochs + 1):
-        epoch_pairs = pairs + noisy_copies(args, pairs, intents, epoch) if args.augment_copies else pairs
+        epoch_pairs = pairs + noisy_copies(args, pairs, intents, epoch, read) if args.augment_copies else pairs
         labels = torch.tensor([k for _, k in epoch_pairs])
         permutation = torch.randperm(len(epoch_pairs), generator=generator)
         total, correct, consistency_total = 0.0, 0, 0.0
@@ -264,16 +274,18 @@ def finetune_sbert(args, sbert_model, pairs, texts, writer):
 
 
 @torch.no_grad()
-def validation_accuracy(args, model, sbert, texts, intent_ids, fit_mask, validation_mask, mean, std):
+def validation_accuracy(args, model, sbert, texts, intent_ids, fit_mask, validation_mask, mean, std, read=None):
     """Nearest-centroid intent accuracy (centroids of the fitted phrasings' latent means) on the validation
     phrasings: clean, with letter typos at 10/20/30%, and with a misleading clause (the training sentences,
-    ``envs.partners.TRAIN_MISLEADING``: the evaluation's are kept for the test split)."""
+    ``envs.partners.TRAIN_MISLEADING``: the evaluation's are kept for the test split); each corrupted phrasing
+    passes through ``read`` (the spelling correction) if given, as MessageEncoder would read it."""
     from sklearn.neighbors import NearestCentroid
 
     intents = list(INTENTS[args.domain])
     held = np.flatnonzero(validation_mask)
 
     def latent(batch):
+        batch = [read(text) for text in batch] if read else batch
         return model.encode((torch.as_tensor(encode_texts(sbert, batch)) - mean) / std)[0].numpy()
 
     centroid = NearestCentroid().fit(latent([texts[i] for i in np.flatnonzero(fit_mask)]), intent_ids[fit_mask])
@@ -361,6 +373,11 @@ if __name__ == "__main__":
             held = rng.choice(members, size=int(round(args.validation_fraction * len(members))), replace=False)
             validation_mask[held] = True
     fit_mask = train_mask & ~validation_mask  # what fine-tuning, the VAE and its normalisation see
+    spelling = None
+    if args.spelling_correction:  # every phrasing is read corrected, as MessageEncoder will read messages
+        spelling = SpellingCorrector(vocabulary(texts[i] for i in np.flatnonzero(fit_mask)), known_words(data["sbert_model"]))
+        raw_texts, texts = texts, [spelling.correct(text) for text in texts]
+        print(f"spelling correction: {sum(a != b for a, b in zip(raw_texts, texts))} of {len(texts)} corpus phrasings changed")
     writer = SummaryWriter(f"runs/{run_name}")
     writer.add_text(
         "hyperparameters",
@@ -371,7 +388,7 @@ if __name__ == "__main__":
     if args.adapter_from:
         adapter = source["sbert_adapter"]
         sbert = load_adapted_sbert(data["sbert_model"], adapter)
-        raw = torch.as_tensor(encode_texts(sbert, texts))
+        raw = torch.as_tensor(encode_texts(sbert, texts))  # (corrected, with --spelling-correction)
         baselines["adapted_sbert"] = raw.numpy()
         keys = (
             "finetune_epochs",
@@ -394,9 +411,11 @@ if __name__ == "__main__":
         print(f"reusing the SBERT adapter of {args.adapter_from}")
     elif args.finetune_epochs > 0:
         pairs = finetune_phrasings(args, texts, intent_ids, fit_mask, intents)
-        raw, adapter, sbert = finetune_sbert(args, data["sbert_model"], pairs, texts, writer)
+        raw, adapter, sbert = finetune_sbert(args, data["sbert_model"], pairs, texts, writer, spelling and spelling.correct)
         baselines["adapted_sbert"] = raw.numpy()
         n_finetune = len(pairs)
+    elif spelling is not None:  # the frozen SBERT's embeddings of the corrected phrasings
+        raw = torch.as_tensor(encode_texts(load_sbert(data["sbert_model"]), texts))
     mean = raw[fit_mask].mean(0)
     std = raw[fit_mask].std(0) + 1e-6  # statistics of the train split only: test wording stays unseen
     x = (raw - mean) / std
@@ -404,7 +423,8 @@ if __name__ == "__main__":
     if args.augment_copies or args.validation_fraction > 0:  # the SBERT the VAE reads, for the noisy phrasings
         sbert = sbert if adapter else load_sbert(data["sbert_model"])
     if args.augment_copies:  # noisy copies of the train phrasings, embedded once, beside the clean ones
-        noisy = noisy_copies(args, [(texts[i], int(intent_ids[i])) for i in np.flatnonzero(fit_mask)], intents, 0)
+        pairs = [(texts[i], int(intent_ids[i])) for i in np.flatnonzero(fit_mask)]
+        noisy = noisy_copies(args, pairs, intents, 0, spelling and spelling.correct)
         x_noisy = (torch.as_tensor(encode_texts(sbert, [text for text, _ in noisy])) - mean) / std
         x_train = torch.cat([x_train, x_noisy])
         y_train = torch.cat([y_train, torch.tensor([k for _, k in noisy])])
@@ -459,7 +479,9 @@ if __name__ == "__main__":
 
     metrics, mu = evaluate(model, x, intent_ids, train_mask, mean, std, raw, baselines)
     if args.validation_fraction > 0:
-        held_out_accuracy = validation_accuracy(args, model, sbert, texts, intent_ids, fit_mask, validation_mask, mean, std)
+        held_out_accuracy = validation_accuracy(
+            args, model, sbert, texts, intent_ids, fit_mask, validation_mask, mean, std, spelling and spelling.correct
+        )
         metrics["validation"] = held_out_accuracy
         print("validation (held-out train phrasings): " + ", ".join(f"{k} {v:.3f}" for k, v in metrics["validation"].items()))
     config = {
@@ -476,6 +498,7 @@ if __name__ == "__main__":
         "n_train": int(fit_mask.sum()),
         "n_validation": int(validation_mask.sum()),
         "n_noisy_copies_vae": int(len(x_train) - fit_mask.sum()),
+        "spelling_words": spelling.words if spelling else None,
         "git_commit": COMMIT,
         "run_name": run_name,
     }

@@ -23,6 +23,7 @@ from envs.sbert import (
     sbert_dimension_from_files,
     sbert_identity,
 )
+from envs.spelling import KnownWords, SpellingCorrector
 from envs.vae import load_checkpoint
 
 VAE_DIR = REPO_ROOT / "data" / "vae"
@@ -218,6 +219,15 @@ class MessageEncoder(CachedEncoder):
         self.mean = ckpt["embedding_mean"]
         self.std = ckpt["embedding_std"]
         self.batch_size = batch_size
+        self._spelling = None
+
+    @property
+    def spelling(self) -> SpellingCorrector | None:
+        """The robust encoder's spelling correction (vae_train.py --spelling-correction), applied to every message
+        before SBERT reads it; None for an encoder trained without it."""
+        if self._spelling is None and self.config.get("spelling_words"):
+            self._spelling = SpellingCorrector(self.config["spelling_words"], KnownWords(self.sbert.tokenizer))
+        return self._spelling
 
     def __repr__(self) -> str:
         return f"MessageEncoder({str(self.path)!r}, sbert={self.sbert_model!r}, latent_dim={self.latent_dim})"
@@ -249,7 +259,8 @@ class MessageEncoder(CachedEncoder):
 
     def compute_latents(self, messages: list[str]) -> np.ndarray:
         new = self._new(messages)
-        if new and not self.adapter:  # frozen SBERT: the plain VAEs and SbertEncoder share its embeddings
+        # frozen SBERT reading the messages as written: the plain VAEs and SbertEncoder share its embeddings
+        if new and not self.adapter and not self.config.get("spelling_words"):
             # on_unknown: the messages passed this encoder's own check (check_messages) already
             embeddings = SbertEmbeddings(self.sbert_model, batch_size=self.batch_size, on_unknown="ignore")
             self.remember(new, self.encode_embeddings(encode_cached(embeddings, new)))
@@ -263,6 +274,8 @@ class MessageEncoder(CachedEncoder):
         return mu.numpy().astype(np.float32)
 
     def _compute(self, messages: list[str]) -> np.ndarray:
+        if self.spelling is not None:
+            messages = [self.spelling.correct(message) for message in messages]
         return self.encode_embeddings(encode_texts(self.sbert, messages, self.batch_size))
 
 

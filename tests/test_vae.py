@@ -7,6 +7,7 @@ import torch
 from conftest import REPO, assert_one_line_error, run_script, tiny_corpus, train_tiny_vae
 
 from envs.embeddings import load_embeddings
+from envs.spelling import vocabulary
 from envs.vae import MessageVAE, load_checkpoint
 
 
@@ -188,8 +189,10 @@ def test_robust_encoder_trains_validates_and_loads(tiny_workspace):
         out,
         *("--finetune-epochs", "1", "--intent-weight", "1", "--lora-rank", "2"),
         *("--augment-copies", "2", "--validation-fraction", "0.25", "--augment-consistency", "0.5"),
+        "--spelling-correction",
     )
     assert "+ 2 noisy copies of each" in proc.stdout and "validation (held-out train phrasings)" in proc.stdout
+    assert "spelling correction: 4 of 44 corpus phrasings changed" in proc.stdout  # lefft, rihgt, cneter, cleer
     metrics = json.loads(out.with_name("robust_metrics.json").read_text())
     config = metrics["config"]
     n_train = sum(len(v["train"]) for v in tiny_corpus()["intents"].values())
@@ -200,6 +203,14 @@ def test_robust_encoder_trains_validates_and_loads(tiny_workspace):
     assert all(0.0 <= v <= 1.0 for v in metrics["validation"].values())
     encoder = MessageEncoder(out)
     assert encoder.config["variant"] == "robust" and encoder.encode(["keep right"]).shape == (1, 2)
+    # --spelling-correction: the words it corrects to are those of the fitted phrasings only (never validation's
+    # or test's), and the encoder reads a misspelt message as the message it misspells
+    fitted = set(vocabulary(t for v in tiny_corpus()["intents"].values() for t in v["train"]))
+    assert config["spelling_words"] and set(config["spelling_words"]) <= fitted
+    assert "hug" not in config["spelling_words"], "a test-only word"
+    assert encoder.spelling.correct("Kep rigth!") == "keep right!"
+    assert np.array_equal(encoder.encode(["kep rigth"]), MessageEncoder(out).encode(["keep right"]))
+    assert not np.array_equal(encoder.encode(["keep left"]), encoder.encode(["keep right"]))
     # a VAE on that adapter must hold out the same phrasings, or its validation figures would be trained on
     again = tiny_workspace["root"] / "vae" / "robust_again.pt"
     train_tiny_vae(tiny_workspace, again, "--adapter-from", out, "--validation-fraction", "0.25")
