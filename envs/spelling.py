@@ -8,16 +8,20 @@ tokenizer knows (the words of the phrasings the encoder was trained on, the most
 LLM-written corpus has misspellings of its own, "lefft", which are not corrected *to*) within a
 Damerau-Levenshtein distance of 1 for words of up to 4 letters, 2 up to 7 and 3 beyond, or stays as it is.
 Candidates come from a symmetric-delete index (SymSpell's method), so a word costs a few dictionary lookups.
+Accents are ignored when a word is looked up (the tokenizer drops them too); words in other scripts, and words
+longer than 20 letters, are left as they are.
 """
 
 from __future__ import annotations
 
 import re
+import unicodedata
 from collections import Counter
 from functools import lru_cache
 from itertools import combinations
 
-WORD = re.compile(r"[A-Za-z]+")
+WORD = re.compile(r"[^\W\d_]+")  # a run of letters, accented or not
+LONGEST = 20
 
 
 def max_distance(length: int) -> int:
@@ -27,8 +31,13 @@ def max_distance(length: int) -> int:
 
 def vocabulary(texts) -> list[str]:
     """The lower-case words of ``texts``, the most frequent first (ties alphabetical): a corrector's ``words``."""
-    counts = Counter(word.lower() for text in texts for word in WORD.findall(text))
+    counts = Counter(plain(word) for text in texts for word in WORD.findall(text))
     return sorted(counts, key=lambda word: (-counts[word], word))
+
+
+def plain(word: str) -> str:
+    """``word`` in lower case without its accents ("Café" -> "cafe")."""
+    return "".join(c for c in unicodedata.normalize("NFKD", word.lower()) if not unicodedata.combining(c))
 
 
 def deletes(word: str, distance: int) -> set[str]:
@@ -69,8 +78,8 @@ class SpellingCorrector:
         self.correct_word = lru_cache(maxsize=100_000)(self._correct_word)
 
     def _correct_word(self, word: str) -> str:
-        lower = word.lower()
-        if lower in self.known:
+        lower = plain(word)
+        if lower in self.known or not lower.isascii() or len(lower) > LONGEST:
             return word
         limit = max_distance(len(lower))
         candidates = {c for variant in deletes(lower, limit) for c in self.index.get(variant, ())}

@@ -34,6 +34,9 @@ def test_misspelt_words_become_the_nearest_train_word_and_known_words_stay():
     assert "lefft" not in SpellingCorrector(words, KNOWN).words and correct("lefft") == "left"
     # beyond the distance allowed for its length a word stays as it is: 4 letters, 2 edits
     assert correct("lxfx") == "lxfx" and correct("qqqqqqq") == "qqqqqqq"
+    # accents are ignored in the lookup; other scripts and very long words are left alone
+    assert correct("Lava à gauche") == "Lava à gauche" and correct("lává lfet") == "lává left"
+    assert correct("左边 lfet") == "左边 left" and correct("l" + "e" * 30 + "ft") == "l" + "e" * 30 + "ft"
 
 
 def test_a_tie_goes_to_the_more_frequent_word():
