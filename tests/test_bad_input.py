@@ -18,7 +18,7 @@ from envs.embeddings import array_digest, load_embeddings
 from envs.manifest import DamagedFile, check, write_manifest
 from envs.sbert import UnreadableMessage
 
-SHIPPED = REPO / "data" / "agents" / "lander" / "comm_seed1.pt"
+SHIPPED = REPO / "data" / "agents" / "lander" / "rlzoo" / "comm_seed1.pt"
 LEGACY = REPO / "data" / "agents" / "legacy" / "lander_zone_penalty1"
 MINE = {
     "left": ["the left is lava"],
@@ -121,7 +121,7 @@ def shipped_copy(tmp_path, relative):
 # row 3: 400 bytes overwritten in a shipped agent's actor (or critic) weights loaded and evaluated silently
 @pytest.mark.parametrize("tensor", ["actor.0.weight", "critic.0.weight"])
 def test_a_damaged_shipped_agent_is_refused(tmp_path, tensor):
-    copy = shipped_copy(tmp_path, "agents/lander/comm_seed1.pt")
+    copy = shipped_copy(tmp_path, "agents/lander/rlzoo/comm_seed1.pt")
     read_agent(copy, "lander")  # intact, it loads
     damage(copy, tensor)
     with pytest.raises(DamagedFile, match="MANIFEST.json"):
@@ -136,7 +136,7 @@ def test_a_damaged_shipped_agent_is_refused(tmp_path, tensor):
 
 
 def test_a_damaged_agent_stops_the_scripts_with_one_line(tmp_path):
-    copy = shipped_copy(tmp_path, "agents/lander/comm_seed1.pt")
+    copy = shipped_copy(tmp_path, "agents/lander/rlzoo/comm_seed1.pt")
     damage(copy, "actor.0.weight")
     proc = run_script(REPO / "ppo_comm_lander.py", "--eval-only", "--checkpoint", copy, cwd=tmp_path, check=False)
     assert_one_line_error(proc, str(copy), "do not match the SHA-256", "python -m envs.manifest")
@@ -199,7 +199,7 @@ def test_the_manifest_lists_the_shipped_files_with_their_digests(tmp_path):
     damaged, gone, _ = check()
     assert not damaged and not gone, (damaged, gone)
     listed = json.loads((REPO / "data" / "MANIFEST.json").read_text())["files"]
-    assert "agents/lander/comm_seed1.pt" in listed and "vae/lander.pt" in listed and "embeddings/merge.npz" in listed
+    assert "agents/lander/rlzoo/comm_seed1.pt" in listed and "vae/lander.pt" in listed and "embeddings/merge.npz" in listed
     # the command: it writes, and --check compares (exit 1 on a file that differs, is gone, or is not listed)
     root = tmp_path / "data"
     (root / "agents").mkdir(parents=True)
@@ -404,7 +404,7 @@ def test_messages_sbert_cannot_read_are_refused(session_encoder, tmp_path):
         REPO / "ppo_comm_lander.py",
         "--eval-only",
         "--checkpoint",
-        REPO / "data" / "agents" / "lander" / "comm_plain_seed1.pt",
+        REPO / "data" / "agents" / "lander" / "rlzoo" / "comm_plain_seed1.pt",
         "--eval-messages",
         chinese,
         cwd=tmp_path,
