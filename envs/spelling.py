@@ -1,7 +1,7 @@
 """``SpellingCorrector``: misspelt words -> the nearest word of a fixed vocabulary, before SBERT reads a message.
 
 Beyond the paper, for the robust encoder (``vae_train.py --spelling-correction``). Sentence-BERT splits a
-misspelt word into word pieces that say little ("lfet" -> "lf", "##et"), and at 30% letter typos most of a
+misspelt word into word pieces that say little ("rght" -> "r", "##ght"), and at 30% letter typos most of a
 message's key words are misspelt. A word the tokenizer knows as a whole word is taken as spelt right and left
 alone (so unseen wording is read as written); any other word becomes the nearest word of ``words`` that the
 tokenizer knows (the words of the phrasings the encoder was trained on, the most frequent first on a tie: the
