@@ -285,7 +285,6 @@ def validation_accuracy(args, model, sbert, texts, intent_ids, fit_mask, validat
     held = np.flatnonzero(validation_mask)
 
     def latent(batch):
-        batch = [read(text) for text in batch] if read else batch
         return model.encode((torch.as_tensor(encode_texts(sbert, batch)) - mean) / std)[0].numpy()
 
     centroid = NearestCentroid().fit(latent([texts[i] for i in np.flatnonzero(fit_mask)]), intent_ids[fit_mask])
@@ -295,6 +294,8 @@ def validation_accuracy(args, model, sbert, texts, intent_ids, fit_mask, validat
         variants[f"typos {rate:g}"] = [add_typos(texts[i], rate, rng) for i in held]
     clauses = TRAIN_MISLEADING[args.domain]
     variants["misleading"] = [add_wrong_clause(texts[i], intents[intent_ids[i]], args.domain, clauses, 1.0, rng) for i in held]
+    if read:  # the corrupted phrasings only: ``texts`` were read through it already
+        variants = {name: batch if name == "clean" else [read(text) for text in batch] for name, batch in variants.items()}
     return {name: float((centroid.predict(latent(batch)) == intent_ids[held]).mean()) for name, batch in variants.items()}
 
 

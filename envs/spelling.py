@@ -73,7 +73,7 @@ class SpellingCorrector:
         self.rank = {word: rank for rank, word in enumerate(self.words)}
         self.index: dict[str, list[str]] = {}
         for word in self.words:
-            for variant in deletes(word, max_distance(len(word)) if len(word) > 1 else 0):
+            for variant in deletes(word, max_distance(len(word))):
                 self.index.setdefault(variant, []).append(word)
         self.correct_word = lru_cache(maxsize=100_000)(self._correct_word)
 
