@@ -536,6 +536,8 @@ def markdown(result) -> str:
             settings = (
                 f", {run['episodes']} episodes per agent and setting from seed {run['eval_seed']}" if "episodes" in run else ""
             )
+            if "preset" in run:
+                settings += f", agents of the {run['preset']} preset"
             if run.get("phrasings_per_intent"):
                 settings += f", the first {run['phrasings_per_intent']} phrasings of each intent only"
             lines.append(f"- {section} / {domain}: commit {run['commit'][:12]}, {run['date']}{settings}")
@@ -770,6 +772,7 @@ if __name__ == "__main__":
                         **run,
                         "episodes": args.episodes,
                         "eval_seed": args.eval_seed,
+                        "preset": args.preset,
                         "agents": {c: [Path(p).name for p in ps] for c, ps in agents[domain].items()},
                         "missing": [m for m in missing if m.startswith(domain + "/")],
                     }

@@ -424,8 +424,8 @@ if __name__ == "__main__":
     if args.augment_copies or args.validation_fraction > 0:  # the SBERT the VAE reads, for the noisy phrasings
         sbert = sbert if adapter else load_sbert(data["sbert_model"])
     if args.augment_copies:  # noisy copies of the train phrasings, embedded once, beside the clean ones
-        pairs = [(texts[i], int(intent_ids[i])) for i in np.flatnonzero(fit_mask)]
-        noisy = noisy_copies(args, pairs, intents, 0, spelling and spelling.correct)
+        fit_pairs = [(texts[i], int(intent_ids[i])) for i in np.flatnonzero(fit_mask)]  # no mirror images here
+        noisy = noisy_copies(args, fit_pairs, intents, 0, spelling and spelling.correct)
         x_noisy = (torch.as_tensor(encode_texts(sbert, [text for text, _ in noisy])) - mean) / std
         x_train = torch.cat([x_train, x_noisy])
         y_train = torch.cat([y_train, torch.tensor([k for _, k in noisy])])

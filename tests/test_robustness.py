@@ -264,6 +264,7 @@ def test_robustness_tables_and_plots(robustness_run):
         assert (root / "out" / name).read_bytes()[:4] == b"\x89PNG"
     assert "lander/comm" in result["runs"]["scenarios"]["lander"]["missing"]
     assert result["runs"]["partners"]["merge"]["agents"]["oracle"] == ["oracle_seed1.pt"]
+    assert result["runs"]["partners"]["merge"]["preset"] == "paper"
     for domain in ("lander", "merge"):
         scenarios = result["scenarios"][domain]
         assert list(scenarios) == list(result["scenarios_defined"][domain])
@@ -287,6 +288,7 @@ def test_robustness_tables_and_plots(robustness_run):
     assert "not measured" in result["timing"]["llm"]
     # the keyword-encoder agent: evaluated with the partners, tabled with the encoders, not with the partners
     markdown = (root / "out" / "robustness.md").read_text()
+    assert "- partners / merge: commit" in markdown and "agents of the paper preset" in markdown
     assert "comm_keywords" in result["partners"]["merge"]["typos"]["0.1"]
     assert "comm_keywords" not in result["scenarios"]["merge"]["early merge (120-180 m)"]
     assert "## Encoders: merge, RL evaluation return" in markdown
