@@ -71,6 +71,9 @@ DOMAINS = {  # the script and environment of each domain, its paper budget and w
         "intent_name": "order",
         "intent_facts": ("right_soups",),
         "speaks": True,
+        # per episode of a cook that speaks: the share of its messages of each of its intents, and the share the
+        # waiter read as meant (envs.overcooked_speech.CookSpeech)
+        "speech_facts": ("said_top", "said_bottom", "said_both", "understood"),
     },
 }
 # Training hyperparameters on top of the scripts' defaults (CleanRL's PPO, which the paper used) and budgets.
@@ -652,6 +655,20 @@ def by_intent(domain, episodes_per_seed) -> dict[str, dict]:
     }
 
 
+def speech_by_intent(domain, episodes_per_seed) -> dict[str, dict]:
+    """What an agent that speaks said: ``{intent or "all": {speech fact: its mean over the episodes}}``, over the
+    episodes of each true intent (all seeds pooled) and over all of them; empty for an agent that does not speak
+    (its episodes lack the domain's ``speech_facts``)."""
+    facts = DOMAINS[domain].get("speech_facts", ())
+    episodes = [e for seed in episodes_per_seed for e in seed]
+    if not facts or not all(fact in e for e in episodes for fact in facts):
+        return {}
+    groups = {"all": episodes} | {
+        i: [e for e in episodes if e["intent"] == i] for i in dict.fromkeys(e["intent"] for e in episodes)
+    }
+    return {name: {fact: float(np.mean([e[fact] for e in group])) for fact in facts} for name, group in groups.items()}
+
+
 def condition_rows(domain, conditions, actions):
     """One row per condition for one action mode: the episodes of all seeds pooled (mean, SE, facts, and per
     intent: ``by_intent``), the IQM with its stratified bootstrap CI; against `none`, Cohen's d, Welch's p and
@@ -671,6 +688,9 @@ def condition_rows(domain, conditions, actions):
                 "by_intent": by_intent(domain, episodes_per_seed),
             }
         )
+        speech = speech_by_intent(domain, episodes_per_seed)
+        if speech:
+            rows[condition]["speech"] = speech
         if f"{actions}_wrong" in settings:
             wrong_episodes = [r["episodes"] for r in settings[f"{actions}_wrong"]]
             wrong, wrong_returns = pool(domain, wrong_episodes)
@@ -817,6 +837,28 @@ def intent_lines(block) -> list[str]:
     return lines
 
 
+def speech_lines(block) -> list[str]:
+    """For the conditions that speak (``speech_by_intent``): by the episode's true intent, the share of the
+    agent's messages of each of its intents and the share its partner understood; [] if none speaks."""
+    facts = DOMAINS[block["domain"]].get("speech_facts", ())
+    speakers = {c: row["speech"] for c, row in block["rows"].items() if row.get("speech")}
+    if not speakers:
+        return []
+    lines = [
+        f"What the agent said, by the episode's true {DOMAINS[block['domain']]['intent_name']}: the share of its "
+        "messages of each of its intents (a phrasing of it, unseen wording) and the share its partner's encoder "
+        "read as meant.",
+        "",
+        f"| condition | {DOMAINS[block['domain']]['intent_name']} | " + " | ".join(facts) + " |",
+        "|---|---|" + "---|" * len(facts),
+    ]
+    for condition, speech in speakers.items():
+        for name, figures in speech.items():
+            label = LABELS[condition] if name == "all" else ""
+            lines.append(f"| {label} | {name} | " + " | ".join(f"{figures[f]:.2f}" for f in facts) + " |")
+    return [*lines, ""]
+
+
 def markdown(result) -> str:
     headline, others = result["headline_actions"], result["eval_actions"][1:]
     cycles = {
@@ -896,6 +938,7 @@ def markdown(result) -> str:
             "",
             *intent_lines(block),
             "",
+            *speech_lines(block),
             f"Paper: w/ comm {paper['comm']['mean']} +- {paper['comm']['se']}, w/o comm "
             f"{paper['none']['mean']} +- {paper['none']['se']}, Cohen's d {paper['cohens_d']}, "
             f"p < {paper['p_below']}."

@@ -313,6 +313,7 @@ def test_shipped_agents_reproduce_their_evaluation(tmp_path):
     shipped = sorted(p for p in agents.rglob("*_seed*.pt") if p.relative_to(agents).parts[0] in table1.DOMAINS)
     assert shipped, "no agents in data/agents (python table1.py --ship)"
     conditions = sorted({path.stem.rsplit("_seed", 1)[0] for path in shipped})  # Table 1's and robustness.py's
+    domains = sorted({path.relative_to(agents).parts[0] for path in shipped})  # overcooked is not a default domain
     run_script(
         REPO / "table1.py",
         "--episodes",
@@ -320,14 +321,21 @@ def test_shipped_agents_reproduce_their_evaluation(tmp_path):
         "--out-dir",
         tmp_path,
         "--no-plots",
+        "--domains",
+        *domains,
         "--conditions",
         *conditions,
         "--eval-actions",
         "greedy",
     )
     result = json.loads((tmp_path / "table1.json").read_text())
-    table1_rows = ("none", "comm_plain", "comm", "oracle")
-    assert not [m for m in result["missing"] if m.split("/")[-1] in table1_rows], result["missing"]
+    table1_rows = ("none", "comm_plain", "comm", "oracle")  # every one in Table 1's domains (overcooked has no comm_plain)
+    gaps = [
+        f"{block}/{condition}"
+        for block, condition in (m.split("/") for m in result["missing"])
+        if condition in table1_rows and block.split("_")[0] in table1.Args().domains  # lander_rlzoo: lander
+    ]
+    assert not gaps, result["missing"]
     for path in shipped:
         domain, *preset = path.relative_to(agents).parts[:-1]  # <domain>/ (paper) or <domain>/<preset>/
         preset = preset[0] if preset else "paper"
@@ -519,8 +527,16 @@ def test_an_overcooked_table_with_a_cook_that_speaks(tmp_path):
     lie = dict(zip(INTENTS["overcooked"], [*INTENTS["overcooked"][1:], INTENTS["overcooked"][0]]))
     assert wrong["episodes"][0]["message"] in waiter_test[lie[wrong["episodes"][0]["intent"]]]
     assert true["episodes"][0]["message"] in waiter_test[true["episodes"][0]["intent"]]
+    # what the cook said: the shares of its episode's messages, and only for the cook that speaks
+    episode = true["episodes"][0]
+    speech = block["rows"]["two_way"]["speech"]
+    assert set(speech) == {"all", episode["intent"]} and "speech" not in block["rows"]["none"]
+    for fact in ("said_top", "said_bottom", "said_both", "understood"):
+        assert speech["all"][fact] == speech[episode["intent"]][fact] == pytest.approx(episode[fact])
+    assert sum(speech["all"][f"said_{i}"] for i in ("top", "bottom", "both")) == pytest.approx(1.0)
     text = (tmp_path / "out" / "table1.md").read_text()
     assert "two-way: hears (intent-aware) and speaks" in text and "not a domain of the paper" in text
+    assert "What the agent said" in text and f"| {episode['intent']} | {episode['said_top']:.2f} |" in text
 
 
 def test_choices_are_checked_by_the_command_line():
