@@ -641,15 +641,16 @@ def scripted_references(domain, results) -> dict | None:
     }
 
 
-def by_intent(domain, episodes_per_seed) -> dict[str, dict]:
-    """``{intent: pool_seeds' summary of that intent's episodes}``, with each of the domain's intent_facts that
-    applies to the intent (a lander zone can be entered only where there is one)."""
+def by_intent(domain, episodes_per_seed, facts=None) -> dict[str, dict]:
+    """``{intent: pool_seeds' summary of that intent's episodes}``, with each of ``facts`` (default: the domain's
+    intent_facts) that applies to the intent (a lander zone can be entered only where there is one)."""
     intents = dict.fromkeys(e["intent"] for episodes in episodes_per_seed for e in episodes)
     applies = DOMAINS[domain].get("fact_intents", {})
+    facts = DOMAINS[domain]["intent_facts"] if facts is None else facts
     return {
         intent: pool_seeds(
             [[e for e in episodes if e["intent"] == intent] for episodes in episodes_per_seed],
-            [fact for fact in DOMAINS[domain]["intent_facts"] if intent in applies.get(fact, (intent,))],
+            [fact for fact in facts if intent in applies.get(fact, (intent,))],
         )[0]
         for intent in intents
     }
@@ -660,13 +661,10 @@ def speech_by_intent(domain, episodes_per_seed) -> dict[str, dict]:
     episodes of each true intent (all seeds pooled) and over all of them; empty for an agent that does not speak
     (its episodes lack the domain's ``speech_facts``)."""
     facts = DOMAINS[domain].get("speech_facts", ())
-    episodes = [e for seed in episodes_per_seed for e in seed]
-    if not facts or not all(fact in e for e in episodes for fact in facts):
+    if not facts or not all(fact in e for episodes in episodes_per_seed for e in episodes for fact in facts):
         return {}
-    groups = {"all": episodes} | {
-        i: [e for e in episodes if e["intent"] == i] for i in dict.fromkeys(e["intent"] for e in episodes)
-    }
-    return {name: {fact: float(np.mean([e[fact] for e in group])) for fact in facts} for name, group in groups.items()}
+    pooled = {"all": pool_seeds(episodes_per_seed, facts)[0], **by_intent(domain, episodes_per_seed, facts)}
+    return {name: {fact: figures[fact] for fact in facts} for name, figures in pooled.items()}
 
 
 def condition_rows(domain, conditions, actions):
