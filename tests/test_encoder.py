@@ -170,22 +170,20 @@ def test_shipped_robust_encoders_read_misspelt_unseen_wording(path, session_enco
     robust = session_encoder(path)
     domain = robust.config["domain"]
     assert robust.config["variant"] == "robust" and robust.config["augment_copies"] > 0
+    encoders = {"robust": robust, "intent-aware": session_encoder(domain)}
+    clean = {name: nearest_centroid_accuracy(encoder, domain) for name, encoder in encoders.items()}
     metrics = json.loads(path.with_name(f"{path.stem}_metrics.json").read_text())
-    assert abs(metrics["held_out_intent_accuracy_centroid"] - nearest_centroid_accuracy(robust, domain)) < 0.01
+    assert abs(metrics["held_out_intent_accuracy_centroid"] - clean["robust"]) < 0.01
 
     def flat(source):
         pairs = [(text, intent) for intent, texts in source.phrasings.items() for text in texts]
         return [text for text, _ in pairs], [intent for _, intent in pairs]
 
     train_texts, train_y = flat(MessageSource.from_corpus(domain, "train"))
-    clean_texts, clean_y = flat(MessageSource.from_corpus(domain, "test"))
     noisy_texts, noisy_y = flat(noisy_source(MessageSource.from_corpus(domain, "test"), typo_rate=0.3, seed=NOISE_SEED))
-    accuracy = {}
-    for name, encoder in (("robust", robust), ("intent-aware", session_encoder(domain))):
-        train = encoder.encode(train_texts)
-        accuracy[name] = (
-            centroid_accuracy(train, train_y, encoder.encode(clean_texts), clean_y),
-            centroid_accuracy(train, train_y, encoder.encode(noisy_texts), noisy_y),
-        )
-    assert accuracy["robust"][1] >= accuracy["intent-aware"][1] + 0.15, accuracy  # at 30% typos
-    assert accuracy["robust"][0] >= accuracy["intent-aware"][0] - 0.01, accuracy  # clean
+    typos = {
+        name: centroid_accuracy(encoder.encode(train_texts), train_y, encoder.encode(noisy_texts), noisy_y)
+        for name, encoder in encoders.items()
+    }
+    assert typos["robust"] >= typos["intent-aware"] + 0.15, typos  # at 30% typos
+    assert clean["robust"] >= clean["intent-aware"] - 0.01, clean
