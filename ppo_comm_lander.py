@@ -34,7 +34,7 @@ from envs.comm import CommWrapper, MessageSource, PrecomputedLatents, check_sour
 from envs.evaluation import evaluate_policy, info_at, save_gif, summarise, write_eval
 from envs.files import atomic_path, git_commit
 from envs.messages import INTENTS
-from envs.partners import UnreliablePartner
+from envs.partners import UnreliablePartner, with_noisy_copies
 from envs.wrappers import FinalInfoOnly
 
 DOMAIN = "lander"
@@ -141,6 +141,11 @@ class Args:
     partner_silence: tuple[float, float] = (0.0, 0.0)
     """training partner drops each message (zeros in the slot) with a probability drawn per episode from
     [low, high]; 0 0: never silent"""
+    train_noise_copies: int = 0
+    """the training partner also speaks this many noisy copies of each training phrasing (envs.partners.augment:
+    typos at a rate drawn up to 0.5, chatter, misleading and negating clauses, all from sentences no evaluation
+    uses, as the robust encoder was trained on), drawn once from --seed; 0: the clean phrasings, as in the
+    paper. Evaluation stays clean (robustness.py evaluates noisy partners)"""
 
     # Checkpoints and evaluation
     runs_dir: str = "runs"
@@ -439,6 +444,11 @@ if __name__ == "__main__":
             saved = read_agent(args.resume, DOMAIN, for_resume=True)
             args = resumed_args(saved, args.resume)
         train_source = MessageSource.resolve(args.train_messages, DOMAIN)
+        if args.train_noise_copies < 0:
+            raise InputError(f"--train-noise-copies {args.train_noise_copies}: a number of copies, 0 or more")
+        if args.train_noise_copies:  # fixed for the run, encoded once with the rest
+            train_source = with_noisy_copies(train_source, args.train_noise_copies, args.seed)
+            print(f"training partner: {sum(map(len, train_source.phrasings.values()))} phrasings, {train_source.name}")
         eval_source = MessageSource.resolve(args.eval_messages, DOMAIN)  # heard at the end, checked now
     args.batch_size = int(args.num_envs * args.num_steps)
     args.minibatch_size = int(args.batch_size // args.num_minibatches)

@@ -78,7 +78,7 @@ HARDER_NOISE = {
 }
 # the agents of the scenario and partner tables; agents trained with other encoders (table1's comm_keywords,
 # comm_sbert, comm_plain_z<K>) are evaluated in the partners section only and tabled with the encoders
-MAIN_CONDITIONS = ("none", "comm_plain", "comm", "two_way", "oracle", "comm_population", "comm_robust")
+MAIN_CONDITIONS = ("none", "comm_plain", "comm", "two_way", "oracle", "comm_population", "comm_robust", "comm_robust_noisy")
 ENCODER_CONDITIONS = ("comm_keywords", "comm_sbert", *(f"comm_plain_z{k}" for k in table1.PLAIN_LATENT_SIZES))
 
 

@@ -121,6 +121,9 @@ CONDITIONS = {
     # beyond Table 1 (robustness.py): the robust encoder, trained on noisy copies of the train phrasings
     # (vae_train.py --augment-copies; data/vae/<domain>_robust.pt); not in the default --conditions
     "comm_robust": {"comm_mode": "comm", "vae_checkpoint": "{domain}_robust"},
+    # ... and with a training partner that also speaks noisy copies of the train phrasings (--train-noise-copies:
+    # the robust encoder's kind of noise), so the policy learns on the latents of misspelt messages too
+    "comm_robust_noisy": {"comm_mode": "comm", "vae_checkpoint": "{domain}_robust", "train_noise_copies": "3"},
     # beyond Table 1 (robustness.py): other message encoders; {n_intents}: the domain's number of intents.
     # A plain VAE of the paper's size (lander 2, merge 32) is comm_plain itself, so lander has no comm_plain_z2
     # and merge no comm_plain_z32 (condition_spec returns None for them)
@@ -142,6 +145,7 @@ LABELS = {
     "two_way": "two-way: hears (intent-aware) and speaks",
     "comm_population": "w/ comm, intent-aware, trained with deceptive partners",
     "comm_robust": "w/ comm, robust encoder (noise-augmented)",
+    "comm_robust_noisy": "w/ comm, robust encoder, trained on noisy messages too",
     "comm_keywords": "w/ comm, keyword rules (templated baseline)",
     "comm_sbert": "w/ comm, frozen SBERT, no VAE",
     **{f"comm_plain_z{k}": f"w/ comm, plain VAE, {k}-d latent" for k in PLAIN_LATENT_SIZES},
@@ -155,6 +159,8 @@ def condition_spec(condition: str, domain: str) -> dict | None:
     if condition == f"comm_plain_z{PAPER_LATENT_DIM[domain]}":
         return None
     if "speak_every" in CONDITIONS[condition] and not DOMAINS[domain].get("speaks"):
+        return None
+    if "train_noise_copies" in CONDITIONS[condition] and domain not in ("lander", "merge"):  # their scripts' option
         return None
     return {k: v.format(domain=domain, n_intents=len(INTENTS[domain])) for k, v in CONDITIONS[condition].items()}
 
@@ -316,16 +322,20 @@ def condition_of(run_args: dict) -> str:
     """A run's condition from its Args: the comm mode; for comm, the encoder (a plain VAE is a checkpoint
     named *_plain, like the shipped data/vae/<domain>_plain.pt, or *_plain_z<K> for other latent sizes; the
     keyword and SBERT baselines by name; any other checkpoint is intent-aware); and whether the training
-    partner was unreliable (then it is none of the paper's conditions)."""
+    partner was unreliable or noisy (then it is none of the paper's conditions)."""
     deceptive = any(float(x) for x in run_args.get("partner_deception", ()))
     silent = any(float(x) for x in run_args.get("partner_silence", ()))
+    noisy = int(run_args.get("train_noise_copies", 0)) > 0  # the partner also spoke noisy phrasings
     if run_args.get("speak_every"):  # the agent speaks too: two_way is table1's own setting only
         ours = int(run_args["speak_every"]) == int(CONDITIONS["two_way"]["speak_every"]) and run_args["comm_mode"] == "comm"
         ours = ours and Path(str(run_args["vae_checkpoint"])).stem == "overcooked" and not deceptive and not silent
         waiter = Path(str(run_args.get("waiter_encoder", "overcooked_cook"))).stem  # the default, before it was saved
         return "two_way" if ours and waiter == "overcooked_cook" else "other_speaker"
     if deceptive or silent:
-        return "comm_population" if run_args["comm_mode"] == "comm" and not silent else "other_partner"
+        return "comm_population" if run_args["comm_mode"] == "comm" and not silent and not noisy else "other_partner"
+    if noisy:  # the partner also spoke noisy copies of the phrasings: one of ours with the robust encoder only
+        robust = run_args["comm_mode"] == "comm" and Path(str(run_args["vae_checkpoint"])).stem.endswith("_robust")
+        return "comm_robust_noisy" if robust else "other_partner"
     if run_args["comm_mode"] != "comm":
         return run_args["comm_mode"]
     encoder = str(run_args["vae_checkpoint"])

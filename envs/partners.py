@@ -233,6 +233,22 @@ def augment(
     return add_wrong_clause(text, intent, domain, TRAIN_NEGATIONS[domain], negation, rng)
 
 
+def with_noisy_copies(source: MessageSource, copies: int, seed: int, max_typo_rate: float = 0.5) -> MessageSource:
+    """``source`` with ``copies`` noisy copies of each of its phrasings added (``augment``: typos at a rate drawn
+    up to ``max_typo_rate``, the robust encoders' setting, then chatter and misleading and negating clauses from
+    the training sentences), reproducible from ``seed``: the training partner of ``ppo_comm_*.py
+    --train-noise-copies``, which speaks like the robust encoder's training data. For the train split only: no
+    evaluation sentence is ever added."""
+    if copies < 0:
+        raise ValueError(f"copies must be >= 0, got {copies}")
+    rng = np.random.default_rng([seed, 15485863])
+    phrasings = {
+        intent: texts + [augment(text, intent, source.domain, rng, max_typo_rate) for _ in range(copies) for text in texts]
+        for intent, texts in source.phrasings.items()
+    }
+    return MessageSource(source.domain, phrasings, f"{source.name}+{copies}noisy")
+
+
 def _rate_range(name: str, value) -> tuple[float, float]:
     low, high = (float(value), float(value)) if np.isscalar(value) else map(float, value)
     if not 0.0 <= low <= high <= 1.0:

@@ -6,7 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from conftest import REPO, find_run, run_script
+from conftest import REPO, assert_one_line_error, find_run, run_script
 
 import envs  # noqa: F401
 from envs.comm import CommWrapper, MessageSource
@@ -326,6 +326,23 @@ def test_none_and_oracle_runs(tmp_path):
         saved = torch.load(latest_run(tmp_path, mode) / "agent.pt", weights_only=True)
         assert saved["obs_dim"] == (10 if mode == "none" else 12)
         assert tuple(saved["args"]["partner_deception"]) == ((0.0, 0.5) if partner else (0.0, 0.0))
+
+
+def test_a_noisy_training_partner_speaks_noisy_copies_and_is_recorded(tmp_path):
+    # --train-noise-copies: the training partner's phrasings with their noisy copies (comm_robust_noisy), in the
+    # checkpoint's Args; a negative count is refused with one line before anything is written
+    mine = tmp_path / "mine.json"
+    mine.write_text(json.dumps({i: [f"the danger is {i}, mind it"] for i in ("left", "right", "center", "none")}))
+    common = ["--train-messages", mine, "--eval-messages", mine, "--num-envs", "1", "--num-steps", "128"]
+    proc = run_script(
+        REPO / "ppo_comm_lander.py", *common, "--train-noise-copies", "2", "--total-timesteps", "128",
+        "--eval-episodes", "1", cwd=tmp_path,
+    )  # fmt: skip
+    assert "training partner: 12 phrasings, " in proc.stdout and "+2noisy" in proc.stdout, proc.stdout
+    saved = torch.load(latest_run(tmp_path, "comm") / "agent.pt", weights_only=True)
+    assert saved["args"]["train_noise_copies"] == 2
+    refused = run_script(REPO / "ppo_comm_lander.py", *common, "--train-noise-copies", "-1", cwd=tmp_path, check=False)
+    assert_one_line_error(refused, "--train-noise-copies -1")
 
 
 def test_summarise_on_known_values():

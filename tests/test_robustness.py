@@ -46,6 +46,30 @@ def test_noisy_sources_are_valid_and_reproducible(domain):
     assert differs > 0.95 and {len(v) for v in noisy.phrasings.values()} == {len(v) for v in test.phrasings.values()}
 
 
+def test_noisy_training_copies_use_training_sentences_only(lander_test):
+    """The training partner of --train-noise-copies: the phrasings it was given first, then noisy copies of
+    them, reproducible from the seed, with no sentence of an evaluation's chatter, misleading or negating sets."""
+    import re
+
+    from envs.partners import MISLEADING_CHATTER, NEGATIONS, with_noisy_copies
+
+    small = MessageSource("lander", {i: texts[:20] for i, texts in lander_test.phrasings.items()}, "small")
+    noisy = with_noisy_copies(small, 3, seed=4)  # MessageSource validates every phrasing
+    assert noisy.phrasings == with_noisy_copies(small, 3, seed=4).phrasings
+    assert noisy.phrasings != with_noisy_copies(small, 3, seed=5).phrasings
+    assert with_noisy_copies(small, 0, seed=4).phrasings == small.phrasings
+    templates = MISLEADING_CHATTER["lander"] + NEGATIONS["lander"]
+    evaluation = [re.escape(s) for s in CHATTER] + [re.escape(t).replace(r"\{wrong\}", r"\w+") for t in templates]
+    for intent, texts in small.phrasings.items():
+        assert noisy.phrasings[intent][: len(texts)] == texts and len(noisy.phrasings[intent]) == 4 * len(texts)
+        pairs = list(zip(noisy.phrasings[intent][len(texts) :], texts * 3))
+        assert np.mean([copy != text for copy, text in pairs]) > 0.9
+        for copy, text in pairs:
+            assert not any(re.search(e, copy) and not re.search(e, text) for e in evaluation), copy
+    with pytest.raises(ValueError, match="copies"):
+        with_noisy_copies(small, -1, seed=4)
+
+
 @pytest.mark.parametrize("domain", ["lander", "merge", "overcooked"])
 def test_harder_noise_names_only_wrong_intents(domain):
     """Misleading chatter and negations add one clause that names a place of another intent of the domain

@@ -479,9 +479,22 @@ def test_encoder_conditions_in_table1():
     assert table1.condition_spec("comm_plain_z2", "lander") is None  # the 2-d plain VAE is lander's comm_plain
     assert table1.condition_spec("comm_plain_z2", "merge")["vae_checkpoint"] == "merge_plain_z2"
     assert table1.condition_spec("comm_keywords", "lander")["message_dim"] == "4"
-    for condition in ("comm_keywords", "comm_sbert", "comm_plain_z8", "comm_robust"):  # trains what condition_of names
+    for condition in ("comm_keywords", "comm_sbert", "comm_plain_z8", "comm_robust", "comm_robust_noisy"):
         spec = table1.condition_spec(condition, "merge")
-        assert table1.condition_of(spec) == condition
+        assert table1.condition_of(spec) == condition  # trains what condition_of names
+
+
+def test_noisy_training_partner_conditions():
+    # a partner that also spoke noisy copies makes comm_robust_noisy with the robust encoder only: the same
+    # training partner with another encoder, or with deception besides, is none of table1's conditions
+    import table1
+
+    spec = table1.condition_spec("comm_robust_noisy", "lander")
+    assert spec["vae_checkpoint"] == "lander_robust" and int(spec["train_noise_copies"]) > 0
+    assert table1.condition_of({**spec, "train_noise_copies": 0}) == "comm_robust"
+    for other in ({"vae_checkpoint": "lander"}, {"comm_mode": "none"}, {"partner_deception": [0.0, 0.5]}):
+        assert table1.condition_of({**spec, **other}) == "other_partner", other
+    assert table1.condition_spec("comm_robust_noisy", "overcooked") is None  # its script has no such partner
 
 
 def test_two_way_condition_in_table1(tmp_path):
