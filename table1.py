@@ -443,12 +443,9 @@ def training_commands(args):
                     f"{prefix}_{condition}",
                     *preset_flags(preset),
                 ]
-                if "message_dim" in spec:
-                    argv += ["--message-dim", spec["message_dim"]]
-                if "partner_deception" in spec:
-                    argv += ["--partner-deception", *spec["partner_deception"].split()]
-                if "speak_every" in spec:
-                    argv += ["--speak-every", spec["speak_every"]]
+                for key, value in spec.items():  # the condition's other options (--message-dim, --partner-deception, ...)
+                    if key not in ("comm_mode", "vae_checkpoint"):
+                        argv += [f"--{key.replace('_', '-')}", *value.split()]
                 if args.runs_dir != "runs":
                     argv += ["--runs-dir", args.runs_dir]
                 # one thread per run: the envs step in the run's own process unless it has the machine alone

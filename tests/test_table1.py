@@ -497,6 +497,27 @@ def test_noisy_training_partner_conditions():
     assert table1.condition_spec("comm_robust_noisy", "overcooked") is None  # its script has no such partner
 
 
+@pytest.mark.parametrize("domain", ["lander", "merge"])
+def test_every_training_command_trains_the_condition_it_is_for(tmp_path, domain):
+    # the command --train runs, read back by the script's own Args, is a run condition_of names as asked
+    import shlex
+
+    import tyro
+
+    import table1
+
+    script = importlib.import_module(table1.DOMAINS[domain]["script"].removesuffix(".py"))
+    conditions = [c for c in table1.CONDITIONS if table1.condition_spec(c, domain) is not None]
+    argv = ("--print-commands", "--domains", domain, "--presets", "paper", "--conditions", *conditions, "--seeds", "1")
+    proc = run_script(REPO / "table1.py", *argv, "--runs-dir", tmp_path, "--agents-dir", tmp_path / "none")
+    commands = proc.stdout.splitlines()
+    assert len(commands) == len(conditions), proc.stdout
+    for condition, command in zip(conditions, commands):
+        words = shlex.split(command)
+        run_args = tyro.cli(script.Args, args=words[words.index(table1.DOMAINS[domain]["script"]) + 1 :])
+        assert table1.condition_of(vars(run_args)) == condition, command
+
+
 def test_two_way_condition_in_table1(tmp_path):
     # the Overcooked cook that speaks: a condition of that domain only, told apart from the cooks that do not
     import table1
