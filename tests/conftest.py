@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
@@ -74,15 +75,105 @@ def tiny_corpus(domain="lander"):
     return {"domain": domain, "intents": json.loads(json.dumps(TINY_LANDER)), "provenance": {"method": "test fixture"}}
 
 
-def run_script(*argv, cwd=REPO, check=True, env=None, timeout=600):
-    """Run a repo script with this interpreter; returns the CompletedProcess (stdout+stderr as text)."""
-    full_env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
-    proc = subprocess.run(
-        [sys.executable, *map(str, argv)], cwd=cwd, env=full_env, capture_output=True, text=True, timeout=timeout
-    )
+# SEEDS_FULL_CHECKS=1: the checks that run on a sample of the shipped files (agents, ...) run on every one of them
+FULL_CHECKS = os.environ.get("SEEDS_FULL_CHECKS", "") not in ("", "0")
+
+
+def sample_per(items, group, k, seed=0):
+    """``k`` of ``items`` from each group (``group(item)``), the same ones on every run: a test's sample of the
+    shipped files, in the order of ``items``."""
+    import random
+
+    groups = {}
+    for item in items:
+        groups.setdefault(group(item), []).append(item)
+    chosen = {id(x) for members in groups.values() for x in random.Random(seed).sample(members, min(k, len(members)))}
+    return [item for item in items if id(item) in chosen]
+
+
+def run_script(*argv, cwd=REPO, check=True, env=None, timeout=600, subprocess_=False):
+    """Run a repo script (``path.py ...`` or ``-m module ...``) as its command line would, and return a
+    ``CompletedProcess`` (stdout and stderr as text). In this process by default (``run_in_process``): the same
+    ``__main__``, argument parsing and exit code, without a new interpreter importing torch, SBERT and the envs
+    again. ``subprocess_=True`` starts a fresh interpreter: the witness of the real command line."""
+    run = run_in_subprocess if subprocess_ or argv[0] == "-c" else run_in_process  # -c: code that asks a fresh one
+    proc = run([str(arg) for arg in argv], Path(cwd), env or {}, timeout)
     if check and proc.returncode != 0:
         raise AssertionError(f"{argv} exited {proc.returncode}\nstdout:\n{proc.stdout}\nstderr:\n{proc.stderr}")
     return proc
+
+
+def run_in_subprocess(argv, cwd, env, timeout):
+    full_env = {**os.environ, "PYTHONUNBUFFERED": "1", **env}
+    return subprocess.run([sys.executable, *argv], cwd=cwd, env=full_env, capture_output=True, text=True, timeout=timeout)
+
+
+# Python's own warning filters in a fresh interpreter (python -W default off): what a script's stderr shows
+FRESH_INTERPRETER_FILTERS = [
+    ("default", DeprecationWarning, "__main__"),
+    ("ignore", DeprecationWarning, None),
+    ("ignore", PendingDeprecationWarning, None),
+    ("ignore", ImportWarning, None),
+    ("ignore", ResourceWarning, None),
+]
+
+
+def run_in_process(argv, cwd, env, timeout=None):
+    """``python argv...`` inside this interpreter: ``runpy`` runs the script as ``__main__`` with ``sys.argv``,
+    the working directory and the environment set as for a subprocess, its stdout and stderr captured (warnings
+    shown on stderr once per place, as a fresh interpreter does), an uncaught exception printed as a traceback
+    with exit code 1, ``SystemExit`` giving the exit code. What a script changes in the process (environment,
+    working directory, torch's thread count and determinism flag) is put back afterwards. ``timeout`` is not
+    enforced here."""
+    import runpy
+    import traceback
+    import warnings
+    from contextlib import redirect_stderr, redirect_stdout
+    from io import StringIO
+
+    import torch
+
+    saved_argv, saved_cwd, saved_env = sys.argv[:], os.getcwd(), dict(os.environ)
+    saved_threads, saved_deterministic = torch.get_num_threads(), torch.are_deterministic_algorithms_enabled()
+    out, err = StringIO(), StringIO()
+    code = 0
+    try:
+        os.environ.update(env)
+        if "OMP_NUM_THREADS" in env:  # what a fresh interpreter's torch would take from it
+            torch.set_num_threads(int(env["OMP_NUM_THREADS"]))
+        os.chdir(cwd)
+        with redirect_stdout(out), redirect_stderr(err), warnings.catch_warnings():
+            warnings.resetwarnings()
+            for action, category, module in reversed(FRESH_INTERPRETER_FILTERS):
+                warnings.filterwarnings(action, category=category, module=module or "")
+            warnings.showwarning = lambda message, category, filename, lineno, file=None, line=None: err.write(
+                warnings.formatwarning(message, category, filename, lineno, line)
+            )
+            try:
+                if argv[0] == "-m":
+                    sys.argv = [argv[1], *argv[2:]]
+                    runpy.run_module(argv[1], run_name="__main__", alter_sys=True)
+                else:
+                    sys.argv = argv[:]
+                    runpy.run_path(argv[0], run_name="__main__")
+            except SystemExit as stop:
+                if stop.code is None or isinstance(stop.code, int):
+                    code = stop.code or 0
+                else:
+                    print(stop.code, file=sys.stderr)
+                    code = 1
+            except Exception:
+                traceback.print_exc()
+                code = 1
+            sys.stdout.flush()
+    finally:
+        sys.argv = saved_argv
+        os.chdir(saved_cwd)
+        os.environ.clear()
+        os.environ.update(saved_env)
+        torch.set_num_threads(saved_threads)
+        torch.use_deterministic_algorithms(saved_deterministic)
+    return subprocess.CompletedProcess(argv, code, out.getvalue(), err.getvalue())
 
 
 def assert_one_line_error(proc, *words):
@@ -98,6 +189,15 @@ def assert_one_line_error(proc, *words):
     return lines[0]
 
 
+def pytest_configure(config):
+    """Under pytest-xdist (``-n 2``: a worker per core), every worker and what it starts uses one thread."""
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        import torch
+
+        os.environ["OMP_NUM_THREADS"] = os.environ["MKL_NUM_THREADS"] = "1"
+        torch.set_num_threads(1)
+
+
 def find_run(root, run_prefix, mode):
     """The latest run directory ``<root>/runs/<run_prefix>__<mode>__*`` written by a PPO script."""
     runs = sorted((Path(root) / "runs").glob(f"{run_prefix}__{mode}__*"))
@@ -107,12 +207,17 @@ def find_run(root, run_prefix, mode):
 
 @pytest.fixture(scope="session", autouse=True)
 def latent_cache_dir(tmp_path_factory):
-    """One fresh latent cache (envs.latent_cache) for the session, shared by the scripts the tests start (they
+    """One fresh latent cache (envs.latent_cache) for the test run, shared by the scripts the tests start (they
     inherit the environment): what one test encodes, the next reads, and nothing is written into the repo."""
     from envs.latent_cache import CACHE_DIR_ENV
 
     previous = os.environ.get(CACHE_DIR_ENV)
-    os.environ[CACHE_DIR_ENV] = str(tmp_path_factory.mktemp("cache"))
+    # one cache for every pytest-xdist worker of the run, in the folder above theirs: an SBERT encoding one worker
+    # made, the other reads (entries are written atomically, so two workers writing the same one is harmless)
+    base = tmp_path_factory.getbasetemp()
+    shared = base.parent / "cache" if os.environ.get("PYTEST_XDIST_WORKER") else base / "cache"
+    shared.mkdir(exist_ok=True)
+    os.environ[CACHE_DIR_ENV] = str(shared)
     yield Path(os.environ[CACHE_DIR_ENV]) / "latents"
     if previous is None:
         del os.environ[CACHE_DIR_ENV]
@@ -181,6 +286,15 @@ def session_encoder():
         return encoders[str(checkpoint)]
 
     return get
+
+
+def observation_size(script, mode, source):
+    """The observation size the training loop gets in ``mode``: the script's own env, built here."""
+    env = script.make_env(
+        script.Args.env_id, comm_mode=mode, source=source, encoder=None, message_every=0,
+        message_dim=script.Args.message_dim, env_kwargs={}, training=True,
+    )()  # fmt: skip
+    return int(np.prod(env.observation_space.shape))
 
 
 PLAIN = {domain: str(REPO / "data" / "vae" / f"{domain}_plain.pt") for domain in ("lander", "merge", "overcooked")}

@@ -138,7 +138,9 @@ def test_a_damaged_shipped_agent_is_refused(tmp_path, tensor):
 def test_a_damaged_agent_stops_the_scripts_with_one_line(tmp_path):
     copy = shipped_copy(tmp_path, "agents/lander/rlzoo/comm_seed1.pt")
     damage(copy, "actor.0.weight")
-    proc = run_script(REPO / "ppo_comm_lander.py", "--eval-only", "--checkpoint", copy, cwd=tmp_path, check=False)
+    proc = run_script(
+        REPO / "ppo_comm_lander.py", "--eval-only", "--checkpoint", copy, cwd=tmp_path, check=False, subprocess_=True
+    )  # the real command line: exit code, one line, no traceback
     assert_one_line_error(proc, str(copy), "do not match the SHA-256", "python -m envs.manifest")
     proc = run_script(
         REPO / "table1.py",
@@ -149,6 +151,7 @@ def test_a_damaged_agent_stops_the_scripts_with_one_line(tmp_path):
         "--out-dir",
         tmp_path / "out",
         check=False,
+        subprocess_=True,
     )
     assert_one_line_error(proc, str(copy), "damaged")
     assert not (tmp_path / "out" / "evals").exists()
@@ -225,7 +228,7 @@ def test_truncated_and_random_files_are_named_for_what_they_are(tmp_path):
     assert_one_line_error(proc, str(truncated), "a truncated or damaged PyTorch file", "expected a lander agent")
     noise = tmp_path / "noise.pt"
     noise.write_bytes(np.random.default_rng(0).bytes(5000))
-    proc = run_script(REPO / "ppo_comm_merge.py", "--resume", noise, cwd=tmp_path, check=False)
+    proc = run_script(REPO / "ppo_comm_merge.py", "--resume", noise, cwd=tmp_path, check=False, subprocess_=True)
     assert_one_line_error(proc, "not a PyTorch file", "expected a merge run checkpoint")
     assert not (tmp_path / "runs").exists()
     # --debug (or SEEDS_DEBUG=1) shows the traceback as well
@@ -349,13 +352,11 @@ def test_eval_only_writes_under_runs_named_after_the_agent_and_the_messages(tmp_
             mine,
             "--eval-episodes",
             "1",
-            "--capture-video",
             cwd=tmp_path,
         )
-    for seed in (1, 2):
+    for seed in (1, 2):  # (the GIF beside it: test_lander.test_eval_only_with_my_messages_and_video)
         out = tmp_path / "runs" / "evals" / f"lander_zone_penalty1_none_seed{seed}__my.json"
         assert json.loads(out.read_text())["checkpoint"] == str(LEGACY / f"none_seed{seed}.pt")
-        assert out.with_suffix(".gif").read_bytes()[:6] == b"GIF89a"
     assert set(LEGACY.iterdir()) == shipped
 
 
@@ -464,6 +465,11 @@ def test_the_cli_error_path_end_to_end(tmp_path, agents):
         MessageSource.resolve(str(tmp_path / "missing.json"), "lander")
 
 
+# options each script's --help must list (beside its docstring)
+FLAGS = {
+    "vae_train.py": ("--domain", "--latent-dim", "--intent-weight", "--beta", "--epochs", "--seed", "--out"),
+    "gen_messages.py": ("--backend", "--base-url", "--sbert-model", "--n-per-intent", "--split", "--force"),
+}
 SCRIPTS = ["ppo_comm_lander.py", "ppo_comm_merge.py", "table1.py", "robustness.py", "vae_train.py", "gen_messages.py"]
 
 
@@ -475,6 +481,8 @@ def test_help_says_what_the_script_does(script):
     assert docstring, f"{script} has no docstring"
     first = " ".join(docstring.split("\n\n")[0].split())
     help_text = run_script(REPO / script, "--help").stdout
+    for flag in FLAGS.get(script, ()):
+        assert flag in help_text, (script, flag)
     usage, rest = help_text.split("\n", 1)
     assert usage.startswith("usage:") and " ".join(rest.split()).startswith(first), (first, rest[:300])
     if script.startswith("ppo_comm"):

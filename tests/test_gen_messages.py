@@ -58,8 +58,10 @@ def test_invalid_corpus_is_a_clear_error(tmp_path):
     corpus["intents"]["left"]["test"].append("Keep right.")  # leaks: "keep right" is in train
     (tmp_path / "lander.json").write_text(json.dumps(corpus))
     proc = run_script(
-        REPO / "gen_messages.py", "--messages-dir", tmp_path, "--embeddings-dir", tmp_path, "--no-check-sizes", check=False
-    )
+        *(REPO / "gen_messages.py", "--messages-dir", tmp_path, "--embeddings-dir", tmp_path, "--no-check-sizes"),
+        check=False,
+        subprocess_=True,
+    )  # the real command line
     assert proc.returncode == 2 and "leaks across splits" in proc.stderr
     assert not (tmp_path / "lander.npz").exists()
 
@@ -284,11 +286,8 @@ def test_file_backend_splits_by_style(tmp_path):
     )
 
 
-def test_help_lists_options():
-    proc = run_script(REPO / "gen_messages.py", "--help")
-    for flag in ("--backend", "--base-url", "--sbert-model", "--n-per-intent", "--split", "--force"):
-        assert flag in proc.stdout
-    assert run_script(REPO / "gen_messages.py", "--no-such-flag", check=False).returncode != 0
+def test_unknown_flags_are_refused():
+    assert run_script(REPO / "gen_messages.py", "--no-such-flag", check=False).returncode == 2
 
 
 def test_other_sbert_models_load_by_path_and_missing_ones_fail_clearly():

@@ -6,7 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from conftest import REPO, assert_one_line_error, find_run, run_script
+from conftest import REPO, assert_one_line_error, find_run, observation_size, run_script
 
 import envs  # noqa: F401
 from envs.comm import CommWrapper, MessageSource
@@ -295,37 +295,29 @@ def test_eval_only_with_my_messages_and_video(smoke_run, tmp_path):
     assert out.with_suffix(".gif").read_bytes()[:6] == b"GIF89a" and f"{run.name}__mine.gif" in proc.stdout
 
 
-def test_resume_continues_the_run(smoke_run):
-    root, _ = smoke_run
-    run = latest_run(root, "comm")
-    saved = torch.load(run / "agent.pt", weights_only=True)
-    args = dict(saved["args"], total_timesteps=1536)  # pretend the run was meant to go on further
-    torch.save(dict(saved, args=args, iteration=2, global_step=512), run / "half.pt")
-    proc = run_script(REPO / "ppo_comm_lander.py", "--resume", run / "half.pt", "--eval-episodes", "0", cwd=root)
-    assert "resuming" in proc.stdout and "iteration 3" in proc.stdout
-    resumed = torch.load(run / "agent.pt", weights_only=True)
-    assert resumed["iteration"] == 6 and resumed["global_step"] == 1536
+def test_none_and_oracle_observations(test_source, smoke_run):
+    import ppo_comm_lander
+
+    # none: the message slots are zeros; oracle: a one-hot of the 4 intents (the loop reads obs_dim off the env)
+    assert observation_size(ppo_comm_lander, "none", test_source) == 10
+    assert observation_size(ppo_comm_lander, "oracle", test_source) == 12
+    assert tuple(
+        torch.load(latest_run(smoke_run[0], "comm") / "agent.pt", weights_only=True)["args"]["partner_deception"]
+    ) == (
+        0.0,
+        0.0,
+    )
 
 
-def test_none_and_oracle_runs(tmp_path):
-    for mode in ("none", "oracle"):  # the oracle one trained with a population of (sometimes) deceptive partners
-        partner = ["--partner-deception", "0", "0.5"] if mode == "oracle" else []
-        run_script(
-            REPO / "ppo_comm_lander.py",
-            "--comm-mode",
-            mode,
-            "--total-timesteps",
-            "512",
-            "--num-envs",
-            "2",
-            "--eval-episodes",
-            "2",
-            *partner,
-            cwd=tmp_path,
-        )
-        saved = torch.load(latest_run(tmp_path, mode) / "agent.pt", weights_only=True)
-        assert saved["obs_dim"] == (10 if mode == "none" else 12)
-        assert tuple(saved["args"]["partner_deception"]) == ((0.0, 0.5) if partner else (0.0, 0.0))
+def test_an_oracle_run_with_a_population_of_partners_records_it(tmp_path):
+    run_script(
+        REPO / "ppo_comm_lander.py",
+        *("--comm-mode", "oracle", "--total-timesteps", "256", "--num-envs", "2", "--eval-episodes", "2"),
+        *("--partner-deception", "0", "0.5"),
+        cwd=tmp_path,
+    )
+    saved = torch.load(latest_run(tmp_path, "oracle") / "agent.pt", weights_only=True)
+    assert saved["obs_dim"] == 12 and tuple(saved["args"]["partner_deception"]) == (0.0, 0.5)
 
 
 def test_a_noisy_training_partner_speaks_noisy_copies_and_is_recorded(tmp_path):

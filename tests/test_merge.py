@@ -7,7 +7,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from conftest import REPO, find_run, run_script
+from conftest import REPO, find_run, observation_size, run_script
 from highway_env.envs.common.observation import KinematicObservation
 from highway_env.road.lane import SineLane, StraightLane
 from highway_env.road.road import Road, RoadNetwork
@@ -510,20 +510,11 @@ def test_resume_continues_the_run(smoke_run):
     assert resumed["iteration"] == 3 and resumed["global_step"] == 768
 
 
-def test_none_and_oracle_runs_sync(tmp_path):
-    for mode in ("none", "oracle"):
-        run_script(
-            REPO / "ppo_comm_merge.py",
-            "--comm-mode",
-            mode,
-            "--total-timesteps",
-            "256",
-            "--num-envs",
-            "2",
-            "--no-async-envs",
-            "--eval-episodes",
-            "2",
-            cwd=tmp_path,
-        )
-        saved = torch.load(latest_run(tmp_path, mode) / "agent.pt", weights_only=True)
-        assert saved["obs_dim"] == 25 + (32 if mode == "none" else 2)
+def test_none_and_oracle_observations():
+    # none: 32 zeros in the message slots; oracle: a one-hot of the 2 sides (the loop reads obs_dim off the env;
+    # the --no-async-envs loop itself: test_ppo_loop)
+    import ppo_comm_merge
+
+    source = MessageSource.from_corpus("merge", "test")
+    assert observation_size(ppo_comm_merge, "none", source) == 25 + 32
+    assert observation_size(ppo_comm_merge, "oracle", source) == 25 + 2

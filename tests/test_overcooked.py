@@ -272,5 +272,7 @@ def test_a_lander_agent_is_refused_with_one_line(tmp_path):
 
     lander = tmp_path / "lander.pt"
     make_agent("lander", "none", 1, lander)
-    proc = run_script(REPO / "ppo_comm_overcooked.py", "--eval-only", "--checkpoint", lander, cwd=tmp_path, check=False)
+    proc = run_script(
+        REPO / "ppo_comm_overcooked.py", "--eval-only", "--checkpoint", lander, cwd=tmp_path, check=False, subprocess_=True
+    )  # the real command line
     assert_one_line_error(proc, "takes a overcooked agent", "python ppo_comm_lander.py --eval-only --checkpoint")

@@ -252,6 +252,12 @@ def test_scripts_train_with_baseline_encoders(tmp_path):
     assert bad.returncode != 0 and "pass --message-dim 2" in bad.stderr
 
 
+def test_the_command_line_refuses_an_unknown_preset():
+    # the real command line (a fresh interpreter): tyro's choices, exit code 2, no traceback
+    proc = run_script(REPO / "robustness.py", "--preset", "sb3", check=False, subprocess_=True)
+    assert proc.returncode == 2 and "sb3" in proc.stderr and "Traceback" not in proc.stderr
+
+
 @pytest.fixture(scope="module")
 def robustness_run(tmp_path_factory):
     root = tmp_path_factory.mktemp("robust")

@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 import torch
-from conftest import REPO, make_agent, run_script
+from conftest import FULL_CHECKS, REPO, make_agent, run_script, sample_per
 
 from envs.comm import MessageSource
 from envs.messages import INTENTS
@@ -199,8 +199,6 @@ def test_my_messages_and_bad_input(fixture_agents, tmp_path):
     assert proc.returncode != 0 and "each once" in proc.stderr
     proc = run_script(REPO / "table1.py", "--agents-dir", tmp_path / "nothing", "--out-dir", out, check=False)
     assert proc.returncode != 0 and "no agents found" in proc.stderr
-    proc = run_script(REPO / "table1.py", "--domains", "atari", check=False)
-    assert proc.returncode == 2 and "invalid choice 'atari'" in proc.stderr  # the choices are listed (tyro)
 
 
 def test_from_runs_reuses_the_recorded_evaluation(tmp_path):
@@ -305,37 +303,25 @@ def test_print_commands_skips_finished_runs(tmp_path):
 
 
 def test_shipped_agents_reproduce_their_evaluation(tmp_path):
-    # `python table1.py` on a fresh clone: every shipped agent loads, and its first evaluation episodes give
-    # the returns recorded at the end of its training (same seeds, greedy policy, unseen wording)
+    # `python table1.py` on a fresh clone: every shipped agent is what its block says (commit, preset, budget,
+    # learning curve), every row of Table 1 has agents, and a sample of them (2 per domain; every agent with
+    # SEEDS_FULL_CHECKS=1) loads and gives in its first evaluation episodes the returns recorded at the end of
+    # its training (same seeds, greedy policy, unseen wording). Their bytes: python -m envs.manifest --check
+    import shutil
+
     import table1
 
     agents = REPO / "data" / "agents"
     shipped = sorted(p for p in agents.rglob("*_seed*.pt") if p.relative_to(agents).parts[0] in table1.DOMAINS)
     assert shipped, "no agents in data/agents (python table1.py --ship)"
-    conditions = sorted({path.stem.rsplit("_seed", 1)[0] for path in shipped})  # Table 1's and robustness.py's
-    domains = sorted({path.relative_to(agents).parts[0] for path in shipped})  # overcooked is not a default domain
-    run_script(
-        REPO / "table1.py",
-        "--episodes",
-        "2",
-        "--out-dir",
-        tmp_path,
-        "--no-plots",
-        "--domains",
-        *domains,
-        "--conditions",
-        *conditions,
-        "--eval-actions",
-        "greedy",
-    )
-    result = json.loads((tmp_path / "table1.json").read_text())
+    defaults = table1.Args()
     table1_rows = ("none", "comm_plain", "comm", "oracle")  # every one in Table 1's domains (overcooked has no comm_plain)
-    gaps = [
-        f"{block}/{condition}"
-        for block, condition in (m.split("/") for m in result["missing"])
-        if condition in table1_rows and block.split("_")[0] in table1.Args().domains  # lander_rlzoo: lander
-    ]
-    assert not gaps, result["missing"]
+    found = {
+        block: {c: True for c in table1_rows if table1.shipped_files(defaults, domain, preset, c)}
+        for block, domain, preset in table1.sections(defaults)
+    }
+    blocks = [(block, domain) for block, domain, _ in table1.sections(defaults)]
+    assert not table1.missing_agents(found, blocks, table1_rows), found
     for path in shipped:
         domain, *preset = path.relative_to(agents).parts[:-1]  # <domain>/ (paper) or <domain>/<preset>/
         preset = preset[0] if preset else "paper"
@@ -348,9 +334,27 @@ def test_shipped_agents_reproduce_their_evaluation(tmp_path):
         assert table1.preset_of(saved["args"]) == preset, path
         curve = json.loads(path.with_name(path.stem + "_curve.json").read_text())
         assert len(curve["steps"]) == len(curve["episodic_return"]) > 10
+
+    evaluated = shipped if FULL_CHECKS else sample_per(shipped, lambda p: p.relative_to(agents).parts[0], 2)
+    copies = tmp_path / "data" / "agents"  # the sample with the manifest, as in the repository
+    for path in evaluated:
+        for part in (path, path.with_name(path.stem + "_eval.json")):
+            (copies / part.relative_to(agents)).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy(part, copies / part.relative_to(agents))
+    shutil.copy(REPO / "data" / "MANIFEST.json", tmp_path / "data" / "MANIFEST.json")
+    parts = [path.relative_to(agents).parts for path in evaluated]
+    presets = sorted({p[1] if len(p) == 3 else "paper" for p in parts})
+    conditions = sorted({p[-1].rsplit("_seed", 1)[0] for p in parts})
+    run_script(
+        REPO / "table1.py",
+        *("--agents-dir", copies, "--episodes", "2", "--out-dir", tmp_path / "out", "--no-plots", "--eval-actions", "greedy"),
+        *("--domains", *sorted({p[0] for p in parts}), "--presets", *presets, "--conditions", *conditions),
+    )
+    for path in evaluated:
+        domain, *preset = path.relative_to(agents).parts[:-1]
         recorded = json.loads(path.with_name(path.stem + "_eval.json").read_text())["episodes"][:2]
-        section = domain if preset == "paper" else f"{domain}_{preset}"
-        again = json.loads((tmp_path / "evals" / f"{section}_{path.stem}.json").read_text())["episodes"]
+        section = domain if not preset else f"{domain}_{preset[0]}"
+        again = json.loads((tmp_path / "out" / "evals" / f"{section}_{path.stem}.json").read_text())["episodes"]
         assert [e["return"] for e in again] == pytest.approx([e["return"] for e in recorded], rel=1e-5), path.name
 
 

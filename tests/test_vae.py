@@ -76,11 +76,10 @@ def test_stale_embeddings_are_refused(tiny_workspace, tmp_path):
     assert not (tmp_path / "x.pt").exists()
 
 
-def test_help_and_unknown_flags():
-    proc = run_script(REPO / "vae_train.py", "--help")
-    for flag in ("--domain", "--latent-dim", "--intent-weight", "--beta", "--epochs", "--seed", "--out"):
-        assert flag in proc.stdout
-    assert run_script(REPO / "vae_train.py", "--epoch", "3", check=False).returncode != 0
+def test_unknown_flags_are_refused():
+    # the real command line (a fresh interpreter): a mistyped option fails loudly (nanoGPT's rule)
+    proc = run_script(REPO / "vae_train.py", "--epoch", "3", check=False, subprocess_=True)
+    assert proc.returncode == 2 and "--epoch" in proc.stderr and "Traceback" not in proc.stderr
 
 
 def test_lora_merge_equals_the_trained_adapter():
