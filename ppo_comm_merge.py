@@ -13,6 +13,7 @@ Input that is not what an option asks for (a damaged or truncated checkpoint, an
 messages file that breaks a rule) stops the script with one line and exit code 2 (--debug: with the traceback).
 """
 
+import io
 import os
 import random
 import time
@@ -31,10 +32,10 @@ from torch.distributions.categorical import Categorical
 from torch.utils.tensorboard import SummaryWriter
 
 from envs.checkpoint import read_agent, with_digests
-from envs.cli import InputError, bad_input_exits
+from envs.cli import InputError, bad_input_exits, check_at_least
 from envs.comm import CommWrapper, MessageSource, PrecomputedLatents, check_source
-from envs.evaluation import evaluate_policy, info_at, save_gif, summarise, write_eval
-from envs.files import atomic_path, git_commit
+from envs.evaluation import evaluate_policy, evaluated_step, info_at, keep_earlier_eval, save_gif, summarise, write_eval
+from envs.files import atomic_path, claim_dir, disk_space_checked, git_commit
 from envs.messages import INTENTS
 from envs.partners import UnreliablePartner, with_noisy_copies
 from envs.wrappers import FinalInfoOnly
@@ -151,7 +152,8 @@ class Args:
     refused. A finished run that has its eval.json is left as it is; a raised budget trains on, and the run's
     evaluation so far is kept as eval_step<N>.json"""
     eval_episodes: int = 100
-    """evaluation episodes at the end, balanced over merge sides"""
+    """evaluation episodes at the end, balanced over merge sides (0: no evaluation and no eval.json; --eval-only
+    needs 1 or more)"""
     eval_messages: str = "test"
     """phrasings the partner uses in evaluation: test (unseen wording), train, or a JSON file"""
     eval_seed: int = 100_000
@@ -291,11 +293,32 @@ def save_agent(path, agent, optimizer, args, iteration, global_step, obs_dim, n_
         "intents": list(INTENTS[DOMAIN]),
         "commit": COMMIT,
     }
-    with atomic_path(path) as tmp:
-        torch.save(with_digests(checkpoint, ("model", "optimizer")), tmp)
+    checkpoint = with_digests(checkpoint, ("model", "optimizer"))
+    # a full disk ends the run with one line naming the file (its last checkpoint stays as it was)
+    with bad_input_exits(args.debug), disk_space_checked(path, lambda: serialized_size(checkpoint)):
+        with atomic_path(path) as tmp:
+            torch.save(checkpoint, tmp)
+
+
+def serialized_size(checkpoint) -> int:
+    """The bytes torch.save writes for ``checkpoint`` (serialized in memory)."""
+    buffer = io.BytesIO()
+    torch.save(checkpoint, buffer)
+    return buffer.tell()
 
 
 RESUME_OPTIONS = ("total_timesteps", "save_every", "eval_episodes", "debug")  # what --resume may set anew
+# the least value of each seed and count (envs.cli.check_at_least), checked before anything is written
+AT_LEAST = {
+    "seed": 0,
+    "num_envs": 1,
+    "num_steps": 1,
+    "num_minibatches": 1,
+    "update_epochs": 1,
+    "save_every": 1,
+    "eval_episodes": 0,
+    "eval_seed": 0,
+}
 
 
 def saved_args(saved) -> dict:
@@ -419,6 +442,7 @@ if __name__ == "__main__":
     if args.eval_only:
         # bad input (a damaged or foreign checkpoint, a bad messages file) ends here: one line, exit code 2
         with bad_input_exits(args.debug):
+            check_at_least(args, {"eval_episodes": 1, "eval_seed": 0})
             if not args.checkpoint:
                 raise InputError("--eval-only needs --checkpoint PATH")
             saved = read_agent(args.checkpoint, DOMAIN)
@@ -437,6 +461,15 @@ if __name__ == "__main__":
         if args.resume:  # the run's own Args and directory; training goes on to its total_timesteps
             saved = read_agent(args.resume, DOMAIN, for_resume=True)
             args = resumed_args(saved, args.resume)
+        check_at_least(args, AT_LEAST)
+        batch = args.num_envs * args.num_steps
+        if args.total_timesteps < batch:  # no iteration would run: no checkpoint, an untrained agent evaluated
+            raise InputError(
+                f"--total-timesteps {args.total_timesteps}: less than one batch; a run trains at least --num-envs "
+                f"{args.num_envs} x --num-steps {args.num_steps} = {batch} steps"
+            )
+        if args.num_minibatches > batch:
+            raise InputError(f"--num-minibatches {args.num_minibatches}: more than the {batch} steps of a batch")
         train_source = MessageSource.resolve(args.train_messages, DOMAIN)
         if args.train_noise_copies < 0:
             raise InputError(f"--train-noise-copies {args.train_noise_copies}: a number of copies, 0 or more")
@@ -452,17 +485,16 @@ if __name__ == "__main__":
         run_dir = Path(args.runs_dir) / run_name
     else:
         run_dir = Path(args.resume).parent
-        if (run_dir / "eval.json").exists():  # a finished evaluation is never redone or overwritten
-            if saved["iteration"] >= args.num_iterations:
-                print(
-                    f"nothing to do: {run_dir} has trained its {args.num_iterations} iterations and has its "
-                    f"evaluation (eval.json); a --total-timesteps above {args.total_timesteps} trains on, "
-                    f"--eval-only --checkpoint {args.resume} evaluates it again (into --eval-dir)"
-                )
-                raise SystemExit(0)
-            kept = run_dir / f"eval_step{saved['global_step']}.json"
-            os.replace(run_dir / "eval.json", kept)
-            print(f"training on: the evaluation at step {saved['global_step']} is kept as {kept}")
+        evaluated = evaluated_step(run_dir / "eval.json")
+        if evaluated == saved["global_step"] and saved["iteration"] >= args.num_iterations:
+            print(  # a finished evaluation is never redone or overwritten
+                f"nothing to do: {run_dir} has trained its {args.num_iterations} iterations and has its "
+                f"evaluation (eval.json); a --total-timesteps above {args.total_timesteps} trains on, "
+                f"--eval-only --checkpoint {args.resume} evaluates it again (into --eval-dir)"
+            )
+            raise SystemExit(0)
+        if evaluated is not None:  # nothing is moved until the new checkpoint is saved
+            print(f"training on: the evaluation at step {evaluated} will be kept as eval_step{evaluated}.json")
 
     # TRY NOT TO MODIFY: seeding
     random.seed(args.seed)
@@ -476,6 +508,8 @@ if __name__ == "__main__":
     # always was (a VAE's construction draws from torch's generator), and must read every phrasing of the run
     with bad_input_exits(args.debug):
         encoder = load_message_encoder(args, train_source, eval_source)
+        if saved is None:  # this run's alone: another one of the same name started in the same second is refused
+            claim_dir(run_dir)
     writer = SummaryWriter(str(run_dir))
     writer.add_text(
         "hyperparameters",
@@ -666,5 +700,11 @@ if __name__ == "__main__":
     if start_iteration > args.num_iterations:
         print(f"nothing to train: the checkpoint is at iteration {start_iteration - 1} of {args.num_iterations}")
     args.checkpoint = str(run_dir / "agent.pt")
+    # the new checkpoint is saved: an evaluation of an earlier step is copied aside, then replaced in one rename
+    kept = keep_earlier_eval(run_dir / "eval.json", global_step)
+    if kept:
+        print(f"the evaluation at step {kept.stem.removeprefix('eval_step')} is kept as {kept}")
     if args.eval_episodes > 0:
         run_evaluation(args, agent, encoder, run_dir / "eval.json", device)
+    elif kept:
+        (run_dir / "eval.json").unlink()  # it evaluated an earlier agent; eval_step<N>.json has it

@@ -25,6 +25,7 @@ import torch
 import tyro
 
 import table1
+from envs.cli import bad_input_exits, check_at_least, check_ray_address
 from envs.comm import MessageSource, PrecomputedLatents
 from envs.evaluation import compare_with_baseline, evaluate_policy
 from envs.files import git_commit, write_json_atomic
@@ -740,6 +741,11 @@ def plot_encoders(result, out):
 
 if __name__ == "__main__":
     args = tyro.cli(Args, description=__doc__)
+    with bad_input_exits():  # every count and the Ray address checked before anything runs
+        check_at_least(args, {"episodes": 1, "jobs": 1, "timing_repeats": 1, "seeds": 0, "encoder_seeds": 0})
+        check_at_least(args, {"eval_seed": 0, "total_timesteps": 0, "phrasings_per_intent": 0})
+        if args.train:
+            check_ray_address(args.ray_address)
     if args.train:
         train_missing(args)
     start = time.time()

@@ -23,6 +23,7 @@ import shlex
 import sys
 import time
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Literal
 
@@ -31,7 +32,7 @@ import torch
 import tyro
 
 from envs.checkpoint import read_agent
-from envs.cli import InputError, bad_input_exits
+from envs.cli import InputError, bad_input_exits, check_at_least, check_ray_address
 from envs.comm import MessageSource, check_source
 from envs.evaluation import compare, compare_with_baseline, pool_seeds, returns_by_intent
 from envs.files import git_commit, write_json_atomic
@@ -372,13 +373,24 @@ def is_sweep_run(args, run_args, condition, preset) -> bool:
 
 def finished_runs(args, domain, condition, preset="paper"):
     """Run directories of ``condition`` trained with ``preset`` that have an end-of-training eval.json (the last
-    thing a run writes), by seed; the latest finished run of a seed wins."""
+    thing a run writes) and their agent.pt, by seed; the latest finished run of a seed wins. A run with an
+    eval.json but no agent.pt is left out with a warning that names it (that seed is trained again)."""
     runs = {}
     for path in run_files(args, domain, "eval.json"):
         run_args = json.loads(path.read_text())["args"]
         if is_sweep_run(args, run_args, condition, preset):
+            if not (path.parent / "agent.pt").exists():
+                print(f"warning: {path.parent} has an eval.json but no agent.pt: left out", file=sys.stderr)
+                continue
             runs[int(run_args["seed"])] = path.parent
     return dict(sorted(runs.items()))
+
+
+def lacks(args, domain, condition, preset, seed) -> str | None:
+    """What a run of ``seed`` that exited 0 failed to write: None once ``finished_runs`` has it."""
+    if seed in finished_runs(args, domain, condition, preset):
+        return None
+    return f"exit 0 but no run of seed {seed} in {args.runs_dir} with its agent.pt and eval.json"
 
 
 def interrupted_runs(args, domain, condition, preset, steps):
@@ -454,6 +466,22 @@ def training_commands(args):
     return todo
 
 
+def check_budget(args) -> None:
+    """An InputError if --total-timesteps is below one batch (num_envs x num_steps) of a run to train: the
+    script would refuse every run of the sweep."""
+    if not args.total_timesteps:
+        return
+    for name, domain, preset in sections(args):
+        script = importlib.import_module(Path(DOMAINS[domain]["script"]).stem)
+        options = {**vars(script.Args()), **PRESETS[preset]["hyperparameters"]}
+        batch = options["num_envs"] * options["num_steps"]
+        if args.total_timesteps < batch:
+            raise InputError(
+                f"--total-timesteps {args.total_timesteps}: less than one batch of the {name} runs; they train at "
+                f"least {options['num_envs']} envs x {options['num_steps']} steps = {batch} steps"
+            )
+
+
 def train(args, *more, report_every: float = 30.0):
     """Run the missing runs (of ``args`` and of any ``more`` sweeps with other conditions or seeds, in one
     sweep) as Ray tasks, one CPU each, on a local Ray with ``--jobs`` CPUs or the cluster at ``--ray-address``;
@@ -464,12 +492,15 @@ def train(args, *more, report_every: float = 30.0):
     if not todo:
         print("every run is finished")
         return
+    presets = {(id(sweep), name): preset for sweep in (args, *more) for name, _, preset in sections(sweep)}
     runs = [
         Run(
             f"{name}/{condition}/seed{seed}",
             steps,
             argv,
             Path(sweep.runs_dir) / "logs" / f"{sweep.exp_prefix[0]}_{name}_{condition}_{seed}.log",
+            # finished only with its agent.pt and eval.json, as aggregation reads them
+            partial(lacks, sweep, domain, condition, presets[id(sweep), name], seed),
         )
         for sweep, (name, domain, condition, seed, steps, argv) in todo
     ]
@@ -1079,7 +1110,11 @@ if __name__ == "__main__":
     args = tyro.cli(Args, description=__doc__)
     if not args.eval_actions or len(set(args.eval_actions)) < len(args.eval_actions):
         raise SystemExit(f"--eval-actions needs greedy and/or sampled, each once; got {list(args.eval_actions)}")
-    with bad_input_exits(args.debug):  # every messages file is read and checked before anything runs
+    with bad_input_exits(args.debug):  # every option and messages file is checked before anything runs
+        check_at_least(args, {"episodes": 1, "seeds": 0, "jobs": 1, "total_timesteps": 0})
+        if args.train:  # before any run starts
+            check_ray_address(args.ray_address)
+            check_budget(args)
         messages = messages_of(args)
     if not args.out_dir:  # the tracked results/ holds Table 1 itself: any other table goes under --runs-dir
         tags = list(dict.fromkeys(Path(m).stem for m in messages.values()))
@@ -1115,7 +1150,8 @@ if __name__ == "__main__":
         for _, domain, preset in [] if args.from_runs else sections(args):
             for path in shipped_files(args, domain, preset):
                 read_agent(path, domain)
-    evals = collect(args, messages)
+    with bad_input_exits(args.debug):  # a run's damaged agent.pt is named in one line
+        evals = collect(args, messages)
     blocks = sections(args)
     missing = missing_agents(evals, [(name, domain) for name, domain, _ in blocks], args.conditions)
     if not any(evals.values()):

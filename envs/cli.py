@@ -48,3 +48,38 @@ def bad_input_exits(debug: bool = False):
         sys.stdout.flush()
         print(f"error: {exc}", file=sys.stderr, flush=True)
         raise SystemExit(2) from None
+
+
+def check_at_least(args, least: dict[str, int]) -> None:
+    """An ``InputError`` for the first option of ``least`` ({Args field: its least value}) set below its least
+    value, named as on the command line: a count of 0 or a negative seed fails here, not as a numpy traceback."""
+    for name, bound in least.items():
+        value = getattr(args, name)
+        if value < bound:
+            raise InputError(f"--{name.replace('_', '-')} {value}: must be {bound} or more")
+
+
+RAY_FORMS = (
+    "host:port (the GCS of a running cluster, as `ray start --head` prints it), ray://host:port (a Ray client server) or auto"
+)
+
+
+def check_ray_address(address: str | None, timeout: float = 3.0) -> None:
+    """An ``InputError`` unless ``address`` (--ray-address) is empty, ``auto`` (found by Ray itself) or a
+    ``[ray://]host:port`` that accepts a TCP connection within ``timeout`` seconds: ``ray.init`` spends 35 s on a
+    ``ray://`` address where nothing listens, and waits for ever on a plain one."""
+    import socket
+
+    if not address or address == "auto":
+        return
+    where = address.removeprefix("ray://")
+    host, _, port = where.rpartition(":")
+    if not host or not port.isdigit():
+        raise InputError(f"--ray-address {address}: not an address Ray takes; it takes {RAY_FORMS}")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+    except OSError as error:
+        reason = f"no answer within {timeout:g} s" if isinstance(error, TimeoutError) else (error.strerror or str(error))
+        raise InputError(
+            f"--ray-address {address}: nothing answers at {where} ({reason.lower()}); Ray takes {RAY_FORMS}"
+        ) from None

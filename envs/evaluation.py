@@ -5,7 +5,10 @@ statistics the tables compute over seeds (``pool_seeds``, ``returns_by_intent``,
 
 from __future__ import annotations
 
+import json
 import math
+import shutil
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -175,6 +178,28 @@ def compare_with_baseline(rows: dict, returns: dict, baseline: str = "none", con
 
 def write_eval(path, episodes, summary, meta: dict) -> None:
     write_json_atomic(path, {**meta, "summary": summary, "episodes": episodes})
+
+
+def evaluated_step(path) -> int | None:
+    """The env step of the agent a run's eval.json evaluated (its Args: num_iterations x batch_size, the step a
+    run ends at), or None where there is no such file or record."""
+    try:
+        run_args = json.loads(Path(path).read_text())["args"]
+        return int(run_args["num_iterations"]) * int(run_args["batch_size"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def keep_earlier_eval(path, step: int) -> Path | None:
+    """Copy ``path`` (a run's eval.json) to eval_step<N>.json beside it if it evaluated an earlier step N than
+    ``step``; returns the copy. The original is not touched: the new evaluation replaces it in one rename."""
+    earlier = evaluated_step(path)
+    if earlier is None or earlier >= step:
+        return None
+    kept = Path(path).with_name(f"eval_step{earlier}.json")
+    with atomic_path(kept) as tmp:
+        shutil.copyfile(path, tmp)
+    return kept
 
 
 def save_gif(frames, path, fps: int = 25, caption_prefix: str = "partner: ") -> None:

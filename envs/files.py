@@ -3,8 +3,10 @@ runs at (recorded in every artifact)."""
 
 from __future__ import annotations
 
+import errno
 import json
 import os
+import shutil
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
@@ -31,6 +33,48 @@ def atomic_path(path: Path | str):
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+def claim_dir(path: Path | str) -> Path:
+    """Make the directory ``path`` for this process alone (an exclusive ``mkdir``, atomic on every filesystem):
+    two runs started in the same second with the same name would otherwise write into one folder."""
+    from envs.cli import InputError
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        path.mkdir()
+    except FileExistsError:
+        raise InputError(
+            f"{path} is the folder of another run (same options and seed, started in the same second); "
+            "start this one again, or give it another --exp-name"
+        ) from None
+    return path
+
+
+NO_SPACE = (errno.ENOSPC, errno.EDQUOT)
+
+
+@contextmanager
+def disk_space_checked(path: Path | str, needed):
+    """Turn a write of ``path`` that runs out of disk space into an ``InputError`` naming the file, the bytes it
+    needs (``needed()``, asked only then) and those free: an ``OSError`` ENOSPC or EDQUOT, or the
+    ``RuntimeError`` torch.save raises then ("[enforce fail at inline_container.cc] unexpected pos ...")."""
+    from envs.cli import InputError
+
+    path = Path(path)
+    try:
+        yield
+    except (OSError, RuntimeError) as error:
+        free = shutil.disk_usage(path.parent if path.parent.exists() else ".").free
+        size = needed()
+        out_of_space = error.errno in NO_SPACE if isinstance(error, OSError) else free < size
+        if not out_of_space:
+            raise
+        raise InputError(
+            f"{path}: no space left on the device to write it ({size:,} bytes needed, {free:,} free); "
+            "free some space (the run goes on from its last checkpoint with --resume)"
+        ) from error
 
 
 def write_json_atomic(path: Path | str, obj) -> None:

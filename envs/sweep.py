@@ -20,6 +20,7 @@ import os
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,6 +31,15 @@ class Run:
     steps: int  # env steps the run trains for (for progress and ETA)
     argv: list[str]  # the command; argv[0] (the Python interpreter) is replaced by the worker's own
     log: Path  # stdout and stderr of the run
+    lacks: Callable[[], str | None] | None = None  # what a run that exited 0 failed to write (None: nothing)
+
+
+def problem_of(run: Run, code: int) -> str | None:
+    """Why ``run``, which exited with ``code``, is not finished, or None: an exit code, or what it should have
+    written and did not (``run.lacks``), so that a run without its checkpoint is never reported finished."""
+    if code != 0:
+        return f"exit {code}"
+    return run.lacks() if run.lacks is not None else None
 
 
 def last_step(log: Path) -> int:
@@ -57,8 +67,11 @@ def run_sweep(runs: list[Run], *, ray_address: str | None = None, num_cpus: int 
     at ``ray_address``; print progress every ``report_every`` s. Returns the names of the runs that failed."""
     import ray
 
+    from envs.cli import check_ray_address
+
     if not runs:
         return []
+    check_ray_address(ray_address)  # an InputError now, not 35 s (ray://) or an endless wait (host:port) in ray.init
     started_here = not ray.is_initialized()
     if started_here:
         if ray_address:
@@ -90,8 +103,7 @@ def run_sweep(runs: list[Run], *, ray_address: str | None = None, num_cpus: int 
                 run = pending.pop(ref)
                 finished_steps += run.steps
                 try:
-                    code = ray.get(ref)
-                    problem = f"exit {code}" if code != 0 else None
+                    problem = problem_of(run, ray.get(ref))
                 except ray.exceptions.RayError as error:  # the worker or its node died
                     problem = f"{type(error).__name__}: {str(error).splitlines()[0]}"
                 if problem:

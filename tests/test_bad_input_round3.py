@@ -1,0 +1,179 @@
+"""Bad input, round 3 (issue #36): budgets below one batch, counts and seeds out of range, unreachable Ray
+addresses, two runs in one folder, a full disk, replies of a chat model that are not phrasings, small rows.
+Most checks run the scripts in-process (``runpy``); they stop before training, so each takes a second or two."""
+
+import errno
+import io
+import json
+import runpy
+import sys
+import types
+from pathlib import Path
+
+import pytest
+import torch
+from conftest import REPO, assert_one_line_error
+
+from envs.cli import InputError
+
+SCRIPTS = ("ppo_comm_lander.py", "ppo_comm_merge.py", "ppo_comm_overcooked.py")
+
+
+def run_here(script, *argv, cwd, monkeypatch, capsys):
+    """Run ``script`` in this process as ``python script argv`` in ``cwd``: (its exit code, stdout, stderr), and
+    the same as an object that ``assert_one_line_error`` reads."""
+    monkeypatch.chdir(cwd)
+    monkeypatch.setattr(sys, "argv", [str(REPO / script), *map(str, argv)])
+    code = 0
+    try:
+        runpy.run_path(str(REPO / script), run_name="__main__")
+    except SystemExit as exit:
+        code = exit.code if isinstance(exit.code, int) else 1
+    out, err = capsys.readouterr()
+    return types.SimpleNamespace(returncode=code, stdout=out, stderr=err)
+
+
+# row A: --total-timesteps below one batch: rc 0, "nothing to train", eval.json of an untrained agent, no agent.pt
+@pytest.mark.parametrize("script", SCRIPTS)
+@pytest.mark.parametrize("steps", ["100", "0"])
+def test_a_budget_below_one_batch_is_refused_before_anything_is_written(script, steps, tmp_path, monkeypatch, capsys):
+    proc = run_here(script, "--total-timesteps", steps, cwd=tmp_path, monkeypatch=monkeypatch, capsys=capsys)
+    assert_one_line_error(proc, f"--total-timesteps {steps}", "less than one batch", "= 512 steps")
+    assert not (tmp_path / "runs").exists(), "no run folder"
+
+
+def test_a_sweep_never_reports_a_run_without_its_checkpoint_as_finished(tmp_path):
+    import table1
+    from envs.sweep import Run, problem_of
+
+    args = table1.Args(domains=("merge",), conditions=("none",), runs_dir=str(tmp_path / "runs"))
+    run = Run("merge/none/seed1", 512, [], tmp_path / "log", lambda: table1.lacks(args, "merge", "none", "paper", 1))
+    assert problem_of(run, 3) == "exit 3"
+    assert "no run of seed 1" in problem_of(run, 0), "exit 0 without agent.pt and eval.json is a failure"
+    folder = tmp_path / "runs" / "SideMerge-v0__table1_none__none__1__100"
+    folder.mkdir(parents=True)
+    run_args = {**vars(__import__("ppo_comm_merge").Args()), "exp_name": "table1_none", "comm_mode": "none"}
+    (folder / "eval.json").write_text(json.dumps({"args": run_args}))
+    assert "no run of seed 1" in problem_of(run, 0), "an eval.json alone is not a finished run"
+    (folder / "agent.pt").write_bytes(b"")
+    assert problem_of(run, 0) is None
+
+
+def test_a_table1_budget_below_one_batch_is_refused_before_any_run(tmp_path, monkeypatch, capsys):
+    argv = ("--train", "--total-timesteps", "100", "--domains", "merge", "--conditions", "none")
+    proc = run_here("table1.py", *argv, cwd=tmp_path, monkeypatch=monkeypatch, capsys=capsys)
+    assert_one_line_error(proc, "--total-timesteps 100", "less than one batch", "512 steps")
+    assert not (tmp_path / "runs").exists()
+
+
+def test_a_table1_aggregation_names_a_run_without_agent_pt(tmp_path, capsys):
+    import table1
+
+    folder = tmp_path / "runs" / "SideMerge-v0__table1_none__none__1__100"
+    folder.mkdir(parents=True)
+    run_args = {**vars(__import__("ppo_comm_merge").Args()), "exp_name": "table1_none", "comm_mode": "none"}
+    (folder / "eval.json").write_text(json.dumps({"args": run_args}))
+    args = table1.Args(domains=("merge",), conditions=("none",), runs_dir=str(tmp_path / "runs"), from_runs=True)
+    assert table1.collect(args, {"merge": "test"}) == {"merge": {}}, "left out, not a CheckpointError traceback"
+    assert f"warning: {folder} has an eval.json but no agent.pt" in capsys.readouterr().err
+
+
+# row B: counts and seeds out of range gave numpy ValueError / ZeroDivisionError / IndexError tracebacks
+@pytest.mark.parametrize(
+    "script, argv, words",
+    [
+        ("ppo_comm_lander.py", ("--seed", "-1"), ("--seed -1", "0 or more")),
+        ("ppo_comm_merge.py", ("--num-envs", "0"), ("--num-envs 0", "1 or more")),
+        ("ppo_comm_overcooked.py", ("--num-minibatches", "0"), ("--num-minibatches 0", "1 or more")),
+        ("ppo_comm_lander.py", ("--eval-episodes", "-1"), ("--eval-episodes -1", "0 or more")),
+        ("ppo_comm_merge.py", ("--eval-only", "--eval-episodes", "0"), ("--eval-episodes 0", "1 or more")),
+        ("table1.py", ("--episodes", "0"), ("--episodes 0", "1 or more")),
+        ("table1.py", ("--episodes", "-5"), ("--episodes -5", "1 or more")),
+        ("robustness.py", ("--timing-repeats", "0"), ("--timing-repeats 0", "1 or more")),
+    ],
+)
+def test_b_counts_and_seeds_are_checked_at_parse_time(script, argv, words, tmp_path, monkeypatch, capsys):
+    proc = run_here(script, *argv, cwd=tmp_path, monkeypatch=monkeypatch, capsys=capsys)
+    assert_one_line_error(proc, *words)
+    assert not any(tmp_path.iterdir()), "nothing written"
+
+
+def test_b_eval_episodes_0_is_documented_as_no_evaluation():
+    for script in SCRIPTS:
+        source = (REPO / script).read_text()
+        assert "(0: no evaluation and no eval.json;" in source, script
+
+
+# row C: ray://127.0.0.1:1 took 35 s then a 33-line traceback; 127.0.0.1:1 waited for ever
+@pytest.mark.parametrize("address", ["ray://127.0.0.1:1", "127.0.0.1:1"])
+def test_c_an_unreachable_ray_address_is_one_line_before_any_run(address, tmp_path, monkeypatch, capsys):
+    argv = ("--train", "--ray-address", address, "--domains", "merge", "--conditions", "none")
+    proc = run_here("table1.py", *argv, cwd=tmp_path, monkeypatch=monkeypatch, capsys=capsys)
+    assert_one_line_error(proc, f"--ray-address {address}", "nothing answers at 127.0.0.1:1", "host:port", "ray://host:port")
+    assert not (tmp_path / "runs").exists()
+
+
+def test_c_robustness_and_run_sweep_check_the_address_too(tmp_path, monkeypatch, capsys):
+    from envs.sweep import Run, run_sweep
+
+    proc = run_here(
+        "robustness.py", "--train", "--ray-address", "127.0.0.1:1", cwd=tmp_path, monkeypatch=monkeypatch, capsys=capsys
+    )
+    assert_one_line_error(proc, "--ray-address 127.0.0.1:1", "nothing answers")
+    with pytest.raises(InputError, match="not an address Ray takes"):
+        run_sweep([Run("x", 1, [], tmp_path / "log")], ray_address="localhost")
+
+
+# row D: two runs started in the same second with the same options wrote into one folder
+def test_d_a_run_folder_is_claimed_by_one_run(tmp_path, monkeypatch, capsys):
+    from envs.files import claim_dir
+
+    folder = claim_dir(tmp_path / "runs" / "DangerZoneLander-v0__x__none__1__100")
+    assert folder.is_dir()
+    with pytest.raises(InputError, match="is the folder of another run"):
+        claim_dir(folder)
+    monkeypatch.setattr("time.time", lambda: 100.0)  # the second run starts in the same second
+    argv = ("--comm-mode", "none", "--exp-name", "x", "--total-timesteps", "512")
+    proc = run_here("ppo_comm_lander.py", *argv, cwd=tmp_path, monkeypatch=monkeypatch, capsys=capsys)
+    assert_one_line_error(proc, str(Path("runs") / folder.name), "another run")
+    assert not any(folder.iterdir()), "nothing written into the other run's folder"
+
+
+# row E: a full disk at a checkpoint gave torch's "[enforce fail at inline_container.cc:672] . unexpected pos"
+@pytest.mark.parametrize("raised", ["oserror", "torch"])
+def test_e_a_full_disk_at_a_checkpoint_is_one_line(raised, tmp_path, monkeypatch, capsys):
+    import ppo_comm_merge as script
+
+    real_save = torch.save
+
+    def full_disk(obj, f, *a, **k):  # memory is not full: the size is measured in a buffer
+        if isinstance(f, io.BytesIO):
+            return real_save(obj, f, *a, **k)
+        if raised == "oserror":
+            raise OSError(errno.ENOSPC, "No space left on device")
+        monkeypatch.setattr("shutil.disk_usage", lambda path: types.SimpleNamespace(free=10))
+        raise RuntimeError("[enforce fail at inline_container.cc:672] . unexpected pos 64 vs 0")
+
+    monkeypatch.setattr(torch, "save", full_disk)
+    agent = script.Agent(8, 3)
+    optimizer = torch.optim.Adam(agent.parameters())
+    path = tmp_path / "run" / "agent.pt"
+    with pytest.raises(SystemExit) as exit:
+        script.save_agent(path, agent, optimizer, script.Args(), 1, 512, 8, 3)
+    err = capsys.readouterr().err.strip()
+    assert exit.value.code == 2 and err.startswith(f"error: {path}: no space left") and "\n" not in err
+    assert "bytes needed" in err and " free)" in err
+    assert not list(path.parent.iterdir()), "no temporary file left"
+
+
+def test_e_resume_keeps_the_earlier_evaluation_until_the_new_one_exists(tmp_path):
+    from envs.evaluation import evaluated_step, keep_earlier_eval
+
+    path = tmp_path / "eval.json"
+    path.write_text(json.dumps({"args": {"num_iterations": 2, "batch_size": 512}, "episodes": [1]}))
+    assert evaluated_step(path) == 1024
+    assert keep_earlier_eval(path, 1024) is None, "the evaluation of this step stays as it is"
+    kept = keep_earlier_eval(path, 2048)
+    assert kept == tmp_path / "eval_step1024.json" and kept.read_bytes() == path.read_bytes(), "copied, not moved"
+    source = (REPO / "ppo_comm_lander.py").read_text()
+    assert 'os.replace(run_dir / "eval.json"' not in source, "nothing renamed at the start of a resume"
