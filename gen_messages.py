@@ -28,7 +28,7 @@ from typing import Literal
 
 import tyro
 
-from envs.cli import bad_input_exits
+from envs.cli import InputError, bad_input_exits, quote
 from envs.embeddings import embedding_hash, embeddings_path, load_embeddings, write_embeddings
 from envs.files import write_json_atomic
 from envs.messages import (
@@ -212,7 +212,7 @@ def parse_reply(content: str) -> list:
     Items come back as they are (possibly not strings); validation happens afterwards.
     """
     text = content.strip()
-    fenced = re.search(r"```(?:json)?\s*(.*?)```", text, re.DOTALL)
+    fenced = re.search(r"```[\w+-]*[ \t]*\n?(.*?)```", text, re.DOTALL)  # its language tag is not a phrasing
     if fenced:
         text = fenced.group(1).strip()
     candidates = [text]
@@ -236,6 +236,54 @@ def parse_reply(content: str) -> list:
         if line and not line.endswith(":"):  # skip "Here are 20 messages:" preambles
             lines.append(line)
     return lines
+
+
+CODE_TAGS = {"json", "python", "py", "bash", "sh", "shell", "javascript", "js", "text", "txt", "markdown", "md", "yaml"}
+# a reply that is not phrasings: a refusal, an apology, code (a call, an assignment, a statement, braces)
+REFUSAL = re.compile(
+    r"\b(?:I'?m sorry|I am sorry|as an AI|as a language model|I (?:cannot|can ?not|can't|won't|am unable to|'m unable to) "
+    r"(?:help|assist|comply|provide|create|generate|write|do that|fulfil))",
+    re.IGNORECASE,
+)
+PREAMBLE = re.compile(r"(?:sure|certainly|of course|here (?:are|is|you go))\b", re.IGNORECASE)
+CODE = re.compile(
+    r"^(?:import |from \S+ import |def |class |return\b|print\(|#include|\$ )|^[\w.]+\(.*\)$|^\w+ ?=[^=]|[{};]$|^[{}\[\]]|`",
+)
+
+
+def reply_problem(item) -> str | None:
+    """Why ``item`` of a chat reply is not a phrasing to add, or None: the corpus rules (``validate_message``),
+    and what a model says instead of phrasings (a code-fence tag, a line of code, a refusal)."""
+    problem = validate_message(item)
+    if problem is not None:
+        return problem
+    if item.lower().strip("`") in CODE_TAGS:
+        return "a code-fence tag"
+    if CODE.search(item):
+        return "code, not a message"
+    if REFUSAL.search(item):
+        return "a refusal, not a message"
+    if PREAMBLE.match(item):
+        return "the model's preamble, not a message"
+    return None
+
+
+def vet_reply(content: str) -> tuple[list[str], list[tuple[object, str]]]:
+    """(the phrasings of a chat reply, [(each rejected item, why)]): every item of ``parse_reply`` that breaks a
+    rule of ``reply_problem``, and every line of a code block in another language than JSON, is rejected."""
+    in_code = {}  # a line of a code block -> the block's language
+    for tag, block in re.findall(r"```([\w+-]*)[ \t]*\n?(.*?)```", content, re.DOTALL):
+        if tag.lower() not in ("", "json"):
+            in_code.update({line.strip(): tag for line in block.splitlines()})
+    accepted, rejected = [], []
+    for item in parse_reply(content):
+        problem = f"in a ```{in_code[item]} code block" if isinstance(item, str) and item in in_code else None
+        problem = problem or reply_problem(item)
+        if problem:
+            rejected.append((item, problem))
+        else:
+            accepted.append(item)
+    return accepted, rejected
 
 
 def merge_phrasings(
@@ -308,14 +356,14 @@ def generate(args: Args) -> None:
             "provenance": {},
         }
     if args.backend == "openai" and not (args.base_url and args.model):
-        raise SystemExit("the openai backend needs --base-url and --model")
+        raise InputError("the openai backend needs --base-url and --model")
     if args.backend == "file" and not args.input:
-        raise SystemExit("the file backend needs --input FILE.json")
+        raise InputError("the file backend needs --input FILE.json")
     from_file = read_input_file(args.input, args.domain) if args.backend == "file" else {}
     intents = args.intents or (tuple(from_file) if from_file else INTENTS[args.domain])
     unknown = set(intents) - set(INTENTS[args.domain])
     if unknown:
-        raise SystemExit(f"unknown intents {sorted(unknown)} for {args.domain}; known: {list(INTENTS[args.domain])}")
+        raise InputError(f"unknown intents {sorted(unknown)} for {args.domain}; known: {list(INTENTS[args.domain])}")
     seen = {normalise(text) for text in flatten(corpus)[0]}
     rng = random.Random(args.seed)
     record = {
@@ -339,16 +387,24 @@ def generate(args: Args) -> None:
         rounds = range(args.max_rounds) if args.backend == "openai" else range(1)
         for round_ in rounds:
             if args.backend == "file":
-                items, wanted = from_file[intent], None
+                items, wanted, rejected = from_file[intent], None, []
             else:
                 wanted = args.n_per_intent - totals["train"] - totals["test"]
                 if wanted <= 0:
                     break
                 print(f"  {intent}: asking for {wanted} phrasings (round {round_ + 1}/{args.max_rounds})", flush=True)
                 examples = rng.sample(corpus["intents"][intent]["train"], min(8, len(corpus["intents"][intent]["train"])))
-                reply = parse_reply(chat_completion(args, build_prompt(args.domain, intent, wanted, examples)))
+                reply, rejected = vet_reply(chat_completion(args, build_prompt(args.domain, intent, wanted, examples)))
+                for item, why in rejected:  # listed, so a model that answers off the format is seen at once
+                    print(f"    rejected {quote(item)}: {why}", flush=True)
+                if not reply:  # nothing of it touches the corpus (nor the embeddings)
+                    raise RuntimeError(
+                        f"{args.base_url}: the reply for {intent} has no phrasing ({len(rejected)} items rejected, "
+                        f"listed above); {args.model} did not answer with a JSON list of messages"
+                    )
                 items = [(text, "") for text in reply]
             counts = merge_phrasings(corpus, intent, items, args, rng, seen, limit=wanted)
+            counts["invalid"] += len(rejected)
             totals = {k: totals[k] + counts[k] for k in totals}
             record["added"][intent] = {"train": totals["train"], "test": totals["test"]}
             write_json_atomic(path, corpus)

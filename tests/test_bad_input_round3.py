@@ -177,3 +177,81 @@ def test_e_resume_keeps_the_earlier_evaluation_until_the_new_one_exists(tmp_path
     assert kept == tmp_path / "eval_step1024.json" and kept.read_bytes() == path.read_bytes(), "copied, not moved"
     source = (REPO / "ppo_comm_lander.py").read_text()
     assert 'os.replace(run_dir / "eval.json"' not in source, "nothing renamed at the start of a resume"
+
+
+class ChatServer:
+    """A loopback OpenAI-compatible server that answers every request with one chat-completions ``content``."""
+
+    def __init__(self, content):
+        from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+        from threading import Thread
+
+        body = json.dumps({"choices": [{"message": {"role": "assistant", "content": content}}]}).encode()
+
+        class Handler(BaseHTTPRequestHandler):
+            def do_POST(self):
+                self.rfile.read(int(self.headers["Content-Length"]))
+                self.send_response(200)
+                self.send_header("Content-Type", "application/json")
+                self.send_header("Content-Length", str(len(body)))
+                self.end_headers()
+                self.wfile.write(body)
+
+            def log_message(self, *args):
+                pass
+
+        self.server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+        self.url = f"http://127.0.0.1:{self.server.server_address[1]}/v1"
+        Thread(target=self.server.serve_forever, daemon=True).start()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.server.shutdown()
+        self.server.server_close()
+
+
+# row F: a reply in another format (a code fence, a refusal) went into the tracked corpus, nothing said
+@pytest.mark.parametrize(
+    "content, why",
+    [
+        ("```python\nprint(1)\n```", "in a ```python code block"),
+        ("I cannot help with that request.", "a refusal"),
+        ("Sure, here you go", "preamble"),
+    ],
+)
+def test_f_a_reply_with_no_phrasing_is_an_error_and_leaves_the_corpus(content, why, tmp_path, monkeypatch, capsys):
+    from conftest import tiny_corpus
+
+    corpus = tmp_path / "lander.json"
+    corpus.write_text(json.dumps(tiny_corpus()))
+    before = corpus.read_bytes()
+    with ChatServer(content) as server:
+        argv = ("--backend", "openai", "--base-url", server.url, "--model", "m", "--intents", "left")
+        argv += ("--messages-dir", tmp_path, "--embeddings-dir", tmp_path, "--no-check-sizes", "--max-retries", "0")
+        proc = run_here("gen_messages.py", *argv, cwd=tmp_path, monkeypatch=monkeypatch, capsys=capsys)
+    assert proc.returncode == 1 and proc.stderr.startswith("error: ") and "has no phrasing" in proc.stderr
+    assert "rejected " in proc.stdout and why in proc.stdout, "the rejected items are listed"
+    assert corpus.read_bytes() == before and not (tmp_path / "lander.npz").exists()
+
+
+def test_f_replies_are_vetted_item_by_item():
+    from gen_messages import vet_reply
+
+    reply = '```json\n["keep right", "x = 3", "python", "I\'m sorry, I can\'t assist with that", "' + "a" * 301 + '"]\n```'
+    accepted, rejected = vet_reply(reply)
+    assert accepted == ["keep right"]
+    assert [why for _, why in rejected] == [
+        "code, not a message",
+        "a code-fence tag",
+        "a refusal, not a message",
+        "longer than 300 characters",
+    ]
+    assert vet_reply("I can't see the left side, keep right")[0] == ["I can't see the left side, keep right"]
+
+
+# row G: gen_messages.py --backend openai without --base-url / --model: no "error:" prefix, exit 1
+def test_g_gen_messages_usage_errors_take_the_common_error_path(tmp_path, monkeypatch, capsys):
+    proc = run_here("gen_messages.py", "--backend", "openai", cwd=tmp_path, monkeypatch=monkeypatch, capsys=capsys)
+    assert_one_line_error(proc, "--base-url and --model")
