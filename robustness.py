@@ -109,8 +109,10 @@ class Args:
     """evaluations at once (processes, one thread each), and the CPUs of the local Ray that --train starts"""
     ray_address: str | None = None
     """--train on a running Ray cluster (auto, or ray://host:port) instead of a local Ray (see envs/sweep.py)"""
-    out_dir: str = "results"
-    """where robustness.md, robustness.json and the plots go"""
+    out_dir: str = ""
+    """where robustness.md, robustness.json and the plots go; default results/ (tracked) for the full run (every
+    section, domain and condition, the default episodes, seeds, agents and encoders), else
+    <runs_dir>/robustness__<what differs>, so a quick or partial run never replaces the tracked results"""
     vae_dir: str = "data/vae"
     """the encoders of the encoders section: <domain>.pt, <domain>_plain.pt, <domain>_plain_z<K>.pt"""
     latent_sizes: tuple[int, ...] = table1.PLAIN_LATENT_SIZES
@@ -141,6 +143,36 @@ class Args:
     keep_previous: bool = True
     """keep what an earlier <out_dir>/robustness.json has for the sections and domains this run does not
     recompute (e.g. rerun --sections encoders after training a new VAE)"""
+
+
+# the options that shape the tracked results/robustness.*: any other value makes a quick or partial run
+SHAPING = (
+    "sections",
+    "agents_dir",
+    "preset",
+    "domains",
+    "conditions",
+    "episodes",
+    "eval_seed",
+    "vae_dir",
+    "latent_sizes",
+    "phrasings_per_intent",
+    "timing_repeats",
+)
+
+
+def default_out_dir(args) -> str:
+    """results/ for the full run, else <runs_dir>/robustness__<option>_<value>... of the options that differ
+    (table1.py decides the same way for its table)."""
+    defaults = Args()
+    differ = [name for name in SHAPING if getattr(args, name) != getattr(defaults, name)]
+    if not differ:
+        return "results"
+    tags = []
+    for name in differ:
+        value = getattr(args, name)
+        tags.append(f"{name}_{'_'.join(map(str, value)) if isinstance(value, tuple) else Path(str(value)).name}")
+    return str(Path(args.runs_dir) / "__".join(["robustness", *tags]))
 
 
 def agent_paths(args, domain):
@@ -746,6 +778,8 @@ if __name__ == "__main__":
         check_at_least(args, {"eval_seed": 0, "total_timesteps": 0, "phrasings_per_intent": 0})
         if args.train:
             check_ray_address(args.ray_address)
+    if not args.out_dir:
+        args.out_dir = default_out_dir(args)
     if args.train:
         train_missing(args)
     start = time.time()

@@ -86,6 +86,8 @@ DOMAINS = {  # the script and environment of each domain, its paper budget and w
 PRESETS = {
     "paper": {
         "title": "the paper's PPO settings (CleanRL's defaults)",
+        # a domain the paper has no runs of: the same settings, titled truthfully
+        "titles": {"overcooked": "CleanRL's default PPO settings (the paper has no Overcooked runs)"},
         "hyperparameters": {},
         "total_timesteps": {d: spec["total_timesteps"] for d, spec in DOMAINS.items()},
     },
@@ -609,6 +611,19 @@ def collect(args, messages=None):
     return evals
 
 
+def episode_counts(evals) -> list[int]:
+    """The episode counts of the evaluations ``collect`` made or reused, sorted (one, unless runs differ)."""
+    return sorted(
+        {
+            len(e["episodes"])
+            for section in evals.values()
+            for settings in section.values()
+            for seeds in settings.values()
+            for e in seeds
+        }
+    )
+
+
 def _evaluate_task(task):
     return evaluate_agent(*task)
 
@@ -895,6 +910,11 @@ def speech_lines(block) -> list[str]:
     return [*lines, ""]
 
 
+def block_title(domain: str, preset: str) -> str:
+    """The heading of a domain's block: the preset's title, or its own for a domain the paper has no runs of."""
+    return f"{domain}, {PRESETS[preset].get('titles', {}).get(domain, PRESETS[preset]['title'])}"
+
+
 def markdown(result) -> str:
     headline, others = result["headline_actions"], result["eval_actions"][1:]
     cycles = {
@@ -960,7 +980,7 @@ def markdown(result) -> str:
             "wrong msg: return",
             "true vs wrong: d (p)",
         ]
-        title = f"{domain}, {PRESETS[block['preset']]['title']}"
+        title = block_title(domain, block["preset"])
         lines += [
             f"## {title}",
             "",
@@ -1124,8 +1144,9 @@ if __name__ == "__main__":
             for k in ("domains", "presets", "conditions", "eval_actions")
             if getattr(args, k) != getattr(defaults, k)
         ]
-        partial += [f"episodes_{args.episodes}"] if args.episodes != defaults.episodes else []
         runs = ["from_runs"] if args.from_runs or args.train else []
+        reused = runs and tags == ["test"]  # the runs' own evaluations, with their episodes: --episodes is not used
+        partial += [f"episodes_{args.episodes}"] if args.episodes != defaults.episodes and not reused else []
         if args.agents_dir != defaults.agents_dir:
             runs.append("agents_" + Path(args.agents_dir).name)
         whole = tags == ["test"] and not partial and not runs
@@ -1157,13 +1178,16 @@ if __name__ == "__main__":
     if not any(evals.values()):
         source = args.runs_dir if args.from_runs else args.agents_dir
         raise SystemExit(f"no agents found in {source} for {args.domains} x {args.conditions}")
+    episodes = episode_counts(evals)
+    if episodes != [args.episodes]:  # a run's recorded evaluation is reused with as many episodes as it has
+        print(f"note: the agents were evaluated on {' or '.join(map(str, episodes))} episodes, not --episodes {args.episodes}")
     paper = json.loads(Path("seeds/paper.json").read_text())
     result = tabulate(evals, [b for b in blocks if evals[b[0]]], paper, messages_label(messages), args.eval_actions)
     result.update(
         {
             "source": args.runs_dir if args.from_runs else args.agents_dir,
             "missing": missing,
-            "episodes_per_agent": args.episodes,
+            "episodes_per_agent": episodes[0] if len(episodes) == 1 else episodes,
             "commit": git_commit(),
             "wall_time_s": round(time.time() - start, 1),
         }

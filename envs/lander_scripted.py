@@ -302,4 +302,4 @@ def main(out: str = "") -> None:
 if __name__ == "__main__":
     import tyro
 
-    tyro.cli(main)
+    tyro.cli(main, prog="python -m envs.lander_scripted")  # not the file path: it is run as a module

@@ -14,6 +14,8 @@ either ``False`` gives highway-env's own, which ``tests/test_merge.py`` compares
 
 from __future__ import annotations
 
+import os
+
 from highway_env import utils
 from highway_env.envs.common.abstract import AbstractEnv
 from highway_env.road.lane import LineType, StraightLane
@@ -164,6 +166,11 @@ class SideMergeEnv(AbstractEnv):
             raise ValueError(f"side must be one of {SIDES}, got {side!r}")
         self._requested_side = side
         return super().reset(seed=seed, options=options)
+
+    def render(self):
+        if self.render_mode == "rgb_array":  # frames without a window: SDL's default video driver looks for a
+            os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")  # display and says XDG_RUNTIME_DIR is invalid
+        return super().render()
 
     def _reset(self) -> None:
         sides = self.config["sides"]

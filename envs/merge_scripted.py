@@ -92,4 +92,4 @@ def main(episodes: int = 300, out: str = "") -> None:
 if __name__ == "__main__":
     import tyro
 
-    tyro.cli(main)
+    tyro.cli(main, prog="python -m envs.merge_scripted")  # not the file path: it is run as a module

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 import torch
+import tyro
 from conftest import REPO, assert_one_line_error
 
 from envs.cli import InputError
@@ -255,3 +256,61 @@ def test_f_replies_are_vetted_item_by_item():
 def test_g_gen_messages_usage_errors_take_the_common_error_path(tmp_path, monkeypatch, capsys):
     proc = run_here("gen_messages.py", "--backend", "openai", cwd=tmp_path, monkeypatch=monkeypatch, capsys=capsys)
     assert_one_line_error(proc, "--base-url and --model")
+
+
+# row G: small rows
+@pytest.mark.parametrize("module", ["lander_scripted", "merge_scripted", "overcooked_scripted"])
+def test_g_module_entry_points_show_how_they_are_run(module, tmp_path, monkeypatch, capsys):
+    proc = run_here(f"envs/{module}.py", "--help", cwd=tmp_path, monkeypatch=monkeypatch, capsys=capsys)
+    assert proc.returncode == 0 and proc.stdout.startswith(f"usage: python -m envs.{module} "), proc.stdout[:200]
+
+
+def test_g_table1_shows_the_episodes_it_evaluated(tmp_path, monkeypatch, capsys):
+    from conftest import make_agent
+
+    run = tmp_path / "runs" / "DangerZoneLander-v0__table1_none__none__1__100"
+    make_agent("lander", "none", 1, run / "agent.pt", exp_name="table1_none")
+    argv = ("--eval-only", "--checkpoint", run / "agent.pt", "--eval-episodes", "3", "--exp-name", "table1_none")
+    run_here("ppo_comm_lander.py", *argv, "--eval-dir", run, cwd=tmp_path, monkeypatch=monkeypatch, capsys=capsys)
+    (run / f"{run.name}__test.json").rename(run / "eval.json")  # as a finished run of 3 evaluation episodes
+    argv = ("--from-runs", "--episodes", "20", "--domains", "lander", "--conditions", "none", "--eval-actions", "greedy")
+    argv += ("--runs-dir", tmp_path / "runs", "--no-plots", "--jobs", "1")
+    proc = run_here("table1.py", *argv, cwd=REPO, monkeypatch=monkeypatch, capsys=capsys)  # it reads seeds/, results/
+    assert proc.returncode == 0, proc.stderr
+    (out,) = (tmp_path / "runs").glob("table1__*")
+    assert "episodes_20" not in out.name, "the folder does not say 20 of a table of 3-episode evaluations"
+    assert json.loads((out / "table1.json").read_text())["episodes_per_agent"] == 3
+    assert "| 1 x 3 |" in (out / "table1.md").read_text()
+    assert "evaluated on 3 episodes, not --episodes 20" in proc.stdout
+
+
+def test_g_an_overcooked_block_is_not_titled_with_the_papers_settings():
+    import table1
+
+    assert table1.block_title("lander", "paper") == "lander, the paper's PPO settings (CleanRL's defaults)"
+    title = table1.block_title("overcooked", "paper")
+    assert "the paper's PPO settings" not in title and "the paper has no Overcooked runs" in title
+
+
+def test_g_a_quick_robustness_run_does_not_write_the_tracked_results():
+    import robustness
+
+    parse = lambda *argv: robustness.default_out_dir(tyro.cli(robustness.Args, args=list(argv)))  # noqa: E731
+    assert parse() == "results", "the full run writes the tracked results"
+    assert parse("--sections", "timing", "--timing-repeats", "5") == str(
+        Path("runs") / "robustness__sections_timing__timing_repeats_5"
+    )
+    assert parse("--domains", "merge").startswith("runs")
+
+
+def test_g_capture_video_says_nothing_of_xdg_runtime_dir(tmp_path):
+    import os
+    import subprocess
+
+    env = {k: v for k, v in os.environ.items() if k not in ("XDG_RUNTIME_DIR", "SDL_VIDEODRIVER")}
+    agent = REPO / "data" / "agents" / "merge" / "none_seed1.pt"
+    argv = ("--eval-only", "--checkpoint", agent, "--eval-episodes", "1", "--capture-video", "--eval-dir", tmp_path)
+    command = [sys.executable, str(REPO / "ppo_comm_merge.py"), *map(str, argv)]
+    proc = subprocess.run(command, env=env, cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0 and proc.stderr.strip() == "", proc.stderr
+    assert (tmp_path / "merge_none_seed1__test.gif").read_bytes()[:6] == b"GIF89a"

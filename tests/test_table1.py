@@ -264,6 +264,7 @@ def test_print_commands_skips_finished_runs(tmp_path):
             {"args": {"exp_name": "table1_none", "comm_mode": "none", "seed": 1, "vae_checkpoint": "merge"}, "episodes": []}
         )
     )
+    (run / "agent.pt").write_bytes(b"")  # a finished run has its checkpoint (table1.finished_runs)
     proc = run_script(
         REPO / "table1.py",
         "--print-commands",
