@@ -5,7 +5,6 @@ Most checks run the scripts in-process (``runpy``); they stop before training, s
 import errno
 import io
 import json
-import runpy
 import sys
 import types
 from pathlib import Path
@@ -13,32 +12,23 @@ from pathlib import Path
 import pytest
 import torch
 import tyro
-from conftest import REPO, assert_one_line_error
+from conftest import REPO, assert_one_line_error, run_script
 
 from envs.cli import InputError
 
 SCRIPTS = ("ppo_comm_lander.py", "ppo_comm_merge.py", "ppo_comm_overcooked.py")
 
 
-def run_here(script, *argv, cwd, monkeypatch, capsys):
-    """Run ``script`` in this process as ``python script argv`` in ``cwd``: (its exit code, stdout, stderr), and
-    the same as an object that ``assert_one_line_error`` reads."""
-    monkeypatch.chdir(cwd)
-    monkeypatch.setattr(sys, "argv", [str(REPO / script), *map(str, argv)])
-    code = 0
-    try:
-        runpy.run_path(str(REPO / script), run_name="__main__")
-    except SystemExit as exit:
-        code = exit.code if isinstance(exit.code, int) else 1
-    out, err = capsys.readouterr()
-    return types.SimpleNamespace(returncode=code, stdout=out, stderr=err)
+def run_here(script, *argv, cwd):
+    """``python script argv`` in ``cwd``, in this process (conftest.run_in_process); it may fail."""
+    return run_script(REPO / script, *argv, cwd=cwd, check=False)
 
 
 # row A: --total-timesteps below one batch: rc 0, "nothing to train", eval.json of an untrained agent, no agent.pt
 @pytest.mark.parametrize("script", SCRIPTS)
 @pytest.mark.parametrize("steps", ["100", "0"])
-def test_a_budget_below_one_batch_is_refused_before_anything_is_written(script, steps, tmp_path, monkeypatch, capsys):
-    proc = run_here(script, "--total-timesteps", steps, cwd=tmp_path, monkeypatch=monkeypatch, capsys=capsys)
+def test_a_budget_below_one_batch_is_refused_before_anything_is_written(script, steps, tmp_path):
+    proc = run_here(script, "--total-timesteps", steps, cwd=tmp_path)
     assert_one_line_error(proc, f"--total-timesteps {steps}", "less than one batch", "= 512 steps")
     assert not (tmp_path / "runs").exists(), "no run folder"
 
@@ -60,9 +50,9 @@ def test_a_sweep_never_reports_a_run_without_its_checkpoint_as_finished(tmp_path
     assert problem_of(run, 0) is None
 
 
-def test_a_table1_budget_below_one_batch_is_refused_before_any_run(tmp_path, monkeypatch, capsys):
+def test_a_table1_budget_below_one_batch_is_refused_before_any_run(tmp_path):
     argv = ("--train", "--total-timesteps", "100", "--domains", "merge", "--conditions", "none")
-    proc = run_here("table1.py", *argv, cwd=tmp_path, monkeypatch=monkeypatch, capsys=capsys)
+    proc = run_here("table1.py", *argv, cwd=tmp_path)
     assert_one_line_error(proc, "--total-timesteps 100", "less than one batch", "512 steps")
     assert not (tmp_path / "runs").exists()
 
@@ -93,8 +83,8 @@ def test_a_table1_aggregation_names_a_run_without_agent_pt(tmp_path, capsys):
         ("robustness.py", ("--timing-repeats", "0"), ("--timing-repeats 0", "1 or more")),
     ],
 )
-def test_b_counts_and_seeds_are_checked_at_parse_time(script, argv, words, tmp_path, monkeypatch, capsys):
-    proc = run_here(script, *argv, cwd=tmp_path, monkeypatch=monkeypatch, capsys=capsys)
+def test_b_counts_and_seeds_are_checked_at_parse_time(script, argv, words, tmp_path):
+    proc = run_here(script, *argv, cwd=tmp_path)
     assert_one_line_error(proc, *words)
     assert not any(tmp_path.iterdir()), "nothing written"
 
@@ -107,26 +97,24 @@ def test_b_eval_episodes_0_is_documented_as_no_evaluation():
 
 # row C: ray://127.0.0.1:1 took 35 s then a 33-line traceback; 127.0.0.1:1 waited for ever
 @pytest.mark.parametrize("address", ["ray://127.0.0.1:1", "127.0.0.1:1"])
-def test_c_an_unreachable_ray_address_is_one_line_before_any_run(address, tmp_path, monkeypatch, capsys):
+def test_c_an_unreachable_ray_address_is_one_line_before_any_run(address, tmp_path):
     argv = ("--train", "--ray-address", address, "--domains", "merge", "--conditions", "none")
-    proc = run_here("table1.py", *argv, cwd=tmp_path, monkeypatch=monkeypatch, capsys=capsys)
+    proc = run_here("table1.py", *argv, cwd=tmp_path)
     assert_one_line_error(proc, f"--ray-address {address}", "nothing answers at 127.0.0.1:1", "host:port", "ray://host:port")
     assert not (tmp_path / "runs").exists()
 
 
-def test_c_robustness_and_run_sweep_check_the_address_too(tmp_path, monkeypatch, capsys):
+def test_c_robustness_and_run_sweep_check_the_address_too(tmp_path):
     from envs.sweep import Run, run_sweep
 
-    proc = run_here(
-        "robustness.py", "--train", "--ray-address", "127.0.0.1:1", cwd=tmp_path, monkeypatch=monkeypatch, capsys=capsys
-    )
+    proc = run_here("robustness.py", "--train", "--ray-address", "127.0.0.1:1", cwd=tmp_path)
     assert_one_line_error(proc, "--ray-address 127.0.0.1:1", "nothing answers")
     with pytest.raises(InputError, match="not an address Ray takes"):
         run_sweep([Run("x", 1, [], tmp_path / "log")], ray_address="localhost")
 
 
 # row D: two runs started in the same second with the same options wrote into one folder
-def test_d_a_run_folder_is_claimed_by_one_run(tmp_path, monkeypatch, capsys):
+def test_d_a_run_folder_is_claimed_by_one_run(tmp_path, monkeypatch):
     from envs.files import claim_dir
 
     folder = claim_dir(tmp_path / "runs" / "DangerZoneLander-v0__x__none__1__100")
@@ -135,7 +123,7 @@ def test_d_a_run_folder_is_claimed_by_one_run(tmp_path, monkeypatch, capsys):
         claim_dir(folder)
     monkeypatch.setattr("time.time", lambda: 100.0)  # the second run starts in the same second
     argv = ("--comm-mode", "none", "--exp-name", "x", "--total-timesteps", "512")
-    proc = run_here("ppo_comm_lander.py", *argv, cwd=tmp_path, monkeypatch=monkeypatch, capsys=capsys)
+    proc = run_here("ppo_comm_lander.py", *argv, cwd=tmp_path)
     assert_one_line_error(proc, str(Path("runs") / folder.name), "another run")
     assert not any(folder.iterdir()), "nothing written into the other run's folder"
 
@@ -222,7 +210,7 @@ class ChatServer:
         ("Sure, here you go", "preamble"),
     ],
 )
-def test_f_a_reply_with_no_phrasing_is_an_error_and_leaves_the_corpus(content, why, tmp_path, monkeypatch, capsys):
+def test_f_a_reply_with_no_phrasing_is_an_error_and_leaves_the_corpus(content, why, tmp_path):
     from conftest import tiny_corpus
 
     corpus = tmp_path / "lander.json"
@@ -231,7 +219,7 @@ def test_f_a_reply_with_no_phrasing_is_an_error_and_leaves_the_corpus(content, w
     with ChatServer(content) as server:
         argv = ("--backend", "openai", "--base-url", server.url, "--model", "m", "--intents", "left")
         argv += ("--messages-dir", tmp_path, "--embeddings-dir", tmp_path, "--no-check-sizes", "--max-retries", "0")
-        proc = run_here("gen_messages.py", *argv, cwd=tmp_path, monkeypatch=monkeypatch, capsys=capsys)
+        proc = run_here("gen_messages.py", *argv, cwd=tmp_path)
     assert proc.returncode == 1 and proc.stderr.startswith("error: ") and "has no phrasing" in proc.stderr
     assert "rejected " in proc.stdout and why in proc.stdout, "the rejected items are listed"
     assert corpus.read_bytes() == before and not (tmp_path / "lander.npz").exists()
@@ -253,29 +241,29 @@ def test_f_replies_are_vetted_item_by_item():
 
 
 # row G: gen_messages.py --backend openai without --base-url / --model: no "error:" prefix, exit 1
-def test_g_gen_messages_usage_errors_take_the_common_error_path(tmp_path, monkeypatch, capsys):
-    proc = run_here("gen_messages.py", "--backend", "openai", cwd=tmp_path, monkeypatch=monkeypatch, capsys=capsys)
+def test_g_gen_messages_usage_errors_take_the_common_error_path(tmp_path):
+    proc = run_here("gen_messages.py", "--backend", "openai", cwd=tmp_path)
     assert_one_line_error(proc, "--base-url and --model")
 
 
 # row G: small rows
 @pytest.mark.parametrize("module", ["lander_scripted", "merge_scripted", "overcooked_scripted"])
-def test_g_module_entry_points_show_how_they_are_run(module, tmp_path, monkeypatch, capsys):
-    proc = run_here(f"envs/{module}.py", "--help", cwd=tmp_path, monkeypatch=monkeypatch, capsys=capsys)
+def test_g_module_entry_points_show_how_they_are_run(module, tmp_path):
+    proc = run_here(f"envs/{module}.py", "--help", cwd=tmp_path)
     assert proc.returncode == 0 and proc.stdout.startswith(f"usage: python -m envs.{module} "), proc.stdout[:200]
 
 
-def test_g_table1_shows_the_episodes_it_evaluated(tmp_path, monkeypatch, capsys):
+def test_g_table1_shows_the_episodes_it_evaluated(tmp_path):
     from conftest import make_agent
 
     run = tmp_path / "runs" / "DangerZoneLander-v0__table1_none__none__1__100"
     make_agent("lander", "none", 1, run / "agent.pt", exp_name="table1_none")
     argv = ("--eval-only", "--checkpoint", run / "agent.pt", "--eval-episodes", "3", "--exp-name", "table1_none")
-    run_here("ppo_comm_lander.py", *argv, "--eval-dir", run, cwd=tmp_path, monkeypatch=monkeypatch, capsys=capsys)
+    run_here("ppo_comm_lander.py", *argv, "--eval-dir", run, cwd=tmp_path)
     (run / f"{run.name}__test.json").rename(run / "eval.json")  # as a finished run of 3 evaluation episodes
     argv = ("--from-runs", "--episodes", "20", "--domains", "lander", "--conditions", "none", "--eval-actions", "greedy")
     argv += ("--runs-dir", tmp_path / "runs", "--no-plots", "--jobs", "1")
-    proc = run_here("table1.py", *argv, cwd=REPO, monkeypatch=monkeypatch, capsys=capsys)  # it reads seeds/, results/
+    proc = run_here("table1.py", *argv, cwd=REPO)  # it reads seeds/, results/
     assert proc.returncode == 0, proc.stderr
     (out,) = (tmp_path / "runs").glob("table1__*")
     assert "episodes_20" not in out.name, "the folder does not say 20 of a table of 3-episode evaluations"
