@@ -14,6 +14,7 @@ speak at reset and every ``message_every`` steps and appends what the agent hear
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 
 import gymnasium as gym
@@ -21,7 +22,7 @@ import numpy as np
 
 from envs.cli import InputError, quote
 from envs.latent_cache import encode_cached
-from envs.messages import INTENTS, load_corpus, validate_message
+from envs.messages import INTENTS, MAX_FILE_BYTES, MAX_FILE_PHRASINGS, load_corpus, validate_message
 from envs.sbert import UnreadableMessage
 
 COMM_MODES = ("comm", "none", "oracle")
@@ -69,6 +70,12 @@ class MessageSource:
         section is read. Any problem is a ``MessagesError`` naming the file."""
         shape = f'{{"<intent>": ["message", ...]}} with the intents of {domain} ({", ".join(INTENTS[domain])})'
         try:
+            size = Path(path).stat().st_size
+            if size > MAX_FILE_BYTES:
+                raise MessagesError(
+                    f"{path}: {size:,} bytes, more than a messages file may hold ({MAX_FILE_BYTES:,} bytes, "
+                    f"{MAX_FILE_PHRASINGS:,} phrasings); split it, or keep the phrasings you mean to test"
+                )
             data = json.loads(Path(path).read_text(encoding="utf-8"))
         except FileNotFoundError:
             raise MessagesError(f"{path}: no such file (expected a JSON file {shape})") from None
@@ -92,12 +99,39 @@ class MessageSource:
                 raise MessagesError(
                     f"{name}: intent {quote(intent)} holds a {type(texts).__name__}, expected a list of phrasings"
                 )
-        return cls(domain, data, name)
+        count = sum(map(len, data.values()))
+        if count > MAX_FILE_PHRASINGS:
+            raise MessagesError(f"{name}: {count:,} phrasings, more than a messages file may hold ({MAX_FILE_PHRASINGS:,})")
+        return cls(domain, without_duplicates(data, name), name)
 
     @classmethod
     def resolve(cls, spec: str, domain: str) -> MessageSource:
         """``"train"`` / ``"test"`` (corpus splits) or a path to a JSON file."""
         return cls.from_corpus(domain, spec) if spec in ("train", "test") else cls.from_file(spec, domain)
+
+
+def without_duplicates(data: dict, name: str) -> dict:
+    """A user file's phrasings with each repeat within an intent dropped (a warning says how many); a phrasing
+    under two intents is a ``MessagesError``: which intent it means is ambiguous."""
+    intent_of, kept, dropped = {}, {}, 0
+    for intent, texts in data.items():
+        kept[intent] = []
+        for text in texts:
+            if not isinstance(text, str):  # MessageSource names the rule it breaks
+                kept[intent].append(text)
+                continue
+            if text in intent_of and intent_of[text] != intent:
+                raise MessagesError(
+                    f"{name}: {quote(text)} is a phrasing of both {intent_of[text]} and {intent}; a message means one intent"
+                )
+            if text in intent_of:
+                dropped += 1
+                continue
+            intent_of[text] = intent
+            kept[intent].append(text)
+    if dropped:
+        warnings.warn(f"{name}: {dropped} repeated phrasing(s) within an intent dropped", stacklevel=3)
+    return kept
 
 
 def check_source(encoder, source: MessageSource) -> None:

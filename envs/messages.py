@@ -39,6 +39,10 @@ SPLITS = ("train", "test")
 MIN_PHRASINGS_PER_INTENT = 150
 MIN_TEST_FRACTION = 1 / 3
 MAX_MESSAGE_CHARS = 300  # a radio message, not an essay; longer LLM replies are rejected
+# a user's messages file (--eval-messages, --train-messages, table1.py --messages): what SBERT encodes in about a
+# minute and a half on one core; a larger one is refused before it is read
+MAX_FILE_BYTES = 5_000_000
+MAX_FILE_PHRASINGS = 10_000
 MESSAGES_DIR = REPO_ROOT / "data" / "messages"
 _PUNCTUATION = re.compile(rf"[{re.escape(string.punctuation)}\u2018\u2019\u201c\u201d\u2026\u2013\u2014]")
 

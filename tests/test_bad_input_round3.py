@@ -302,3 +302,30 @@ def test_g_capture_video_says_nothing_of_xdg_runtime_dir(tmp_path):
     proc = subprocess.run(command, env=env, cwd=tmp_path, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0 and proc.stderr.strip() == "", proc.stderr
     assert (tmp_path / "merge_none_seed1__test.gif").read_bytes()[:6] == b"GIF89a"
+
+
+# row: a 50 MB messages file (604k phrasings): nothing printed for 400 s, 1 GB, killed; no limit
+def test_h_a_messages_file_over_the_limit_is_refused_before_it_is_read(tmp_path, capsys):
+    from test_bad_input import MINE, one_line, write
+
+    from envs.messages import MAX_FILE_BYTES, MAX_FILE_PHRASINGS
+
+    big = write(tmp_path / "big.json", {**MINE, "left": ["keep right " * 30] * (MAX_FILE_BYTES // 300)})
+    line = one_line(capsys, big)
+    assert f"{MAX_FILE_BYTES:,} bytes" in line and str(big) in line
+    many = write(tmp_path / "many.json", {**MINE, "left": [f"keep right {k}" for k in range(MAX_FILE_PHRASINGS)]})
+    assert f"{MAX_FILE_PHRASINGS + 3:,} phrasings" in one_line(capsys, many)
+
+
+# row: duplicate phrasings within an intent and across two intents were accepted silently
+def test_h_duplicates_dropped_within_an_intent_refused_across(tmp_path, capsys):
+    from test_bad_input import MINE, one_line, write
+
+    from envs.comm import MessageSource
+
+    path = write(tmp_path / "twice.json", {**MINE, "left": ["the left is lava", "the left is lava", "lava, left"]})
+    with pytest.warns(UserWarning, match="1 repeated phrasing"):
+        source = MessageSource.from_file(path, "lander")
+    assert source.phrasings["left"] == ["the left is lava", "lava, left"]
+    both = write(tmp_path / "both.json", {**MINE, "right": ["the left is lava"]})
+    assert "is a phrasing of both left and right" in one_line(capsys, both)

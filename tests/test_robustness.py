@@ -247,7 +247,7 @@ def test_scripts_train_with_baseline_encoders(tmp_path):
 
     assert table1.condition_of(saved["args"]) == "comm_keywords"
     bad = run_script(
-        REPO / "ppo_comm_merge.py", "--vae-checkpoint", "keywords", "--total-timesteps", "256", cwd=tmp_path, check=False
+        REPO / "ppo_comm_merge.py", "--vae-checkpoint", "keywords", "--total-timesteps", "512", cwd=tmp_path, check=False
     )
     assert bad.returncode != 0 and "pass --message-dim 2" in bad.stderr
 
