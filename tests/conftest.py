@@ -198,6 +198,18 @@ def pytest_configure(config):
         torch.set_num_threads(1)
 
 
+def pytest_collection_modifyitems(config, items):
+    """The tests of a module that share a module-scoped fixture (a tiny trained run, a table of fixture agents) go
+    to one pytest-xdist worker (``--dist loadgroup``), so the fixture is made once; the others go to any worker."""
+    for item in items:
+        info = getattr(item, "_fixtureinfo", None)
+        shared = info and any(
+            defs[-1].scope == "module" for defs in info.name2fixturedefs.values() if defs and defs[-1].baseid
+        )
+        if shared:
+            item.add_marker(pytest.mark.xdist_group(item.module.__name__))
+
+
 def find_run(root, run_prefix, mode):
     """The latest run directory ``<root>/runs/<run_prefix>__<mode>__*`` written by a PPO script."""
     runs = sorted((Path(root) / "runs").glob(f"{run_prefix}__{mode}__*"))
