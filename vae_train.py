@@ -40,7 +40,7 @@ from envs.messages import INTENTS, MIRRORED_INTENTS, load_corpus, mirror_phrasin
 from envs.partners import TRAIN_MISLEADING, add_typos, add_wrong_clause, augment
 from envs.sbert import encode_texts, load_sbert, sbert_dimension
 from envs.spelling import SpellingCorrector, known_words, vocabulary
-from envs.vae import MessageVAE, load_checkpoint, save_checkpoint
+from envs.vae import MessageVAE, fit_vae, load_checkpoint, save_checkpoint
 
 PAPER_LATENT_DIM = {"lander": 2, "merge": 32, "overcooked": 8, "overcooked_cook": 8}  # overcooked: ours (not in the paper)
 COMMIT = git_commit()  # read at start: a checkout during a long run must not change what its checkpoint records
@@ -437,29 +437,9 @@ if __name__ == "__main__":
     torch.manual_seed(args.seed)  # the VAE starts alike whether SBERT was fine-tuned in this run or not
     model = MessageVAE(data["dim"], args.latent_dim, args.hidden_sizes)
     intent_head = nn.Linear(args.latent_dim, len(intents))  # used only when --intent-weight > 0
-    optimizer = torch.optim.Adam(list(model.parameters()) + list(intent_head.parameters()), lr=args.learning_rate)
     generator = torch.Generator().manual_seed(args.seed)
 
-    history = []
-    start_time = time.time()
-    for epoch in range(1, args.epochs + 1):
-        permutation = torch.randperm(len(x_train), generator=generator)
-        sums = {"loss": 0.0, "recon": 0.0, "kl": 0.0, "intent": 0.0}
-        for start in range(0, len(x_train), args.batch_size):
-            mb_inds = permutation[start : start + args.batch_size]
-            mb_x = x_train[mb_inds]
-            recon, mu, logvar = model(mb_x, generator=generator)
-            recon_loss = ((recon - mb_x) ** 2).sum(1).mean()  # Gaussian log-likelihood, unit variance
-            kl_loss = (-0.5 * (1 + logvar - mu**2 - logvar.exp())).sum(1).mean()
-            intent_loss = F.cross_entropy(intent_head(mu), y_train[mb_inds])
-            loss = recon_loss + args.beta * kl_loss + args.intent_weight * intent_loss
-            optimizer.zero_grad()
-            loss.backward()
-            optimizer.step()
-            for key, value in (("loss", loss), ("recon", recon_loss), ("kl", kl_loss), ("intent", intent_loss)):
-                sums[key] += value.item() * len(mb_inds)
-        epoch_losses = {key: value / len(x_train) for key, value in sums.items()}
-        history.append({"epoch": epoch, **epoch_losses})
+    def log_epoch(epoch, epoch_losses):
         for key, value in epoch_losses.items():
             writer.add_scalar(f"losses/{key}", value, epoch)
         if epoch % args.log_every == 0 or epoch == args.epochs:
@@ -476,6 +456,22 @@ if __name__ == "__main__":
                 f"ETA {elapsed / epoch * (args.epochs - epoch):.0f}s",
                 flush=True,
             )
+
+    start_time = time.time()
+    history = fit_vae(
+        model,
+        x_train,
+        epochs=args.epochs,
+        batch_size=args.batch_size,
+        learning_rate=args.learning_rate,
+        beta=args.beta,
+        generator=generator,
+        # the plain VAE gets no labels at all (its intent loss would be weighted 0 anyway)
+        intent_head=intent_head if args.intent_weight > 0 else None,
+        labels=y_train if args.intent_weight > 0 else None,
+        intent_weight=args.intent_weight,
+        on_epoch=log_epoch,
+    )
     writer.close()
 
     metrics, mu = evaluate(model, x, intent_ids, train_mask, mean, std, raw, baselines)

@@ -1,6 +1,7 @@
 """The message VAE (Kingma & Welling 2014) over Sentence-BERT embeddings, and its checkpoint format.
 
-Used by ``vae_train.py`` (training) and ``envs.encoder.MessageEncoder`` (inference). A checkpoint is a
+Used by ``vae_train.py`` and ``plain_vae_sweep.py`` (training, ``fit_vae``) and ``envs.encoder.MessageEncoder``
+(inference). A checkpoint is a
 plain dict of tensors, numbers and strings so it loads with ``torch.load(weights_only=True)``::
 
     {"format": 1,
@@ -19,6 +20,7 @@ from pathlib import Path
 
 import torch
 import torch.nn as nn
+import torch.nn.functional as F
 
 from envs.checkpoint import CheckpointError, describe, read_checkpoint, with_digests
 from envs.files import atomic_path
@@ -55,6 +57,54 @@ class MessageVAE(nn.Module):
         noise = torch.randn(mu.shape, generator=generator, dtype=mu.dtype)
         z = mu + noise * torch.exp(0.5 * logvar)  # reparameterisation trick
         return self.decoder(z), mu, logvar
+
+
+def fit_vae(
+    model: MessageVAE,
+    x_train: torch.Tensor,
+    *,
+    epochs: int,
+    batch_size: int,
+    learning_rate: float,
+    beta: float,
+    generator: torch.Generator,
+    intent_head: nn.Module | None = None,
+    labels: torch.Tensor | None = None,
+    intent_weight: float = 0.0,
+    on_epoch=None,
+) -> list[dict]:
+    """Train ``model`` in place on the standardised embeddings ``x_train`` (Adam, minibatches drawn and noise drawn
+    from ``generator``); returns the per-epoch mean losses. The loss is reconstruction + ``beta`` * KL, plus, only
+    when ``intent_head`` and ``labels`` are given, ``intent_weight`` * the cross-entropy of ``intent_head`` on the
+    latent mean (``vae_train.py``'s intent-aware VAE): called without them, as ``plain_vae_sweep.py`` does, the
+    training cannot see an intent label. ``on_epoch(epoch, losses)`` runs after every epoch (logging)."""
+    parameters = list(model.parameters()) + (list(intent_head.parameters()) if intent_head is not None else [])
+    optimizer = torch.optim.Adam(parameters, lr=learning_rate)
+    history = []
+    for epoch in range(1, epochs + 1):
+        permutation = torch.randperm(len(x_train), generator=generator)
+        sums = {"loss": 0.0, "recon": 0.0, "kl": 0.0, "intent": 0.0}
+        for start in range(0, len(x_train), batch_size):
+            mb_inds = permutation[start : start + batch_size]
+            mb_x = x_train[mb_inds]
+            recon, mu, logvar = model(mb_x, generator=generator)
+            recon_loss = ((recon - mb_x) ** 2).sum(1).mean()  # Gaussian log-likelihood, unit variance
+            kl_loss = (-0.5 * (1 + logvar - mu**2 - logvar.exp())).sum(1).mean()
+            loss = recon_loss + beta * kl_loss
+            intent_loss = torch.zeros(())
+            if intent_head is not None and labels is not None:
+                intent_loss = F.cross_entropy(intent_head(mu), labels[mb_inds])
+                loss = loss + intent_weight * intent_loss
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            for key, value in (("loss", loss), ("recon", recon_loss), ("kl", kl_loss), ("intent", intent_loss)):
+                sums[key] += value.item() * len(mb_inds)
+        epoch_losses = {key: value / len(x_train) for key, value in sums.items()}
+        history.append({"epoch": epoch, **epoch_losses})
+        if on_epoch is not None:
+            on_epoch(epoch, epoch_losses)
+    return history
 
 
 def save_checkpoint(
