@@ -198,9 +198,27 @@ def pytest_configure(config):
         torch.set_num_threads(1)
 
 
+# the longest tests and modules (pytest --durations on 2 cores), started first so that neither worker is left with
+# a long one at the end; the rest keep their order
+LONGEST_FIRST = (
+    "test_robustness.py::test_robustness_train_trains_and_ships_what_is_missing",
+    "test_encoder.py::test_shipped_robust_encoders",
+    "test_robustness.py",
+    "test_lander_scripted.py",
+    "test_encoder.py",
+    "test_overcooked.py",
+    "test_table1.py",
+    "test_merge.py",
+    "test_lander.py",
+)
+
+
 def pytest_collection_modifyitems(config, items):
     """The tests of a module that share a module-scoped fixture (a tiny trained run, a table of fixture agents) go
-    to one pytest-xdist worker (``--dist loadgroup``), so the fixture is made once; the others go to any worker."""
+    to one pytest-xdist worker (``--dist loadgroup``), so the fixture is made once; the others go to any worker.
+    The longest go first (``LONGEST_FIRST``), a module's tests staying together."""
+    rank = lambda item: next((k for k, part in enumerate(LONGEST_FIRST) if part in item.nodeid), len(LONGEST_FIRST))
+    items.sort(key=rank)
     for item in items:
         info = getattr(item, "_fixtureinfo", None)
         shared = info and any(
