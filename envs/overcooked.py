@@ -166,7 +166,9 @@ class KitchenOrdersEnv(gym.Env):
         """The kitchen as the overcooked package draws it (an RGB array), with ``render_mode="rgb_array"``."""
         if self.render_mode != "rgb_array":
             return None
-        os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # no display, no sound card here
+        # no display, no sound card here; "offscreen" as SideMergeEnv.render sets it: SDL's "dummy" would leave the
+        # road black in a process that renders both (the kitchen draws the same with either)
+        os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")
         os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
         import pygame
         from overcooked.visualization.state_visualizer import StateVisualizer

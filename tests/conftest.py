@@ -198,19 +198,9 @@ def pytest_configure(config):
         torch.set_num_threads(1)
 
 
-# the longest tests and modules (pytest --durations on 2 cores), started first so that neither worker is left with
-# a long one at the end; the rest keep their order
-LONGEST_FIRST = (
-    "test_robustness.py::test_robustness_train_trains_and_ships_what_is_missing",
-    "test_encoder.py::test_shipped_robust_encoders",
-    "test_robustness.py",
-    "test_lander_scripted.py",
-    "test_encoder.py",
-    "test_overcooked.py",
-    "test_table1.py",
-    "test_merge.py",
-    "test_lander.py",
-)
+# started first: the tests that encode whole corpora with every shipped encoder, so that the latent cache they fill
+# serves the scripts and sweeps later tests run, then the longest without SBERT; the rest keep their order
+LONGEST_FIRST = ("test_encoder.py::test_shipped_", "test_lander_scripted.py")
 
 
 def pytest_collection_modifyitems(config, items):

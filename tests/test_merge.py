@@ -382,6 +382,9 @@ def test_clip_is_np_clip(low, high):
 
 
 def test_render_rgb_array():
+    kitchen = gym.make("KitchenOrders-v0", render_mode="rgb_array")  # a kitchen drawn first in the process: the
+    kitchen.reset(seed=0)  # road must still be drawn (SDL's video driver is chosen once per process)
+    kitchen.render()
     env = gym.make("SideMerge-v0", render_mode="rgb_array")
     env.reset(seed=0)
     frame = env.render()
