@@ -198,17 +198,11 @@ def pytest_configure(config):
         torch.set_num_threads(1)
 
 
-# started first: the tests that encode whole corpora with every shipped encoder, so that the latent cache they fill
-# serves the scripts and sweeps later tests run, then the longest without SBERT; the rest keep their order
-LONGEST_FIRST = ("test_encoder.py::test_shipped_", "test_lander_scripted.py")
-
-
 def pytest_collection_modifyitems(config, items):
     """The tests of a module that share a module-scoped fixture (a tiny trained run, a table of fixture agents) go
     to one pytest-xdist worker (``--dist loadgroup``), so the fixture is made once; the others go to any worker.
-    The longest go first (``LONGEST_FIRST``), a module's tests staying together."""
-    rank = lambda item: next((k for k, part in enumerate(LONGEST_FIRST) if part in item.nodeid), len(LONGEST_FIRST))
-    items.sort(key=rank)
+    (The order stays the files': putting the longest first measured slower, 3 min 28 s and 4 min 11 s against
+    2 min 58 s, as the scripts and sweeps then ran before the encoder tests had filled the latent cache.)"""
     for item in items:
         info = getattr(item, "_fixtureinfo", None)
         shared = info and any(
