@@ -12,7 +12,9 @@ not cached. A changed phrasing, a retrained checkpoint or a bumped ``FORMAT`` is
 never stale: old ones are simply not read again.
 
 The cache dir is ``$SEEDS_CACHE_DIR/latents``, by default ``.cache/latents`` in the repository
-(git-ignored). Entries are written atomically and can be deleted at any time. An entry that fails to load,
+(git-ignored). Entries are written atomically and can be deleted at any time; a process that misses an entry
+holds ``<key>.npz.lock`` while it computes it, so another one that needs the same entry (the runs of a sweep,
+started together on one corpus) waits and reads it instead of encoding it again. An entry that fails to load,
 or whose stored key, shape or digest of the latents does not match, is reported with a ``UserWarning``,
 recomputed and rewritten, never used.
 """
@@ -23,6 +25,7 @@ import hashlib
 import json
 import os
 import warnings
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -73,6 +76,35 @@ def read_entry(path: Path, key: str, shape: tuple[int, int]) -> np.ndarray | Non
     return None
 
 
+def entry_version(path: Path):
+    """What tells one state of an entry's file from another (None: no file)."""
+    try:
+        stat = path.stat()
+    except OSError:
+        return None
+    return stat.st_mtime_ns, stat.st_size, stat.st_ino
+
+
+@contextmanager
+def entry_lock(path: Path):
+    """An exclusive lock (POSIX ``flock``) on ``<entry>.lock`` while the entry is computed; where there is none
+    to be had (not POSIX, a read-only cache), no lock: at worst two processes compute the same entry."""
+    lock = None
+    try:
+        import fcntl
+
+        path.parent.mkdir(parents=True, exist_ok=True)
+        lock = open(path.with_name(path.name + ".lock"), "a")
+        fcntl.flock(lock, fcntl.LOCK_EX)
+    except (ImportError, OSError):
+        pass
+    try:
+        yield
+    finally:
+        if lock is not None:
+            lock.close()  # releases the lock
+
+
 def write_entry(path: Path, key: str, identity: dict, latents: np.ndarray) -> None:
     """Write one entry atomically; a cache that cannot be written costs a warning, never the run."""
     try:
@@ -105,9 +137,15 @@ def encode_cached(encoder, texts: list[str]) -> np.ndarray:
         return encoder.encode(texts)
     key = cache_key(identity, texts)
     path = cache_dir() / f"{key}.npz"
-    latents = read_entry(path, key, (len(texts), encoder.latent_dim))
+    shape = (len(texts), encoder.latent_dim)
+    seen = entry_version(path)
+    latents = read_entry(path, key, shape)
     if latents is None:
-        latents = np.ascontiguousarray(encoder.compute_latents(texts), dtype=np.float32)
-        write_entry(path, key, identity, latents)
+        with entry_lock(path):  # another process may be computing it: wait, then read what it wrote
+            if entry_version(path) not in (None, seen):
+                latents = read_entry(path, key, shape)
+            if latents is None:
+                latents = np.ascontiguousarray(encoder.compute_latents(texts), dtype=np.float32)
+                write_entry(path, key, identity, latents)
     encoder.remember(texts, latents)
     return latents

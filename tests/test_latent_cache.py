@@ -201,7 +201,8 @@ def test_an_entry_is_written_atomically(cache, monkeypatch):
     encoder = MessageEncoder(PLAIN_VAE)
     good = encode_cached(encoder, TEXTS)
     path = entry(encoder, TEXTS)
-    before, entries = path.read_bytes(), sorted(cache.iterdir())
+    files = lambda: sorted(p for p in cache.iterdir() if p.suffix != ".lock")  # noqa: E731 (a miss leaves its lock)
+    before, entries = path.read_bytes(), files()
 
     def crash(f, **arrays):  # dies half-way through writing the file
         f.write(b"PK\x03\x04 half an entry")
@@ -211,10 +212,10 @@ def test_an_entry_is_written_atomically(cache, monkeypatch):
     key = cache_key(encoder.cache_identity(), TEXTS)
     with pytest.raises(KeyboardInterrupt):
         latent_cache.write_entry(path, key, encoder.cache_identity(), good + 1)
-    assert path.read_bytes() == before and sorted(cache.iterdir()) == entries, "no partial file, no temporary left"
+    assert path.read_bytes() == before and files() == entries, "no partial file, no temporary left"
     with pytest.raises(KeyboardInterrupt):
         encode_cached(MessageEncoder(PLAIN_VAE), TEXTS[:2])
-    assert sorted(cache.iterdir()) == entries
+    assert files() == entries
 
 
 def test_the_environment_variable_moves_the_cache(tmp_path, monkeypatch):
@@ -321,3 +322,28 @@ def test_a_run_with_cached_latents_never_loads_sbert(cache, tmp_path):
     )
     assert proc.stdout.splitlines()[-1] == "SBERT not loaded", proc.stdout
     assert "eval on" in proc.stdout and sorted(cache.iterdir()) == entries, "no other entry was needed"
+
+
+def test_a_second_process_waits_for_an_entry_being_computed_and_reads_it(cache):
+    # two runs of a sweep started together on one corpus: the second waits for the first's entry, then reads it
+    # (a thread opens the lock file anew, so its flock waits as another process's would)
+    import threading
+
+    from envs.encoder import SbertEncoder
+
+    encoder = SbertEncoder()
+    key = cache_key(encoder.cache_identity(), TEXTS)
+    path = cache_dir() / f"{key}.npz"
+    computed = []
+    encoder.compute_latents = lambda texts: computed.append(texts) or np.ones((len(texts), encoder.latent_dim), np.float32)
+    read = {}
+    with latent_cache.entry_lock(path):  # "the first process" holds the lock while it computes
+        other = threading.Thread(target=lambda: read.update(latents=encode_cached(encoder, TEXTS)))
+        other.start()
+        other.join(timeout=1.0)
+        assert other.is_alive(), "the second one waits for the lock"
+        written = np.full((len(TEXTS), encoder.latent_dim), 2.0, np.float32)
+        latent_cache.write_entry(path, key, encoder.cache_identity(), written)
+    other.join(timeout=30)
+    assert not computed, "it read the entry instead of computing it again"
+    np.testing.assert_array_equal(read["latents"], written)
