@@ -16,7 +16,6 @@ Input that is not what an option asks for (a damaged or truncated checkpoint, an
 messages file that breaks a rule) stops the script with one line and exit code 2 (--debug: with the traceback).
 """
 
-import io
 import os
 import random
 import time
@@ -34,11 +33,11 @@ import tyro
 from torch.distributions.categorical import Categorical
 from torch.utils.tensorboard import SummaryWriter
 
-from envs.checkpoint import read_agent, with_digests
-from envs.cli import InputError, bad_input_exits, check_at_least
+from envs.checkpoint import read_agent, save_atomically, with_digests
+from envs.cli import InputError, bad_input_exits, check_at_least, check_training_args
 from envs.comm import CommWrapper, MessageSource, PrecomputedLatents, check_source
 from envs.evaluation import evaluate_policy, evaluated_step, info_at, keep_earlier_eval, save_gif, summarise, write_eval
-from envs.files import atomic_path, claim_dir, disk_space_checked, git_commit
+from envs.files import claim_dir, git_commit
 from envs.messages import INTENTS
 from envs.overcooked_speech import SPEECH_DOMAIN, CookSpeech, WaiterReading
 from envs.partners import UnreliablePartner
@@ -328,32 +327,11 @@ def save_agent(path, agent, optimizer, args, iteration, global_step, obs_dim, n_
         "intents": list(INTENTS[DOMAIN]),
         "commit": COMMIT,
     }
-    checkpoint = with_digests(checkpoint, ("model", "optimizer"))
-    # a full disk ends the run with one line naming the file (its last checkpoint stays as it was)
-    with bad_input_exits(args.debug), disk_space_checked(path, lambda: serialized_size(checkpoint)):
-        with atomic_path(path) as tmp:
-            torch.save(checkpoint, tmp)
-
-
-def serialized_size(checkpoint) -> int:
-    """The bytes torch.save writes for ``checkpoint`` (serialized in memory)."""
-    buffer = io.BytesIO()
-    torch.save(checkpoint, buffer)
-    return buffer.tell()
+    with bad_input_exits(args.debug):  # a full disk: one line naming the file, the last checkpoint kept as it was
+        save_atomically(path, with_digests(checkpoint, ("model", "optimizer")))
 
 
 RESUME_OPTIONS = ("total_timesteps", "save_every", "eval_episodes", "debug")  # what --resume may set anew
-# the least value of each seed and count (envs.cli.check_at_least), checked before anything is written
-AT_LEAST = {
-    "seed": 0,
-    "num_envs": 1,
-    "num_steps": 1,
-    "num_minibatches": 1,
-    "update_epochs": 1,
-    "save_every": 1,
-    "eval_episodes": 0,
-    "eval_seed": 0,
-}
 
 
 def saved_args(saved) -> dict:
@@ -531,15 +509,7 @@ if __name__ == "__main__":
         if args.resume:  # the run's own Args and directory; training goes on to its total_timesteps
             saved = read_agent(args.resume, DOMAIN, for_resume=True)
             args = resumed_args(saved, args.resume)
-        check_at_least(args, AT_LEAST)
-        batch = args.num_envs * args.num_steps
-        if args.total_timesteps < batch:  # no iteration would run: no checkpoint, an untrained agent evaluated
-            raise InputError(
-                f"--total-timesteps {args.total_timesteps}: less than one batch; a run trains at least --num-envs "
-                f"{args.num_envs} x --num-steps {args.num_steps} = {batch} steps"
-            )
-        if args.num_minibatches > batch:
-            raise InputError(f"--num-minibatches {args.num_minibatches}: more than the {batch} steps of a batch")
+        check_training_args(args)  # seeds, counts, a budget of at least one batch
         train_source = MessageSource.resolve(args.train_messages, DOMAIN)
         eval_source = MessageSource.resolve(args.eval_messages, DOMAIN)  # heard at the end, checked now
         if args.speak_every < 0:

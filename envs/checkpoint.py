@@ -19,6 +19,7 @@ from pathlib import Path
 import torch
 
 from envs.cli import InputError
+from envs.files import atomic_path, disk_space_checked
 from envs.manifest import DamagedFile, verify
 from envs.messages import INTENTS
 
@@ -52,6 +53,21 @@ def tensor_digest(tree) -> str:
 def with_digests(checkpoint: dict, parts) -> dict:
     """``checkpoint`` with ``"sha256"``: the ``tensor_digest`` of each of its ``parts``, checked when it is read."""
     return {**checkpoint, "sha256": {part: tensor_digest(checkpoint[part]) for part in parts}}
+
+
+def save_atomically(path: Path | str, checkpoint: dict) -> None:
+    """``torch.save(checkpoint)`` to ``path`` through a temporary file, so that a crash or a full disk leaves the
+    last checkpoint as it was; a full disk is an ``InputError`` naming the file, the bytes needed and free."""
+    with disk_space_checked(path, lambda: serialized_size(checkpoint)):
+        with atomic_path(path) as tmp:
+            torch.save(checkpoint, tmp)
+
+
+def serialized_size(checkpoint: dict) -> int:
+    """The bytes torch.save writes for ``checkpoint`` (serialized in memory)."""
+    buffer = io.BytesIO()
+    torch.save(checkpoint, buffer)
+    return buffer.tell()
 
 
 def read_checkpoint(path: Path | str, expected: str) -> tuple[dict, bytes]:

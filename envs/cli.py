@@ -59,6 +59,34 @@ def check_at_least(args, least: dict[str, int]) -> None:
             raise InputError(f"--{name.replace('_', '-')} {value}: must be {bound} or more")
 
 
+# the least value of each seed and count of a PPO script's Args (--eval-episodes 0: no evaluation)
+PPO_AT_LEAST = {
+    "seed": 0,
+    "num_envs": 1,
+    "num_steps": 1,
+    "num_minibatches": 1,
+    "update_epochs": 1,
+    "save_every": 1,
+    "eval_episodes": 0,
+    "eval_seed": 0,
+}
+
+
+def check_training_args(args) -> None:
+    """An ``InputError`` for a PPO script's run that cannot train: a seed or count below ``PPO_AT_LEAST``, a
+    --total-timesteps below one batch (no iteration would run: no checkpoint, an untrained agent evaluated), or
+    more minibatches than a batch has steps."""
+    check_at_least(args, PPO_AT_LEAST)
+    batch = args.num_envs * args.num_steps
+    if args.total_timesteps < batch:
+        raise InputError(
+            f"--total-timesteps {args.total_timesteps}: less than one batch; a run trains at least --num-envs "
+            f"{args.num_envs} x --num-steps {args.num_steps} = {batch} steps"
+        )
+    if args.num_minibatches > batch:
+        raise InputError(f"--num-minibatches {args.num_minibatches}: more than the {batch} steps of a batch")
+
+
 RAY_FORMS = (
     "host:port (the GCS of a running cluster, as `ray start --head` prints it), ray://host:port (a Ray client server) or auto"
 )

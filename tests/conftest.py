@@ -6,7 +6,10 @@ import os
 import re
 import subprocess
 import sys
+import time
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
+from threading import Thread
 
 import numpy as np
 import pytest
@@ -174,6 +177,56 @@ def run_in_process(argv, cwd, env, timeout=None):
         torch.set_num_threads(saved_threads)
         torch.use_deterministic_algorithms(saved_deterministic)
     return subprocess.CompletedProcess(argv, code, out.getvalue(), err.getvalue())
+
+
+class FakeLLM:
+    """A loopback OpenAI-compatible server replaying a script of (status, body, delay) answers (then 500); what
+    it was asked is in ``requests``. Also a context manager that shuts it down."""
+
+    def __init__(self, script):
+        self.script, self.requests = list(script), []
+        owner = self
+
+        class Handler(BaseHTTPRequestHandler):
+            def do_POST(self):
+                body = json.loads(self.rfile.read(int(self.headers["Content-Length"])))
+                owner.requests.append({"path": self.path, "auth": self.headers.get("Authorization"), "body": body})
+                status, payload, delay = owner.script.pop(0) if owner.script else (500, "script exhausted", 0)
+                time.sleep(delay)
+                if isinstance(payload, list):  # a list of phrasings -> a chat-completions reply with it as content
+                    payload = json.dumps({"choices": [{"message": {"role": "assistant", "content": json.dumps(payload)}}]})
+                elif isinstance(payload, dict):
+                    payload = json.dumps(payload)
+                data = payload.encode()
+                try:
+                    self.send_response(status)
+                    self.send_header("Content-Type", "application/json")
+                    self.send_header("Content-Length", str(len(data)))
+                    self.end_headers()
+                    self.wfile.write(data)
+                except (BrokenPipeError, ConnectionResetError):  # the client timed out and left
+                    pass
+
+            def log_message(self, *args):
+                pass
+
+        self.server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+        self.url = f"http://127.0.0.1:{self.server.server_address[1]}/v1"
+        Thread(target=self.server.serve_forever, daemon=True).start()
+
+    def close(self):
+        self.server.shutdown()
+        self.server.server_close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def chat(content):
+    return {"choices": [{"message": {"role": "assistant", "content": content}}]}
 
 
 def assert_one_line_error(proc, *words):

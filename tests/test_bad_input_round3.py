@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 import torch
 import tyro
-from conftest import REPO, assert_one_line_error, run_script
+from conftest import REPO, FakeLLM, assert_one_line_error, chat, run_script
 
 from envs.cli import InputError
 
@@ -168,39 +168,6 @@ def test_e_resume_keeps_the_earlier_evaluation_until_the_new_one_exists(tmp_path
     assert 'os.replace(run_dir / "eval.json"' not in source, "nothing renamed at the start of a resume"
 
 
-class ChatServer:
-    """A loopback OpenAI-compatible server that answers every request with one chat-completions ``content``."""
-
-    def __init__(self, content):
-        from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
-        from threading import Thread
-
-        body = json.dumps({"choices": [{"message": {"role": "assistant", "content": content}}]}).encode()
-
-        class Handler(BaseHTTPRequestHandler):
-            def do_POST(self):
-                self.rfile.read(int(self.headers["Content-Length"]))
-                self.send_response(200)
-                self.send_header("Content-Type", "application/json")
-                self.send_header("Content-Length", str(len(body)))
-                self.end_headers()
-                self.wfile.write(body)
-
-            def log_message(self, *args):
-                pass
-
-        self.server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
-        self.url = f"http://127.0.0.1:{self.server.server_address[1]}/v1"
-        Thread(target=self.server.serve_forever, daemon=True).start()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.server.shutdown()
-        self.server.server_close()
-
-
 # row F: a reply in another format (a code fence, a refusal) went into the tracked corpus, nothing said
 @pytest.mark.parametrize(
     "content, why",
@@ -216,7 +183,7 @@ def test_f_a_reply_with_no_phrasing_is_an_error_and_leaves_the_corpus(content, w
     corpus = tmp_path / "lander.json"
     corpus.write_text(json.dumps(tiny_corpus()))
     before = corpus.read_bytes()
-    with ChatServer(content) as server:
+    with FakeLLM([(200, chat(content), 0)]) as server:  # one request: --max-retries 0
         argv = ("--backend", "openai", "--base-url", server.url, "--model", "m", "--intents", "left")
         argv += ("--messages-dir", tmp_path, "--embeddings-dir", tmp_path, "--no-check-sizes", "--max-retries", "0")
         proc = run_here("gen_messages.py", *argv, cwd=tmp_path)

@@ -2,13 +2,11 @@
 tested against a real HTTP server on loopback."""
 
 import json
-import threading
 import time
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 import numpy as np
 import pytest
-from conftest import REPO, run_script, tiny_corpus
+from conftest import REPO, FakeLLM, chat, run_script, tiny_corpus
 
 from envs.embeddings import load_embeddings
 from envs.messages import flatten, load_corpus, normalise
@@ -81,49 +79,6 @@ def test_invalid_corpus_is_a_clear_error(tmp_path):
 )
 def test_parse_reply_handles_json_and_lines(reply, expected):
     assert parse_reply(reply) == expected
-
-
-class FakeLLM:
-    """A loopback OpenAI-compatible server replaying a script of (status, body, delay) answers."""
-
-    def __init__(self, script):
-        self.script, self.requests = list(script), []
-        owner = self
-
-        class Handler(BaseHTTPRequestHandler):
-            def do_POST(self):
-                body = json.loads(self.rfile.read(int(self.headers["Content-Length"])))
-                owner.requests.append({"path": self.path, "auth": self.headers.get("Authorization"), "body": body})
-                status, payload, delay = owner.script.pop(0) if owner.script else (500, "script exhausted", 0)
-                time.sleep(delay)
-                if isinstance(payload, list):  # a list of phrasings -> a chat-completions reply with it as content
-                    payload = json.dumps({"choices": [{"message": {"role": "assistant", "content": json.dumps(payload)}}]})
-                elif isinstance(payload, dict):
-                    payload = json.dumps(payload)
-                data = payload.encode()
-                try:
-                    self.send_response(status)
-                    self.send_header("Content-Type", "application/json")
-                    self.send_header("Content-Length", str(len(data)))
-                    self.end_headers()
-                    self.wfile.write(data)
-                except (BrokenPipeError, ConnectionResetError):  # the client timed out and left
-                    pass
-
-            def log_message(self, *args):
-                pass
-
-        self.server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
-        self.url = f"http://127.0.0.1:{self.server.server_address[1]}/v1"
-        threading.Thread(target=self.server.serve_forever, daemon=True).start()
-
-    def close(self):
-        self.server.shutdown()
-        self.server.server_close()
-
-
-def chat(content):
-    return {"choices": [{"message": {"role": "assistant", "content": content}}]}
 
 
 def run_openai(tmp_path, server, *extra, check=True):

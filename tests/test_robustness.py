@@ -404,44 +404,15 @@ def test_robustness_keeps_what_it_does_not_recompute(robustness_run):
 
 
 def test_llm_call_is_timed_against_a_loopback_endpoint(tmp_path):
-    import threading
-    from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+    from conftest import FakeLLM, chat
 
-    asked = []
-
-    class Handler(BaseHTTPRequestHandler):
-        def do_POST(self):
-            asked.append(json.loads(self.rfile.read(int(self.headers["Content-Length"]))))
-            body = json.dumps({"choices": [{"message": {"role": "assistant", "content": "left"}}]}).encode()
-            self.send_response(200)
-            self.send_header("Content-Type", "application/json")
-            self.send_header("Content-Length", str(len(body)))
-            self.end_headers()
-            self.wfile.write(body)
-
-        def log_message(self, *args):
-            pass
-
-    server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
-    threading.Thread(target=server.serve_forever, daemon=True).start()
-    try:
+    with FakeLLM([(200, chat("left"), 0)] * 4) as server:  # a warm-up call, then 3 timed ones (a 5th gets a 500)
         run_script(
             REPO / "robustness.py",
-            "--sections",
-            "timing",
-            "--domains",
-            "merge",
-            "--timing-repeats",
-            "3",
-            "--out-dir",
-            tmp_path,
-            "--llm-base-url",
-            f"http://127.0.0.1:{server.server_port}/v1",
-            "--llm-model",
-            "fake",
+            *("--sections", "timing", "--domains", "merge", "--timing-repeats", "3", "--out-dir", tmp_path),
+            *("--llm-base-url", server.url, "--llm-model", "fake"),
         )
-    finally:
-        server.shutdown()
+    asked = [request["body"] for request in server.requests]
     timing = json.loads((tmp_path / "robustness.json").read_text())["timing"]
     assert timing["merge"]["LLM chat completion alone (the intent of the message)"]["repeats"] == 3
     assert "llm" not in timing and len(asked) == 4  # a warm-up call, then 3 timed ones
