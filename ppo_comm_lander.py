@@ -34,6 +34,7 @@ from envs.comm import CommWrapper, MessageSource, PrecomputedLatents, check_sour
 from envs.evaluation import evaluate_policy, evaluated_step, info_at, keep_earlier_eval, save_gif, summarise, write_eval
 from envs.files import claim_dir, git_commit
 from envs.messages import INTENTS
+from envs.normalization import ObservationNorm
 from envs.partners import UnreliablePartner, with_noisy_copies
 from envs.wrappers import FinalInfoOnly
 
@@ -115,6 +116,10 @@ class Args:
     """the maximum norm for the gradient clipping"""
     target_kl: float | None = None
     """the target KL divergence threshold"""
+    hidden_width: int = 64
+    """units in each of the two hidden layers of the actor and of the critic"""
+    norm_obs: bool = False
+    """normalise the observations by running statistics kept in the agent (envs.normalization, as SB3's VecNormalize)"""
 
     # Communication
     comm_mode: Literal["comm", "none", "oracle"] = "comm"
@@ -221,27 +226,29 @@ def layer_init(layer, std=np.sqrt(2), bias_const=0.0):
 
 
 class Agent(nn.Module):
-    def __init__(self, obs_dim, n_actions):
+    def __init__(self, obs_dim, n_actions, hidden_width=64, norm_obs=False):
         super().__init__()
+        self.obs_norm = ObservationNorm(obs_dim) if norm_obs else nn.Identity()
         self.critic = nn.Sequential(
-            layer_init(nn.Linear(obs_dim, 64)),
+            layer_init(nn.Linear(obs_dim, hidden_width)),
             nn.Tanh(),
-            layer_init(nn.Linear(64, 64)),
+            layer_init(nn.Linear(hidden_width, hidden_width)),
             nn.Tanh(),
-            layer_init(nn.Linear(64, 1), std=1.0),
+            layer_init(nn.Linear(hidden_width, 1), std=1.0),
         )
         self.actor = nn.Sequential(
-            layer_init(nn.Linear(obs_dim, 64)),
+            layer_init(nn.Linear(obs_dim, hidden_width)),
             nn.Tanh(),
-            layer_init(nn.Linear(64, 64)),
+            layer_init(nn.Linear(hidden_width, hidden_width)),
             nn.Tanh(),
-            layer_init(nn.Linear(64, n_actions), std=0.01),
+            layer_init(nn.Linear(hidden_width, n_actions), std=0.01),
         )
 
     def get_value(self, x):
-        return self.critic(x)
+        return self.critic(self.obs_norm(x))
 
     def get_action_and_value(self, x, action=None):
+        x = self.obs_norm(x)
         logits = self.actor(x)
         probs = Categorical(logits=logits, validate_args=False)  # the actor's logits are finite: skip the checks
         if action is None:
@@ -252,7 +259,7 @@ class Agent(nn.Module):
         """Rollout sampling: the same draws as ``get_action_and_value(x)`` (tested) without building a torch
         ``Categorical``, which at 4 envs on a CPU costs more than the MLP; returns (action, logprob). The critic
         is left out: the training loop evaluates it on the whole rollout at once."""
-        log_probs = torch.log_softmax(self.actor(x), dim=-1)
+        log_probs = torch.log_softmax(self.actor(self.obs_norm(x)), dim=-1)
         action = torch.multinomial(log_probs.exp(), 1, True).squeeze(-1)
         return action, log_probs.gather(-1, action.unsqueeze(-1)).squeeze(-1)
 
@@ -306,8 +313,9 @@ RESUME_OPTIONS = ("total_timesteps", "save_every", "eval_episodes", "debug")  # 
 
 
 def saved_args(saved) -> dict:
-    """A checkpoint's Args, with ENV_ARGS_ADDED's value for an env argument it predates (its env had none)."""
-    return {**ENV_ARGS_ADDED, **saved["args"]}
+    """A checkpoint's Args, with ENV_ARGS_ADDED's value for an env argument it predates (its env had none) and
+    today's network where it predates --hidden-width and --norm-obs."""
+    return {"hidden_width": 64, "norm_obs": False, **ENV_ARGS_ADDED, **saved["args"]}
 
 
 def resumed_args(saved, resume) -> Args:
@@ -431,10 +439,11 @@ if __name__ == "__main__":
                 raise InputError("--eval-only needs --checkpoint PATH")
             saved = read_agent(args.checkpoint, DOMAIN)
             run_args = saved_args(saved)
-            for key in ("comm_mode", "message_dim", "vae_checkpoint", "env_id", "message_every", *ENV_ARGS):
+            built_as_trained = ("comm_mode", "message_dim", "vae_checkpoint", "env_id", "message_every", *ENV_ARGS)
+            for key in (*built_as_trained, "hidden_width", "norm_obs"):
                 setattr(args, key, run_args[key])  # the observation must be built as in training
             encoder = load_message_encoder(args, MessageSource.resolve(args.eval_messages, DOMAIN))
-        agent = Agent(saved["obs_dim"], saved["n_actions"]).to(device)
+        agent = Agent(saved["obs_dim"], saved["n_actions"], args.hidden_width, args.norm_obs).to(device)
         agent.load_state_dict(saved["model"])
         # into --eval-dir, named after the agent and the messages: nothing beside the checkpoint is replaced
         run_evaluation(args, agent, encoder, eval_path(args), device)
@@ -515,7 +524,7 @@ if __name__ == "__main__":
     obs_dim = int(np.prod(envs.single_observation_space.shape))
     n_actions = int(envs.single_action_space.n)
 
-    agent = Agent(obs_dim, n_actions).to(device)
+    agent = Agent(obs_dim, n_actions, args.hidden_width, args.norm_obs).to(device)
     # fused: Adam's update in one kernel instead of a Python loop over the 12 tensors (same rule; rounding differs
     # in the 7th digit), a quarter of each minibatch step at this network size
     optimizer = optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5, fused=True)
@@ -640,6 +649,9 @@ if __name__ == "__main__":
 
             if args.target_kl is not None and approx_kl > args.target_kl:
                 break
+
+        if args.norm_obs:  # between iterations only: the rollout's log-probs stay those the update recomputes
+            agent.obs_norm.update(b_obs)
 
         y_pred, y_true = b_values.cpu().numpy(), b_returns.cpu().numpy()
         var_y = np.var(y_true)

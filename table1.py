@@ -38,6 +38,7 @@ from envs.evaluation import compare, compare_with_baseline, pool_seeds, returns_
 from envs.files import git_commit, write_json_atomic
 from envs.messages import INTENTS, SPLITS
 from envs.partners import WrongIntentPartner, derangement
+from envs.references import lander_design, scripted_references
 from envs.rl_statistics import interval_estimate, pooled_iqm, probability_of_improvement
 
 DOMAINS = {  # the script and environment of each domain, its paper budget and what an episode is judged by
@@ -521,7 +522,7 @@ def load_agent(domain, checkpoint):
     saved = read_agent(checkpoint, domain)
     args = script.Args(**{k: v for k, v in script.saved_args(saved).items() if k in script.Args.__dataclass_fields__})
     args.checkpoint = str(checkpoint)
-    agent = script.Agent(saved["obs_dim"], saved["n_actions"])
+    agent = script.Agent(saved["obs_dim"], saved["n_actions"], args.hidden_width, args.norm_obs)
     agent.load_state_dict(saved["model"])
     return script, args, agent
 
@@ -633,67 +634,6 @@ def pool(domain, episodes_per_seed):
     return pool_seeds(episodes_per_seed, DOMAINS[domain]["facts"], DOMAINS[domain].get("fact_intents"))
 
 
-def scripted_references(domain, results) -> dict | None:
-    """The scripted best-blind and informed strategies of a domain as its shipped analysis
-    (``DOMAINS[domain]["scripted"]``) scored them, for the setting of the agents' evaluations ``results``
-    (lander: their zone penalty): {"source", "command", "commit", "best_blind" / "informed": {"name", "mean",
-    "se", facts}} (overcooked also "informed_speaking": the informed cook that tells the waiter which pot it
-    fills); None if the file is not there or has no row for that setting."""
-    path = Path(__file__).resolve().parent / DOMAINS[domain]["scripted"]
-    if not path.exists():
-        return None
-    data = json.loads(path.read_text())
-    meta = {"source": DOMAINS[domain]["scripted"], "command": data["command"], "commit": data["commit"]}
-    if domain == "merge":
-        strategies = data["strategies"]
-        return meta | {
-            role: {
-                "name": data[role],
-                "mean": strategies[data[role]]["mean_return"],
-                "se": strategies[data[role]]["se_return"],
-                "crashed": strategies[data[role]]["crash_rate"],
-            }
-            for role in ("best_blind", "informed")
-        }
-    if domain == "overcooked":
-
-        def role(name, figures, key):
-            soups = figures[key + "_right_soups"]
-            return {"name": name, "mean": figures[key], "se": figures[key + "_se"], "right_soups": soups}
-
-        told = ", ".join(f"{order}: {said}" for order, said in data["speaking"]["adaptive_said"].items())
-        return meta | {
-            "best_blind": role(f"{' + '.join(data['blind_plan'])} soups", data, "blind"),
-            "informed": role("the order's soup", data, "informed"),
-            "informed_speaking": role(f"telling the waiter which pot it fills: {told}", data["speaking"], "adaptive"),
-        }
-    designs = {(r["args"].get("zone_penalty", 1.0), r["args"].get("zone_ends_episode", False)) for r in results}
-    row = next(
-        (r for r in data["rows"] if len(designs) == 1 and (r["penalty"], r.get("ends_episode", False)) in designs),
-        None,
-    )
-    if row is None:
-        return None
-    return meta | {
-        "penalty": row["penalty"],
-        "ends_episode": row.get("ends_episode", False),
-        "best_blind": {
-            "name": row["blind_plan"],
-            "mean": row["blind"],
-            "se": row["blind_se"],
-            "entered_zone": row["blind_entered"],
-            "landed": row["blind_landed"],
-        },
-        "informed": {
-            "name": "the best plan for each zone",
-            "mean": row["informed"],
-            "se": row["informed_se"],
-            "entered_zone": row["informed_entered"],
-            "landed": row["informed_landed"],
-        },
-    }
-
-
 def by_intent(domain, episodes_per_seed, facts=None) -> dict[str, dict]:
     """``{intent: pool_seeds' summary of that intent's episodes}``, with each of ``facts`` (default: the domain's
     intent_facts) that applies to the intent (a lander zone can be entered only where there is one)."""
@@ -769,7 +709,11 @@ def tabulate(evals, blocks, paper, messages, eval_actions=("greedy",)):
             "domain": domain,
             "preset": preset,
             "rows": condition_rows(domain, conditions, eval_actions[0]),
-            "scripted": scripted_references(domain, [r for s in conditions.values() for r in s[eval_actions[0]]]),
+            "scripted": scripted_references(
+                domain,
+                DOMAINS[domain]["scripted"],
+                {lander_design(r["args"]) for s in conditions.values() for r in s[eval_actions[0]]},
+            ),
         }
         block.update({f"rows_{actions}": condition_rows(domain, conditions, actions) for actions in eval_actions[1:]})
         table[section] = {**block, "paper": paper["table1"].get(domain)}  # None: a domain the paper did not run

@@ -1,0 +1,482 @@
+"""Hyperparameter search for a domain's PPO: Optuna's TPE sampler on Ray Tune, ASHA stopping the trials that lag.
+
+    python tune.py --domain merge                        # 32 trials, 2 at a time on a local Ray (~1.5 h here)
+    python tune.py --domain lander --trial-budget 3000000 --num-samples 24
+    python tune.py --domain merge --resume               # a killed search goes on where it stopped
+    python tune.py --domain merge --ray-address auto     # trials spread over a running Ray cluster
+    python tune.py --domain merge --record-only          # the record and plots of the search so far, no training
+
+Modelled on CleanRL's ``cleanrl_utils/tuner.py``: each trial runs the domain's PPO script unchanged, with the
+sampled settings as its flags, and its score is normalised by two reference scores. Here a trial trains the
+script twice, ``--comm-mode none`` and ``--comm-mode oracle`` (two processes sharing the trial's one CPU, one
+torch thread each), and its score is the mean of their shares of the scripted references
+(results/scripted_<domain>.json): ``none`` / the best blind plan and ``oracle`` / the informed plan, so neither
+end of Table 1 is tuned at the other's expense. While they train, the trial reports the same mean on the runs'
+recent training returns (their progress lines) and ASHA stops the trials below the rung's best; a trial that
+finishes is scored on its runs' own greedy evaluation, on evaluation seeds and wording Table 1 never uses (seeds
+from --eval-seed, the train split's phrasings; Table 1 evaluates seeds 100000 on, on the test split).
+
+The search lives in <storage>/<domain> (Ray Tune's experiment: --resume restores it, with the sampler's
+history; a trial cut off mid-run continues its PPO runs from their last checkpoint with the scripts' --resume).
+The record goes to <out_dir> (default results/tune/<domain>/): trials.json (every trial's settings, score, env
+steps, wall time), best.json (the best finished trial and its command line) and history.png / importances.png
+(Optuna's optimisation history and fANOVA parameter importances).
+"""
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import tyro
+
+from envs.cli import InputError, bad_input_exits, check_at_least, check_ray_address
+from envs.files import git_commit, write_json_atomic
+from envs.references import scripted_references
+from table1 import DOMAINS, PRESETS
+
+REPO = Path(__file__).resolve().parent
+# the settings each search starts from (its first trial): the preset of today's headline block per domain
+BASELINE_PRESET = {"lander": "rlzoo", "merge": "paper", "overcooked": "paper"}
+LANDER_DESIGN = {(100.0, True)}  # the lander agents' design (zone penalty 100, entering it ends the episode)
+
+
+@dataclass
+class Args:
+    domain: Literal["lander", "merge", "overcooked"] = "merge"
+    """the domain whose PPO script is tuned"""
+    num_samples: int = 32
+    """trials in the search (a resumed search counts those it has)"""
+    trial_budget: int = 0
+    """env steps each finished trial trains for; 0: the budget of the domain's BASELINE_PRESET (lander rlzoo 6M,
+    merge 200k, overcooked 3M)"""
+    grace_fraction: float = 0.25
+    """ASHA's first rung, as a share of --trial-budget: no trial is stopped before it"""
+    reduction_factor: int = 3
+    """ASHA keeps the best 1/N of the trials at each rung (rungs at grace x N^k)"""
+    train_seed: int = 1000
+    """the training seed of every trial's runs (none of Table 1's seeds 1-10): trials differ only in settings"""
+    eval_episodes: int = 60
+    """greedy evaluation episodes of each finished run, balanced over intents"""
+    eval_seed: int = 500_000
+    """seed of the first evaluation episode (Table 1: 100000 on; the scripted references: 1000-1199)"""
+    search_seed: int = 0
+    """seed of the TPE sampler"""
+    jobs: int = 2
+    """trials at once (each one CPU) and the CPUs of the local Ray"""
+    ray_address: str | None = None
+    """run on a running Ray cluster (auto, or ray://host:port) instead of a local Ray; every node needs this
+    repository at the same path, and --storage on a shared filesystem"""
+    storage: str = "runs/tune"
+    """where the search (Ray Tune's experiment <storage>/<domain>) and its trials' PPO runs are kept"""
+    resume: bool = False
+    """continue the search in <storage>/<domain> (after a kill): finished trials are kept, unfinished ones go on"""
+    record_only: bool = False
+    """write the record and plots of the search in <storage>/<domain> as it stands, and exit"""
+    out_dir: str = ""
+    """where the record goes; default results/tune/<domain>"""
+    report_every: float = 20.0
+    """seconds between a trial's reports of its runs' progress (and Ray's status lines)"""
+    debug: bool = False
+    """on bad input show the traceback too (or SEEDS_DEBUG=1)"""
+
+
+def search_space(trial) -> dict:
+    """Optuna's define-by-run space (``trial.suggest_*``); returns the flags that follow from the draws.
+    num_minibatches comes from the batch (num_envs x num_steps) and the drawn minibatch size."""
+    trial.suggest_float("learning_rate", 5e-5, 2e-3, log=True)
+    num_envs = trial.suggest_categorical("num_envs", [4, 8, 16])
+    num_steps = trial.suggest_categorical("num_steps", [64, 128, 256, 512, 1024])
+    minibatch_size = trial.suggest_categorical("minibatch_size", [32, 64, 128, 256, 512])
+    trial.suggest_int("update_epochs", 2, 10)
+    trial.suggest_categorical("gamma", [0.95, 0.98, 0.99, 0.995, 0.999])
+    trial.suggest_categorical("gae_lambda", [0.8, 0.9, 0.95, 0.98, 1.0])
+    trial.suggest_float("ent_coef", 1e-4, 0.05, log=True)
+    trial.suggest_categorical("clip_coef", [0.1, 0.2, 0.3])
+    trial.suggest_categorical("clip_vloss", [True, False])
+    trial.suggest_float("vf_coef", 0.25, 1.0)
+    trial.suggest_categorical("max_grad_norm", [0.3, 0.5, 1.0, 5.0])
+    trial.suggest_categorical("anneal_lr", [True, False])
+    trial.suggest_categorical("hidden_width", [64, 128, 256])
+    trial.suggest_categorical("norm_obs", [True, False])
+    return {"num_minibatches": max(1, num_envs * num_steps // minibatch_size)}
+
+
+def baseline_point(domain: str) -> dict:
+    """Today's settings of the domain (BASELINE_PRESET over the script's defaults) in the space's terms: the
+    search's first trial, so the record says what the search gained over them."""
+    script = __import__(Path(DOMAINS[domain]["script"]).stem)
+    settings = {**vars(script.Args()), **PRESETS[BASELINE_PRESET[domain]]["hyperparameters"]}
+    point = {key: settings[key] for key in SPACE_KEYS if key != "minibatch_size"}
+    point["minibatch_size"] = settings["num_envs"] * settings["num_steps"] // settings["num_minibatches"]
+    return point
+
+
+SPACE_KEYS = (
+    "learning_rate",
+    "num_envs",
+    "num_steps",
+    "minibatch_size",
+    "update_epochs",
+    "gamma",
+    "gae_lambda",
+    "ent_coef",
+    "clip_coef",
+    "clip_vloss",
+    "vf_coef",
+    "max_grad_norm",
+    "anneal_lr",
+    "hidden_width",
+    "norm_obs",
+)
+
+
+def script_flags(config: dict) -> list[str]:
+    """A trial's settings as the PPO script's flags (minibatch_size becomes --num-minibatches)."""
+    flags = []
+    settings = {k: v for k, v in config.items() if k != "minibatch_size"}
+    if "num_minibatches" not in settings:
+        batch = config["num_envs"] * config["num_steps"]
+        settings["num_minibatches"] = max(1, batch // config["minibatch_size"])
+    for key, value in settings.items():
+        flag = "--" + key.replace("_", "-")
+        if isinstance(value, bool):
+            flags.append(flag if value else "--no-" + key.replace("_", "-"))
+        else:
+            flags += [flag, str(value)]
+    return flags
+
+
+def references(domain: str) -> dict[str, float]:
+    """{"none": the best blind plan's mean return, "oracle": the informed plan's}: the scores a trial's runs are
+    measured against."""
+    refs = scripted_references(domain, DOMAINS[domain]["scripted"], LANDER_DESIGN)
+    if refs is None:
+        raise InputError(f"{DOMAINS[domain]['scripted']}: the scripted references are missing; the search scores by them")
+    return {"none": refs["best_blind"]["mean"], "oracle": refs["informed"]["mean"]}
+
+
+def score(returns: dict[str, float], refs: dict[str, float]) -> float:
+    """The mean over conditions of return / reference: 1.0 is each end at its scripted plan."""
+    return sum(returns[c] / refs[c] for c in refs) / len(refs)
+
+
+PROGRESS = re.compile(r"^iteration \d+/\d+  step (\d+)  SPS \d+  return (-?[\d.]+|nan) ")
+
+
+def progress(log: Path) -> tuple[int, float | None]:
+    """(env step, mean return of the last 100 training episodes) of the last progress line a PPO script wrote to
+    ``log``; (0, None) before the first."""
+    try:
+        lines = log.read_text().splitlines()
+    except OSError:
+        return 0, None
+    for line in reversed(lines):
+        match = PROGRESS.match(line)
+        if match:
+            return int(match.group(1)), float(match.group(2))
+    return 0, None
+
+
+def run_command(domain: str, condition: str, config: dict, run_args) -> list[str]:
+    """The PPO command line of one of a trial's runs; ``run_args``: budget, seeds, episodes, runs_dir, exp_name."""
+    script = REPO / DOMAINS[domain]["script"]
+    argv = [sys.executable, str(script), "--comm-mode", condition, *script_flags(config)]
+    argv += ["--total-timesteps", str(run_args["budget"]), "--seed", str(run_args["train_seed"])]
+    argv += ["--eval-messages", "train", "--eval-seed", str(run_args["eval_seed"])]
+    argv += ["--eval-episodes", str(run_args["eval_episodes"]), "--runs-dir", run_args["runs_dir"]]
+    argv += ["--exp-name", run_args["exp_name"], "--save-every", "10"]
+    if domain == "merge":
+        argv.append("--no-async-envs")  # the trial's one CPU: no env worker processes
+    return argv
+
+
+def _die_with_parent():
+    import ctypes
+
+    ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG: a stopped trial's runs stop
+
+
+def trial(config: dict, domain: str, run_args: dict, refs: dict[str, float]):
+    """One trial, in a Ray worker: the two runs in subprocesses, progress reported every report_every seconds,
+    the final score from their eval.json. A trial restarted after a kill resumes its runs' checkpoints."""
+    from ray import tune
+
+    runs_dir, budget = Path(run_args["runs_dir"]) / tune.get_context().get_trial_id(), run_args["budget"]
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
+    procs, logs = {}, {}
+    try:
+        for condition in refs:
+            logs[condition] = runs_dir / f"{condition}.log"
+            argv = run_command(domain, condition, config, {**run_args, "runs_dir": str(runs_dir)})
+            earlier = sorted(runs_dir.glob(f"*__{condition}__*/agent.pt"))
+            if earlier:  # the script continues the run with its own Args (or says it has nothing to do)
+                argv = [sys.executable, argv[1], "--resume", str(earlier[-1])]
+            with open(logs[condition], "a") as log:
+                procs[condition] = subprocess.Popen(
+                    argv, cwd=REPO, stdout=log, stderr=subprocess.STDOUT, env=env, preexec_fn=_die_with_parent
+                )
+        while any(proc.poll() is None for proc in procs.values()):
+            time.sleep(run_args["report_every"])
+            seen = {c: progress(logs[c]) for c in refs}
+            # a report at the full budget would end the trial (ASHA's max_t) before its evaluation: the final one does
+            if all(ret is not None for _, ret in seen.values()) and max(step for step, _ in seen.values()) < budget:
+                returns = {c: ret for c, (_, ret) in seen.items()}
+                steps = min(step for step, _ in seen.values())
+                tune.report({"score": score(returns, refs), "env_steps": steps, "final": False})
+        for condition, proc in procs.items():
+            if proc.returncode != 0:
+                tail = "\n".join(logs[condition].read_text().splitlines()[-5:])
+                raise RuntimeError(f"{condition} run exited {proc.returncode}; {logs[condition]} ends:\n{tail}")
+        evals = {c: json.loads(sorted(runs_dir.glob(f"*__{c}__*/eval.json"))[-1].read_text()) for c in refs}
+        returns = {c: evals[c]["summary"]["mean_return"] for c in refs}
+        tune.report(
+            {
+                "score": score(returns, refs),
+                "env_steps": budget,
+                "final": True,
+                **{f"{c}_return": r for c, r in returns.items()},
+            }
+        )
+    finally:
+        for proc in procs.values():
+            if proc.poll() is None:
+                proc.kill()
+
+
+def progress_printer(budget: int, num_samples: int):
+    """A Ray Tune callback printing one line when a trial starts, passes each tenth of the budget, and ends."""
+    from ray.tune import Callback
+
+    class Progress(Callback):
+        def __init__(self):
+            self.tenths, self.start, self.ended = {}, time.time(), 0
+
+        def line(self, text):
+            print(f"[{(time.time() - self.start) / 60:5.1f} min] {text}", flush=True)
+
+        def on_trial_start(self, iteration, trials, trial, **info):
+            self.line(f"trial {trial.trial_id} started ({len(trials)} of {num_samples})")
+
+        def on_trial_result(self, iteration, trials, trial, result, **info):
+            tenth = int(10 * result["env_steps"] / budget)
+            if not result["final"] and tenth > self.tenths.get(trial.trial_id, 0):
+                self.tenths[trial.trial_id] = tenth
+                self.line(f"trial {trial.trial_id}: step {result['env_steps']:,}, training score {result['score']:.3f}")
+
+        def on_trial_complete(self, iteration, trials, trial, **info):
+            last, self.ended = trial.last_result or {}, self.ended + 1
+            if last.get("final"):
+                returns = ", ".join(f"{k.removesuffix('_return')} {v:.2f}" for k, v in last.items() if k.endswith("_return"))
+                ended = f"finished: score {last['score']:.3f} ({returns})"
+            else:
+                ended = f"stopped early at step {last.get('env_steps', 0):,}"
+            self.line(f"trial {trial.trial_id} {ended}; {self.ended} of {num_samples} trials ended")
+
+        def on_trial_error(self, iteration, trials, trial, **info):
+            self.ended += 1
+            self.line(f"trial {trial.trial_id} FAILED; see {trial.path}/error.txt; {self.ended} of {num_samples} trials ended")
+
+    return Progress()
+
+
+def write_record(results, args, out: Path, refs: dict[str, float], budget: int) -> dict:
+    """trials.json, best.json, history.png and importances.png from Ray Tune's ``ResultGrid``; returns best.json."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import optuna
+    from optuna.visualization.matplotlib import plot_optimization_history, plot_param_importances
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)  # the matplotlib plots
+    trials = []
+    for result in results:
+        metrics = result.metrics or {}
+        history = result.metrics_dataframe
+        trials.append(
+            {
+                "trial_id": metrics.get("trial_id") or Path(result.path).name,
+                "settings": {k: result.config[k] for k in SPACE_KEYS},
+                "num_minibatches": result.config.get("num_minibatches"),
+                "finished": bool(metrics.get("final")),
+                "score": metrics.get("score"),
+                "returns": {c: metrics.get(f"{c}_return") for c in refs},
+                "env_steps": metrics.get("env_steps", 0),
+                "wall_s": round(metrics.get("time_total_s", 0.0), 1),
+                "reports": []
+                if history is None or "score" not in history
+                else [[int(s), round(float(v), 4)] for s, v in zip(history["env_steps"], history["score"])],
+                "error": str(result.error).splitlines()[0] if result.error else None,
+            }
+        )
+    trials.sort(key=lambda t: t["trial_id"])
+    finished = [t for t in trials if t["finished"]]
+    best = max(finished, key=lambda t: t["score"], default=None)
+    meta = {
+        "domain": args.domain,
+        "commit": git_commit(),
+        "command": "python " + " ".join(sys.argv),
+        "trial_budget": budget,
+        "train_seed": args.train_seed,
+        "eval": {"episodes": args.eval_episodes, "first_seed": args.eval_seed, "messages": "train"},
+        "references": refs,
+        "score": "mean over none and oracle of their evaluation return / the scripted reference (best blind, informed)",
+        "baseline_preset": BASELINE_PRESET[args.domain],
+    }
+    write_json_atomic(out / "trials.json", {**meta, "trials": trials})
+    record = {
+        **meta,
+        "trials": len(trials),
+        "finished": len(finished),
+        "stopped_early": sum(1 for t in trials if not t["finished"] and not t["error"]),
+        "failed": sum(1 for t in trials if t["error"]),
+        "search_wall_s": search_wall_s(results),
+        "best": best,
+        "best_flags": script_flags({**best["settings"], "num_minibatches": best["num_minibatches"]}) if best else None,
+    }
+    write_json_atomic(out / "best.json", record)
+    if len(finished) >= 2:  # Optuna's own plots, from a study holding the finished trials
+        study = optuna.create_study(direction="maximize", study_name=f"tune_{args.domain}")
+        distributions = distributions_of(optuna.distributions)
+        for t in finished:
+            study.add_trial(optuna.trial.create_trial(params=t["settings"], distributions=distributions, value=t["score"]))
+        for name, plot in (("history", plot_optimization_history), ("importances", plot_param_importances)):
+            ax = plot(study)
+            ax.figure.set_size_inches(8, 5)
+            ax.set_title(f"{args.domain}: {ax.get_title(loc='left')} ({len(finished)} finished trials)", loc="left")
+            ax.figure.tight_layout()
+            ax.figure.savefig(out / f"{name}.png", dpi=100)
+            plt.close(ax.figure)
+    return record
+
+
+def search_wall_s(results) -> float:
+    """Seconds from the first trial's start to the last trial's last report (a resumed search: the pause too)."""
+    spans = [(m["timestamp"] - m.get("time_total_s", 0.0), m["timestamp"]) for m in (r.metrics or {} for r in results) if m]
+    return round(max(e for _, e in spans) - min(s for s, _ in spans), 1) if spans else 0.0
+
+
+def distributions_of(space) -> dict:
+    """The search space as Optuna distributions (for the record's study; the same ranges as ``search_space``)."""
+    return {
+        "learning_rate": space.FloatDistribution(5e-5, 2e-3, log=True),
+        "num_envs": space.CategoricalDistribution([4, 8, 16]),
+        "num_steps": space.CategoricalDistribution([64, 128, 256, 512, 1024]),
+        "minibatch_size": space.CategoricalDistribution([32, 64, 128, 256, 512]),
+        "update_epochs": space.IntDistribution(2, 10),
+        "gamma": space.CategoricalDistribution([0.95, 0.98, 0.99, 0.995, 0.999]),
+        "gae_lambda": space.CategoricalDistribution([0.8, 0.9, 0.95, 0.98, 1.0]),
+        "ent_coef": space.FloatDistribution(1e-4, 0.05, log=True),
+        "clip_coef": space.CategoricalDistribution([0.1, 0.2, 0.3]),
+        "clip_vloss": space.CategoricalDistribution([True, False]),
+        "vf_coef": space.FloatDistribution(0.25, 1.0),
+        "max_grad_norm": space.CategoricalDistribution([0.3, 0.5, 1.0, 5.0]),
+        "anneal_lr": space.CategoricalDistribution([True, False]),
+        "hidden_width": space.CategoricalDistribution([64, 128, 256]),
+        "norm_obs": space.CategoricalDistribution([True, False]),
+    }
+
+
+if __name__ == "__main__":
+    args = tyro.cli(Args, description=__doc__)
+    with bad_input_exits(args.debug):
+        check_at_least(args, {"num_samples": 1, "trial_budget": 0, "eval_episodes": 1, "eval_seed": 0, "jobs": 1})
+        check_at_least(args, {"reduction_factor": 2})
+        if not 0 < args.grace_fraction <= 1:
+            raise InputError(f"--grace-fraction {args.grace_fraction}: a share of the budget, above 0 and at most 1")
+        check_ray_address(args.ray_address)
+        refs = references(args.domain)
+        budget = args.trial_budget or PRESETS[BASELINE_PRESET[args.domain]]["total_timesteps"][args.domain]
+        experiment = (REPO / args.storage / args.domain).resolve()
+        out = Path(args.out_dir or REPO / "results" / "tune" / args.domain)
+        if (args.resume or args.record_only) and not (experiment / "tuner.pkl").exists():
+            raise InputError(f"{experiment}: no search to continue there (start one without --resume)")
+        if not (args.resume or args.record_only) and experiment.exists():
+            raise InputError(f"{experiment} holds a search already: --resume continues it, another --storage starts anew")
+
+    import ray
+    from ray import tune
+    from ray.tune.schedulers import ASHAScheduler
+    from ray.tune.search.optuna import OptunaSearch
+
+    os.environ["RAY_CHDIR_TO_TRIAL_DIR"] = "0"  # the trials run in the repository, as the scripts expect
+    # a resumed trial numbers its reports from 1 again; Optuna keeps the first report of each number
+    warnings.filterwarnings("ignore", message="The reported value is ignored because this `step=")
+    if args.ray_address:
+        ray.init(address=args.ray_address, logging_level="ERROR")
+    else:
+        ray.init(num_cpus=args.jobs, include_dashboard=False, logging_level="ERROR", object_store_memory=100 * 1024**2)
+    run_args = {
+        "budget": budget,
+        "train_seed": args.train_seed,
+        "eval_seed": args.eval_seed,
+        "eval_episodes": args.eval_episodes,
+        "runs_dir": str(experiment / "trials"),
+        "exp_name": f"tune_{args.domain}",
+        "report_every": args.report_every,
+    }
+    trainable = tune.with_resources(tune.with_parameters(trial, domain=args.domain, run_args=run_args, refs=refs), {"cpu": 1})
+    if args.resume or args.record_only:
+        tuner = tune.Tuner.restore(str(experiment), trainable, resume_unfinished=True, restart_errored=True)
+    else:
+        search = OptunaSearch(
+            search_space,
+            metric="score",
+            mode="max",
+            points_to_evaluate=[baseline_point(args.domain)],
+            seed=args.search_seed,
+        )
+        scheduler = ASHAScheduler(
+            time_attr="env_steps",
+            max_t=budget,
+            grace_period=int(budget * args.grace_fraction),
+            reduction_factor=args.reduction_factor,
+        )
+        tuner = tune.Tuner(
+            trainable,
+            tune_config=tune.TuneConfig(
+                metric="score",
+                mode="max",
+                search_alg=search,
+                scheduler=scheduler,
+                num_samples=args.num_samples,
+                max_concurrent_trials=args.jobs,
+            ),
+            run_config=tune.RunConfig(
+                name=args.domain,
+                storage_path=str(experiment.parent),
+                verbose=0,
+                callbacks=[progress_printer(budget, args.num_samples)],
+            ),
+        )
+    print(
+        f"tuning {args.domain}: {args.num_samples} trials of {budget:,} steps (none + oracle), {args.jobs} at once; "
+        f"references: best blind {refs['none']:.2f}, informed {refs['oracle']:.2f}; search in {experiment}",
+        flush=True,
+    )
+    start = time.time()
+    results = tuner.get_results() if args.record_only else tuner.fit()
+    record = write_record(results, args, out, refs, budget)
+    ray.shutdown()
+    best = record["best"]
+    print(
+        f"{record['trials']} trials ({record['finished']} finished, {record['stopped_early']} stopped early, "
+        f"{record['failed']} failed) in {(time.time() - start) / 60:.1f} min; "
+        + (
+            f"best score {best['score']:.3f} ({best['trial_id']}): {' '.join(record['best_flags'])}"
+            if best
+            else "none finished"
+        )
+        + f"; record in {out}/",
+        flush=True,
+    )
