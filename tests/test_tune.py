@@ -1,0 +1,114 @@
+"""tune.py: the space turns into the scripts' own flags, today's presets are its first point, a trial is scored by
+the scripted references on episodes Table 1 does not use, and a tiny search runs, records and resumes on Ray."""
+
+import json
+
+import optuna
+import pytest
+import tyro
+from conftest import REPO, run_script
+
+import tune
+
+
+def sampled_configs(n=20, seed=0):
+    study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=seed))
+    for _ in range(n):
+        trial = study.ask()
+        follows = tune.search_space(trial)
+        yield {**trial.params, **follows}
+
+
+@pytest.mark.parametrize("domain", ["lander", "merge", "overcooked"])
+def test_sampled_settings_are_flags_the_script_takes(domain):
+    script = __import__(tune.DOMAINS[domain]["script"].removesuffix(".py"))
+    for config in sampled_configs():
+        args = tyro.cli(script.Args, args=tune.script_flags(config))
+        for key in tune.SPACE_KEYS:
+            if key != "minibatch_size":
+                assert getattr(args, key) == config[key], key
+        batch = args.num_envs * args.num_steps
+        assert args.num_minibatches == max(1, batch // config["minibatch_size"])
+
+
+@pytest.mark.parametrize("domain", ["lander", "merge", "overcooked"])
+def test_the_first_trial_is_todays_preset(domain):
+    script = __import__(tune.DOMAINS[domain]["script"].removesuffix(".py"))
+    point = tune.baseline_point(domain)
+    args = tyro.cli(script.Args, args=tune.script_flags(point))
+    preset = tune.PRESETS[tune.BASELINE_PRESET[domain]]["hyperparameters"]
+    today = {**vars(script.Args()), **preset}
+    for key in ("num_minibatches", *(k for k in tune.SPACE_KEYS if k != "minibatch_size")):
+        assert getattr(args, key) == today[key], key
+    distributions = tune.distributions_of(optuna.distributions)
+    assert set(point) == set(distributions)
+    for key, value in point.items():  # inside the space, so the sampler can place it
+        assert distributions[key]._contains(distributions[key].to_internal_repr(value)), key
+
+
+def test_score_is_the_mean_share_of_the_scripted_references():
+    merge = json.loads((REPO / "results" / "scripted_merge.json").read_text())
+    refs = tune.references("merge")
+    assert refs == {
+        "none": merge["strategies"][merge["best_blind"]]["mean_return"],
+        "oracle": merge["strategies"][merge["informed"]]["mean_return"],
+    }
+    assert tune.score({"none": refs["none"] / 2, "oracle": refs["oracle"]}, refs) == pytest.approx(0.75)
+    lander = tune.references("lander")
+    assert lander["oracle"] - lander["none"] > 60  # the design Table 1's agents are in (penalty 100, ends episode)
+
+
+def test_trials_never_evaluate_on_table1s_episodes():
+    args = tune.Args()
+    first, last = args.eval_seed, args.eval_seed + args.eval_episodes
+    assert last <= 100_000 or first >= 100_000 + 10_000  # Table 1: 100 000 on, at most a few thousand episodes
+    command = tune.run_command("merge", "none", tune.baseline_point("merge"), {
+        "budget": 1000, "train_seed": 1000, "eval_seed": first, "eval_episodes": 60, "runs_dir": "r", "exp_name": "t"
+    })  # fmt: skip
+    assert command[command.index("--eval-messages") + 1] == "train"  # never the test split
+    assert command[command.index("--seed") + 1] not in {str(s) for s in range(1, 11)}  # nor Table 1's seeds
+
+
+def test_progress_reads_the_last_progress_line(tmp_path):
+    log = tmp_path / "run.log"
+    assert tune.progress(log) == (0, None)
+    log.write_text(
+        "iteration 10/40  step 40960  SPS 2020  return -160.22 (last 100 episodes)  ETA 1.0 min\n"
+        "iteration 20/40  step 81920  SPS 2468  return 7.50 (last 12 episodes)  ETA 0.6 min\nsomething else\n"
+    )
+    assert tune.progress(log) == (81920, 7.5)
+
+
+def test_a_tiny_search_records_its_trials_and_resumes(tmp_path):
+    """Two lander trials of one batch of the rlzoo preset (16 x 1024 steps), both at once on a local Ray: each
+    trains none and oracle, is scored on its runs' evaluations, and the record holds both; --resume of the
+    finished search runs nothing new, and a new search over it is refused."""
+    storage, out = tmp_path / "search", tmp_path / "record"
+    common = ["--domain", "lander", "--trial-budget", "16384", "--eval-episodes", "4", "--report-every", "1"]
+    common += ["--storage", storage, "--out-dir", out, "--num-samples", "2", "--jobs", "2"]
+    first = run_script("tune.py", *common, subprocess_=True, timeout=400)
+    assert "2 trials (2 finished, 0 stopped early, 0 failed)" in first.stdout, first.stdout[-3000:]
+    record = json.loads((out / "trials.json").read_text())
+    assert len(record["trials"]) == 2 and record["eval"] == {"episodes": 4, "first_seed": 500_000, "messages": "train"}
+    baseline = tune.baseline_point("lander")
+    assert any(t["settings"] == baseline for t in record["trials"])  # the first point is today's preset
+    refs = record["references"]
+    for t in record["trials"]:
+        assert t["finished"] and t["env_steps"] == 16384
+        assert t["score"] == pytest.approx(tune.score(t["returns"], refs))
+        runs = sorted((storage / "lander" / "trials" / t["trial_id"]).glob("*/eval.json"))
+        assert len(runs) == 2
+        evals = {json.loads(p.read_text())["args"]["comm_mode"]: json.loads(p.read_text()) for p in runs}
+        assert {c: e["summary"]["mean_return"] for c, e in evals.items()} == t["returns"]
+        assert {e["episodes"][0]["seed"] for e in evals.values()} == {500_000}
+    best = json.loads((out / "best.json").read_text())
+    assert best["best"]["score"] == max(t["score"] for t in record["trials"])
+    assert (out / "history.png").stat().st_size > 10_000 and (out / "importances.png").stat().st_size > 10_000
+
+    again = run_script("tune.py", *common, "--resume", subprocess_=True, timeout=400)
+    assert "2 trials (2 finished" in again.stdout
+    assert {t["trial_id"] for t in json.loads((out / "trials.json").read_text())["trials"]} == {
+        t["trial_id"] for t in record["trials"]
+    }
+    refused = run_script("tune.py", *common, check=False)
+    assert refused.returncode == 2 and "holds a search already: --resume continues it" in refused.stderr
