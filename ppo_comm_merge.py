@@ -33,6 +33,7 @@ from torch.utils.tensorboard import SummaryWriter
 from envs.checkpoint import read_agent, save_atomically, with_digests
 from envs.cli import InputError, bad_input_exits, check_at_least, check_training_args
 from envs.comm import CommWrapper, MessageSource, PrecomputedLatents, check_source
+from envs.compile import CompiledLoss
 from envs.evaluation import evaluate_policy, evaluated_step, info_at, keep_earlier_eval, save_gif, summarise, write_eval
 from envs.files import claim_dir, git_commit
 from envs.messages import INTENTS
@@ -65,6 +66,8 @@ class Args:
     matters for --cuda runs; CPU runs repeat from their seed either way)"""
     cuda: bool = False
     """if toggled, cuda will be enabled (the MLP is small: the CPU is usually as fast)"""
+    compile_update: bool = False
+    """compile the minibatch loss with torch.compile (envs.compile: inductor, needs a C++ compiler, else eager)"""
     capture_video: bool = False
     """write a GIF of the first evaluation episode, with the message the agent heard, beside the eval JSON"""
     debug: bool = False
@@ -281,6 +284,48 @@ def compute_gae(rewards, values, dones, next_value, next_done, gamma, gae_lambda
     return torch.from_numpy(advantages).to(device), torch.from_numpy(advantages + values).to(device)
 
 
+def ppo_loss(agent, obs, actions, logprobs, advantages, returns, values, args):
+    """PPO's clipped loss on one minibatch (CleanRL's, unchanged) and its diagnostics: (loss, pg_loss, v_loss,
+    entropy_loss, old_approx_kl, approx_kl, clipfrac). A function so that --compile-update can compile it."""
+    _, newlogprob, entropy, newvalue = agent.get_action_and_value(obs, actions)
+    logratio = newlogprob - logprobs
+    ratio = logratio.exp()
+
+    with torch.no_grad():
+        # calculate approx_kl http://joschu.net/blog/kl-approx.html
+        old_approx_kl = (-logratio).mean()
+        approx_kl = ((ratio - 1) - logratio).mean()
+        clipfrac = ((ratio - 1.0).abs() > args.clip_coef).float().mean()
+
+    mb_advantages = advantages
+    if args.norm_adv:
+        mb_advantages = (mb_advantages - mb_advantages.mean()) / (mb_advantages.std() + 1e-8)
+
+    # Policy loss
+    pg_loss1 = -mb_advantages * ratio
+    pg_loss2 = -mb_advantages * torch.clamp(ratio, 1 - args.clip_coef, 1 + args.clip_coef)
+    pg_loss = torch.max(pg_loss1, pg_loss2).mean()
+
+    # Value loss
+    newvalue = newvalue.view(-1)
+    if args.clip_vloss:
+        v_loss_unclipped = (newvalue - returns) ** 2
+        v_clipped = values + torch.clamp(
+            newvalue - values,
+            -args.clip_coef,
+            args.clip_coef,
+        )
+        v_loss_clipped = (v_clipped - returns) ** 2
+        v_loss_max = torch.max(v_loss_unclipped, v_loss_clipped)
+        v_loss = 0.5 * v_loss_max.mean()
+    else:
+        v_loss = 0.5 * ((newvalue - returns) ** 2).mean()
+
+    entropy_loss = entropy.mean()
+    loss = pg_loss - args.ent_coef * entropy_loss + v_loss * args.vf_coef
+    return loss, pg_loss, v_loss, entropy_loss, old_approx_kl, approx_kl, clipfrac
+
+
 COMMIT = git_commit()  # recorded in every checkpoint
 
 
@@ -303,7 +348,7 @@ def save_agent(path, agent, optimizer, args, iteration, global_step, obs_dim, n_
         save_atomically(path, with_digests(checkpoint, ("model", "optimizer")))
 
 
-RESUME_OPTIONS = ("total_timesteps", "save_every", "eval_episodes", "debug")  # what --resume may set anew
+RESUME_OPTIONS = ("total_timesteps", "save_every", "eval_episodes", "debug", "compile_update")  # what --resume may set anew
 
 
 def saved_args(saved) -> dict:
@@ -325,7 +370,7 @@ def resumed_args(saved, resume) -> Args:
         given = ", ".join(f"--{k.replace('_', '-')} (the run has {getattr(run, k)!r})" for k in refused)
         raise InputError(
             f"{resume}: --resume continues the run with its own options, and {given} cannot change "
-            "(only --total-timesteps upwards, --save-every, --eval-episodes, --debug); start a new run "
+            "(only --total-timesteps upwards, --save-every, --eval-episodes, --debug, --compile-update); start a new run "
             "for other settings"
         )
     if args.total_timesteps < run.total_timesteps:
@@ -522,6 +567,7 @@ if __name__ == "__main__":
     # fused: Adam's update in one kernel instead of a Python loop over the 12 tensors (same rule; rounding differs
     # in the 7th digit), a quarter of each minibatch step at this network size
     optimizer = optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5, fused=True)
+    minibatch_loss = CompiledLoss(ppo_loss, args.compile_update)  # ppo_loss itself unless --compile-update
     if saved is not None:
         agent.load_state_dict(saved["model"])
         optimizer.load_state_dict(saved["optimizer"])
@@ -597,44 +643,19 @@ if __name__ == "__main__":
             np.random.shuffle(b_inds)
             for start in range(0, args.batch_size, args.minibatch_size):
                 end = start + args.minibatch_size
-                mb_inds = torch.from_numpy(b_inds[start:end])  # one index tensor for the 8 lookups below
+                mb_inds = torch.from_numpy(b_inds[start:end])  # one index tensor for the 7 lookups below
 
-                _, newlogprob, entropy, newvalue = agent.get_action_and_value(b_obs[mb_inds], b_actions.long()[mb_inds])
-                logratio = newlogprob - b_logprobs[mb_inds]
-                ratio = logratio.exp()
-
-                with torch.no_grad():
-                    # calculate approx_kl http://joschu.net/blog/kl-approx.html
-                    old_approx_kl = (-logratio).mean()
-                    approx_kl = ((ratio - 1) - logratio).mean()
-                    clipfracs += [((ratio - 1.0).abs() > args.clip_coef).float().mean().item()]
-
-                mb_advantages = b_advantages[mb_inds]
-                if args.norm_adv:
-                    mb_advantages = (mb_advantages - mb_advantages.mean()) / (mb_advantages.std() + 1e-8)
-
-                # Policy loss
-                pg_loss1 = -mb_advantages * ratio
-                pg_loss2 = -mb_advantages * torch.clamp(ratio, 1 - args.clip_coef, 1 + args.clip_coef)
-                pg_loss = torch.max(pg_loss1, pg_loss2).mean()
-
-                # Value loss
-                newvalue = newvalue.view(-1)
-                if args.clip_vloss:
-                    v_loss_unclipped = (newvalue - b_returns[mb_inds]) ** 2
-                    v_clipped = b_values[mb_inds] + torch.clamp(
-                        newvalue - b_values[mb_inds],
-                        -args.clip_coef,
-                        args.clip_coef,
-                    )
-                    v_loss_clipped = (v_clipped - b_returns[mb_inds]) ** 2
-                    v_loss_max = torch.max(v_loss_unclipped, v_loss_clipped)
-                    v_loss = 0.5 * v_loss_max.mean()
-                else:
-                    v_loss = 0.5 * ((newvalue - b_returns[mb_inds]) ** 2).mean()
-
-                entropy_loss = entropy.mean()
-                loss = pg_loss - args.ent_coef * entropy_loss + v_loss * args.vf_coef
+                loss, pg_loss, v_loss, entropy_loss, old_approx_kl, approx_kl, clipfrac = minibatch_loss(
+                    agent,
+                    b_obs[mb_inds],
+                    b_actions.long()[mb_inds],
+                    b_logprobs[mb_inds],
+                    b_advantages[mb_inds],
+                    b_returns[mb_inds],
+                    b_values[mb_inds],
+                    args,
+                )
+                clipfracs += [clipfrac.item()]
 
                 optimizer.zero_grad()
                 loss.backward()
