@@ -2,13 +2,18 @@
 
     python gen_messages.py --domain lander      # validate data/messages/lander.json -> data/embeddings/lander.npz
     python gen_messages.py --domain merge --backend openai --base-url http://localhost:8000/v1 \
-        --model my-model --n-per-intent 20     # ask an LLM for 20 new phrasings per intent first
+        --model my-model --n-per-intent 20     # ask an LLM for 20 new phrasings per intent -> a draft file
+    python gen_messages.py --domain merge --backend file --input runs/drafts/merge_<time>.json --split auto
+                                               # merge a reviewed draft into the corpus, re-embed, re-record
 
 The default backend uses the shipped corpus as it is and works offline. The ``openai`` backend talks to
 any OpenAI-compatible chat-completions endpoint (a local vLLM / llama.cpp / Ollama server, or a hosted
-API, key from ``$OPENAI_API_KEY`` or ``--api-key-env``), adds the new phrasings to one split, and
-writes the corpus atomically after every reply, so a crash or Ctrl-C loses nothing already written.
-Embeddings are recomputed only when the corpus or the SBERT model changed (content hash).
+API, key from ``$OPENAI_API_KEY`` or ``--api-key-env``) and writes the new phrasings, vetted and free of
+duplicates, to a draft file (``--drafts-dir``) after every reply, so a crash or Ctrl-C loses nothing already
+received; the corpus is not touched. Merging a draft (or any file of phrasings) is its own step, ``--backend
+file``: it adds them to the split(s) asked for, re-embeds the corpus and, for the tracked corpus under
+``data/``, re-records its files in ``data/MANIFEST.json``. Embeddings are recomputed only when the corpus or the
+SBERT model changed (content hash).
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ import time
 import urllib.error
 import urllib.request
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Literal
 
 import tyro
@@ -66,9 +72,12 @@ class Args:
 
     # file backend
     input: str = ""
-    """JSON file {"<intent>": ["text" or {"text": ..., "style": ...}, ...]} to merge into the corpus"""
+    """JSON file {"<intent>": ["text" or {"text": ..., "style": ...}, ...]} to merge into the corpus, or a draft of
+    the openai backend"""
 
     # openai backend
+    drafts_dir: str = "runs/drafts"
+    """where the openai backend writes its draft, <domain>_<UTC time>.json, for review before --backend file"""
     base_url: str = ""
     """OpenAI-compatible API root, e.g. http://localhost:8000/v1 (/chat/completions is appended)"""
     model: str = ""
@@ -78,7 +87,8 @@ class Args:
     n_per_intent: int = 20
     """new phrasings wanted per intent"""
     split: Literal["train", "test", "auto"] = "train"
-    """the split new phrasings join (the other split is not touched); auto: hold out --test-fraction of each style"""
+    """the split merged phrasings join (the other split is not touched); auto: hold out --test-fraction of each
+    style"""
     test_fraction: float = 1 / 3
     """with --split auto: the share of new phrasings (of each style tag) held out as unseen wording"""
     note: str = ""
@@ -286,14 +296,10 @@ def vet_reply(content: str) -> tuple[list[str], list[tuple[object, str]]]:
     return accepted, rejected
 
 
-def merge_phrasings(
-    corpus: dict, intent: str, items: list, args: Args, rng: random.Random, seen: set, limit: int | None = None
-) -> dict:
-    """Add the valid, new ``(text, style)`` items (at most ``limit``) to one split, or both for ``--split auto``.
-
-    Returns counts of what was added and dropped. ``seen`` holds the normalised form of every phrasing in
-    the corpus and is updated, so duplicates are caught across intents, splits and replies.
-    """
+def new_phrasings(items: list, seen: set, limit: int | None = None) -> tuple[list, int, int]:
+    """The valid ``(text, style)`` items that are new (at most ``limit``), and the numbers of duplicates and of
+    invalid ones dropped. ``seen`` holds the normalised form of every phrasing so far and is updated, so
+    duplicates are caught across intents, splits and replies."""
     fresh, dropped_duplicate, dropped_invalid = [], 0, 0
     for text, style in items:
         if validate_message(text) is not None:
@@ -303,6 +309,13 @@ def merge_phrasings(
         elif limit is None or len(fresh) < limit:
             seen.add(normalise(text))
             fresh.append((text, style))
+    return fresh, dropped_duplicate, dropped_invalid
+
+
+def merge_phrasings(corpus: dict, intent: str, items: list, args: Args, rng: random.Random, seen: set) -> dict:
+    """Add the valid, new ``(text, style)`` items to one split, or both for ``--split auto``; returns counts of what
+    was added and dropped (``new_phrasings``)."""
+    fresh, dropped_duplicate, dropped_invalid = new_phrasings(items, seen)
     by_split = {"train": [], "test": []}
     if args.split == "auto":  # hold out a share of every style, so both splits cover every kind of wording
         by_style: dict[str, list[str]] = {}
@@ -325,13 +338,20 @@ def merge_phrasings(
     }
 
 
-def read_input_file(path: str, domain: str) -> dict[str, list[tuple[str, str]]]:
-    """``{"<intent>": ["text" | {"text": ..., "style": ...}, ...]}`` -> ``{intent: [(text, style), ...]}``."""
+def read_input_file(path: str, domain: str) -> tuple[dict[str, list[tuple[str, str]]], dict | None]:
+    """``{"<intent>": ["text" | {"text": ..., "style": ...}, ...]}``, or a draft of the openai backend
+    (``{"draft_of": domain, "provenance": {...}, "intents": {...}}``) -> (``{intent: [(text, style), ...]}``, the
+    draft's provenance or None)."""
     try:
         with open(path, encoding="utf-8") as f:
             data = json.load(f)
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise CorpusError(f"{path}: not JSON ({exc})") from None
+    provenance = None
+    if isinstance(data, dict) and "draft_of" in data:
+        if data["draft_of"] != domain:
+            raise CorpusError(f"{path}: a draft of the {data['draft_of']} corpus, not of {domain}")
+        data, provenance = data.get("intents"), data.get("provenance")
     if not isinstance(data, dict) or set(data) - set(INTENTS[domain]):
         raise CorpusError(f"{path}: expected an object keyed by intents of {domain}: {list(INTENTS[domain])}")
     out = {}
@@ -340,82 +360,132 @@ def read_input_file(path: str, domain: str) -> dict[str, list[tuple[str, str]]]:
             raise CorpusError(f"{path}: {intent} must be a list")
         pairs = [(x.get("text"), str(x.get("style", ""))) if isinstance(x, dict) else (x, "") for x in items]
         out[intent] = [(text.strip() if isinstance(text, str) else text, style) for text, style in pairs]
-    return out
+    return out, provenance
 
 
-def generate(args: Args) -> None:
-    """Merge new phrasings (from an LLM endpoint or a file) into the corpus, writing after every step."""
+def existing_corpus(args: Args) -> dict:
+    """The corpus --domain names (a new, empty one if there is none yet)."""
     path = corpus_path(args.domain, args.messages_dir)
     if path.exists():
-        corpus = load_corpus(args.domain, args.messages_dir, check_sizes=False)
-    else:
-        print(f"starting a new corpus at {path}")
-        corpus = {
-            "domain": args.domain,
-            "intents": {i: {"train": [], "test": []} for i in INTENTS[args.domain]},
-            "provenance": {},
-        }
-    if args.backend == "openai" and not (args.base_url and args.model):
-        raise InputError("the openai backend needs --base-url and --model")
-    if args.backend == "file" and not args.input:
-        raise InputError("the file backend needs --input FILE.json")
-    from_file = read_input_file(args.input, args.domain) if args.backend == "file" else {}
-    intents = args.intents or (tuple(from_file) if from_file else INTENTS[args.domain])
+        return load_corpus(args.domain, args.messages_dir, check_sizes=False)
+    print(f"starting a new corpus at {path}")
+    return {"domain": args.domain, "intents": {i: {"train": [], "test": []} for i in INTENTS[args.domain]}, "provenance": {}}
+
+
+def chosen_intents(args: Args, available=None) -> tuple[str, ...]:
+    intents = args.intents or (tuple(available) if available else INTENTS[args.domain])
     unknown = set(intents) - set(INTENTS[args.domain])
     if unknown:
         raise InputError(f"unknown intents {sorted(unknown)} for {args.domain}; known: {list(INTENTS[args.domain])}")
+    return intents
+
+
+def ask_llm(args: Args) -> Path:
+    """New phrasings from the LLM endpoint, vetted and new to the corpus, into a draft file written after every
+    reply; the corpus is not touched. Returns the draft's path."""
+    if not (args.base_url and args.model):
+        raise InputError("the openai backend needs --base-url and --model")
+    corpus = existing_corpus(args)
+    intents = chosen_intents(args)
+    stamp = datetime.datetime.now(datetime.UTC)
+    draft_path = Path(args.drafts_dir) / f"{args.domain}_{stamp.strftime('%Y%m%dT%H%M%SZ')}.json"
+    if draft_path.exists():
+        raise InputError(f"{draft_path} exists already; wait a second or give another --drafts-dir")
+    seen = {normalise(text) for text in flatten(corpus)[0]}
+    rng = random.Random(args.seed)
+    provenance = {
+        "date": stamp.isoformat(timespec="seconds"),
+        "backend": "openai",
+        "base_url": args.base_url,
+        "model": args.model,
+        "temperature": args.temperature,
+        "seed": args.seed,
+        **({"note": args.note} if args.note else {}),
+    }
+    draft = {"draft_of": args.domain, "provenance": provenance, "intents": {}}
+    for intent in intents:
+        totals = {"new": 0, "duplicates": 0, "invalid": 0}
+        draft["intents"][intent] = []
+        for round_ in range(args.max_rounds):
+            wanted = args.n_per_intent - totals["new"]
+            if wanted <= 0:
+                break
+            print(f"  {intent}: asking for {wanted} phrasings (round {round_ + 1}/{args.max_rounds})", flush=True)
+            examples = rng.sample(corpus["intents"][intent]["train"], min(8, len(corpus["intents"][intent]["train"])))
+            reply, rejected = vet_reply(chat_completion(args, build_prompt(args.domain, intent, wanted, examples)))
+            for item, why in rejected:  # listed, so a model that answers off the format is seen at once
+                print(f"    rejected {quote(item)}: {why}", flush=True)
+            if not reply:  # nothing of it reaches the draft
+                raise RuntimeError(
+                    f"{args.base_url}: the reply for {intent} has no phrasing ({len(rejected)} items rejected, "
+                    f"listed above); {args.model} did not answer with a JSON list of messages"
+                )
+            fresh, duplicates, invalid = new_phrasings([(text, "") for text in reply], seen, limit=wanted)
+            draft["intents"][intent] += [text for text, _ in fresh]
+            totals["new"] += len(fresh)
+            totals["duplicates"] += duplicates
+            totals["invalid"] += invalid + len(rejected)
+            draft_path.parent.mkdir(parents=True, exist_ok=True)
+            write_json_atomic(draft_path, draft)
+        print(
+            f"  {intent}: {totals['new']} new phrasings (dropped {totals['duplicates']} duplicates, "
+            f"{totals['invalid']} invalid)",
+            flush=True,
+        )
+    n = sum(map(len, draft["intents"].values()))
+    print(
+        f"wrote {n} new phrasings to {draft_path}; the corpus is unchanged. Read them, delete what you would not "
+        f"keep, then merge: python gen_messages.py --domain {args.domain} --backend file --input {draft_path} "
+        "--split auto"
+    )
+    return draft_path
+
+
+def merge_file(args: Args) -> None:
+    """Merge the phrasings of --input (a draft or a file of your own) into the corpus, written atomically."""
+    if not args.input:
+        raise InputError("the file backend needs --input FILE.json")
+    from_file, draft_provenance = read_input_file(args.input, args.domain)
+    corpus = existing_corpus(args)
     seen = {normalise(text) for text in flatten(corpus)[0]}
     rng = random.Random(args.seed)
     record = {
         "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-        "backend": args.backend,
+        "backend": "file",
+        "input": args.input,
         "split": args.split,
         "seed": args.seed,
         "added": {},
     }
-    if args.backend == "openai":
-        record.update(base_url=args.base_url, model=args.model, temperature=args.temperature)
-    else:
-        record.update(input=args.input)
-        if args.split == "auto":
-            record.update(test_fraction=args.test_fraction, split_rule="stratified by style tag")
+    if args.split == "auto":
+        record.update(test_fraction=args.test_fraction, split_rule="stratified by style tag")
+    if draft_provenance:
+        record["draft"] = draft_provenance  # the model and endpoint that wrote the phrasings
     if args.note:
         record["note"] = args.note
     corpus["provenance"].setdefault("history", []).append(record)
-    for intent in intents:
-        totals = {"train": 0, "test": 0, "duplicates": 0, "invalid": 0}
-        rounds = range(args.max_rounds) if args.backend == "openai" else range(1)
-        for round_ in rounds:
-            if args.backend == "file":
-                items, wanted, rejected = from_file[intent], None, []
-            else:
-                wanted = args.n_per_intent - totals["train"] - totals["test"]
-                if wanted <= 0:
-                    break
-                print(f"  {intent}: asking for {wanted} phrasings (round {round_ + 1}/{args.max_rounds})", flush=True)
-                examples = rng.sample(corpus["intents"][intent]["train"], min(8, len(corpus["intents"][intent]["train"])))
-                reply, rejected = vet_reply(chat_completion(args, build_prompt(args.domain, intent, wanted, examples)))
-                for item, why in rejected:  # listed, so a model that answers off the format is seen at once
-                    print(f"    rejected {quote(item)}: {why}", flush=True)
-                if not reply:  # nothing of it touches the corpus (nor the embeddings)
-                    raise RuntimeError(
-                        f"{args.base_url}: the reply for {intent} has no phrasing ({len(rejected)} items rejected, "
-                        f"listed above); {args.model} did not answer with a JSON list of messages"
-                    )
-                items = [(text, "") for text in reply]
-            counts = merge_phrasings(corpus, intent, items, args, rng, seen, limit=wanted)
-            counts["invalid"] += len(rejected)
-            totals = {k: totals[k] + counts[k] for k in totals}
-            record["added"][intent] = {"train": totals["train"], "test": totals["test"]}
-            write_json_atomic(path, corpus)
+    for intent in chosen_intents(args, from_file):
+        counts = merge_phrasings(corpus, intent, from_file.get(intent, []), args, rng, seen)
+        record["added"][intent] = {"train": counts["train"], "test": counts["test"]}
         print(
-            f"  {intent}: +{totals['train']} train, +{totals['test']} test "
-            f"(dropped {totals['duplicates']} duplicates, {totals['invalid']} invalid)",
+            f"  {intent}: +{counts['train']} train, +{counts['test']} test "
+            f"(dropped {counts['duplicates']} duplicates, {counts['invalid']} invalid)",
             flush=True,
         )
+    write_json_atomic(corpus_path(args.domain, args.messages_dir), corpus)
 
 
-def write_embeddings_if_stale(args: Args) -> None:
+def record_in_manifest(args: Args) -> None:
+    """Re-record the corpus and its embeddings in data/MANIFEST.json when they are the tracked ones, saying so."""
+    from envs.manifest import DATA_DIR, record_files
+
+    changed = [corpus_path(args.domain, args.messages_dir), embeddings_path(args.domain, args.embeddings_dir)]
+    if all(Path(path).resolve().is_relative_to(DATA_DIR) for path in changed):
+        manifest = record_files(changed)
+        print(f"re-recorded {', '.join(str(p) for p in changed)} in {manifest}; commit them together")
+
+
+def write_embeddings_if_stale(args: Args) -> bool:
     corpus = load_corpus(args.domain, args.messages_dir, check_sizes=args.check_sizes)
     texts = flatten(corpus)[0]
     counts = ", ".join(
@@ -426,21 +496,26 @@ def write_embeddings_if_stale(args: Args) -> None:
     content_hash = embedding_hash(corpus, args.sbert_model)
     if out.exists() and not args.force and load_embeddings(out)["content_hash"] == content_hash:
         print(f"{out} is up to date (content hash {content_hash[:12]}); --force recomputes it")
-        return
+        return False
     start = time.time()
     print(f"embedding {len(texts)} phrasings with {args.sbert_model} ...", flush=True)
     vectors = embed(texts, args.sbert_model)
     write_embeddings(out, corpus, args.sbert_model, vectors)
     print(f"wrote {out}: {vectors.shape[0]} x {vectors.shape[1]} in {time.time() - start:.1f}s")
+    return True
 
 
 if __name__ == "__main__":
     args = tyro.cli(Args, description=__doc__)
     with bad_input_exits(args.debug):  # a corpus or --input file that breaks a rule (CorpusError): exit code 2
         try:
-            if args.backend != "corpus":
-                generate(args)
-            write_embeddings_if_stale(args)
+            if args.backend == "openai":
+                ask_llm(args)  # a draft; the corpus and its embeddings stay as they are
+                sys.exit(0)
+            if args.backend == "file":
+                merge_file(args)
+            if write_embeddings_if_stale(args) or args.backend == "file":
+                record_in_manifest(args)
         except (RuntimeError, OSError) as exc:  # the endpoint or the disk failed, not the input: exit code 1
             print(f"error: {exc}", file=sys.stderr)
             sys.exit(1)

@@ -57,19 +57,25 @@ def shipped_files(root: Path | str = DATA_DIR) -> list[Path]:
 def write_manifest(root: Path | str = DATA_DIR) -> Path:
     """``<root>/MANIFEST.json``: the path (relative to ``root``), size and SHA-256 of every shipped file."""
     root = Path(root)
-    files = {
-        p.relative_to(root).as_posix(): {"bytes": p.stat().st_size, "sha256": sha256(p.read_bytes())}
-        for p in shipped_files(root)
-    }
+    return _write(root, {p.relative_to(root).as_posix(): _entry(p) for p in shipped_files(root)})
+
+
+def record_files(paths, root: Path | str = DATA_DIR) -> Path:
+    """Re-record ``paths`` (files below ``root``) in ``<root>/MANIFEST.json``, its other entries as they are."""
+    root = Path(root)
+    files = dict(read_manifest(root / MANIFEST_NAME) or {})
+    files.update({Path(p).resolve().relative_to(root.resolve()).as_posix(): _entry(Path(p)) for p in paths})
+    return _write(root, dict(sorted(files.items())))
+
+
+def _entry(path: Path) -> dict:
+    return {"bytes": path.stat().st_size, "sha256": sha256(path.read_bytes())}
+
+
+def _write(root: Path, files: dict) -> Path:
     path = root / MANIFEST_NAME
-    write_json_atomic(
-        path,
-        {
-            "format": FORMAT,
-            "about": f"SHA-256 of every file below this folder; {COMMAND} rewrites it, --check compares",
-            "files": files,
-        },
-    )
+    about = f"SHA-256 of every file below this folder; {COMMAND} rewrites it, --check compares"
+    write_json_atomic(path, {"format": FORMAT, "about": about, "files": files})
     return path
 
 

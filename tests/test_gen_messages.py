@@ -101,6 +101,8 @@ def run_openai(tmp_path, server, *extra, check=True):
         "0.01",
         "--timeout",
         "2",
+        "--drafts-dir",
+        tmp_path / "drafts",
         *extra,
         env={"TEST_LLM_KEY": "sk-test"},
         check=check,
@@ -113,7 +115,13 @@ def corpus_dir(tmp_path):
     return tmp_path
 
 
-def test_openai_backend_retries_parses_dedups_and_merges(corpus_dir):
+def only_draft(corpus_dir) -> dict:
+    drafts = list((corpus_dir / "drafts").glob("lander_*.json"))
+    assert len(drafts) == 1, drafts
+    return json.loads(drafts[0].read_text())
+
+
+def test_openai_backend_retries_parses_dedups_and_drafts_then_the_draft_merges(corpus_dir):
     server = FakeLLM(
         [
             (500, "overloaded", 0),  # retried
@@ -154,24 +162,37 @@ def test_openai_backend_retries_parses_dedups_and_merges(corpus_dir):
         )
     finally:
         server.close()
-    corpus = load_corpus("lander", corpus_dir, check_sizes=False)
-    original = tiny_corpus()["intents"]
-    added = corpus["intents"]["left"]["train"][len(original["left"]["train"]) :]
-    assert added == [
+    new = [
         "the port side is cooking, veer starboard",
         "stay right of the centre line",
         "Veer right, the left is a no-go",
         "left flank is a mess",
     ]
-    assert corpus["intents"]["left"]["test"] == original["left"]["test"], "the other split is not touched"
-    assert {k: v for k, v in corpus["intents"].items() if k != "left"} == {k: v for k, v in original.items() if k != "left"}
+    draft = only_draft(corpus_dir)
+    assert draft["draft_of"] == "lander" and draft["intents"] == {"left": new}
+    assert draft["provenance"]["model"] == "fake-model" and draft["provenance"]["base_url"] == server.url
+    assert load_corpus("lander", corpus_dir, check_sizes=False) == tiny_corpus(), "the corpus is not touched"
+    assert not (corpus_dir / "lander.npz").exists() and "the corpus is unchanged" in proc.stdout
     assert "HTTP 500" in proc.stdout and "malformed reply" in proc.stdout
     assert "dropped 2 duplicates, 2 invalid" in proc.stdout
     assert all(r["path"] == "/v1/chat/completions" and r["auth"] == "Bearer sk-test" for r in server.requests)
     assert server.requests[-1]["body"]["model"] == "fake-model"
+
+    draft_file = next((corpus_dir / "drafts").glob("lander_*.json"))
+    merged = run_script(
+        REPO / "gen_messages.py",
+        *("--domain", "lander", "--backend", "file", "--input", draft_file, "--split", "train"),
+        *("--messages-dir", corpus_dir, "--embeddings-dir", corpus_dir, "--no-check-sizes"),
+    )
+    corpus = load_corpus("lander", corpus_dir, check_sizes=False)
+    original = tiny_corpus()["intents"]
+    assert corpus["intents"]["left"]["train"][len(original["left"]["train"]) :] == new
+    assert corpus["intents"]["left"]["test"] == original["left"]["test"], "the other split is not touched"
+    assert {k: v for k, v in corpus["intents"].items() if k != "left"} == {k: v for k, v in original.items() if k != "left"}
     history = corpus["provenance"]["history"][-1]
-    assert history["model"] == "fake-model" and history["added"]["left"] == {"train": 4, "test": 0}
-    assert (corpus_dir / "lander.npz").exists(), "embeddings are refreshed after generation"
+    assert history["draft"]["model"] == "fake-model" and history["added"]["left"] == {"train": 4, "test": 0}
+    assert (corpus_dir / "lander.npz").exists(), "embeddings are refreshed after the merge"
+    assert "MANIFEST" not in merged.stdout, "a corpus outside data/ has no manifest to re-record"
 
 
 def test_openai_backend_recovers_from_a_timeout(corpus_dir):
@@ -180,9 +201,9 @@ def test_openai_backend_recovers_from_a_timeout(corpus_dir):
         proc = run_openai(corpus_dir, server, "--intents", "left", "--n-per-intent", "1", "--split", "test")
     finally:
         server.close()
-    corpus = load_corpus("lander", corpus_dir, check_sizes=False)
-    assert corpus["intents"]["left"]["test"][-1] == "Keep off the left edge, please"
-    assert "too slow" not in json.dumps(corpus)
+    draft = only_draft(corpus_dir)
+    assert draft["intents"]["left"] == ["Keep off the left edge, please"]
+    assert "too slow" not in json.dumps(draft)
     assert "retry 1/" in proc.stdout
 
 
@@ -195,10 +216,10 @@ def test_openai_failure_keeps_what_was_already_written(corpus_dir):
     finally:
         server.close()
     assert proc.returncode == 1 and "gave up after 3 attempts" in proc.stderr
-    corpus = load_corpus("lander", corpus_dir, check_sizes=False)  # still valid JSON, with the first answer in it
-    assert corpus["intents"]["left"]["train"][-1] == "Swing wide right, the left is a minefield"
-    assert corpus["intents"]["right"] == tiny_corpus()["intents"]["right"]
-    assert not list(corpus_dir.glob(".tmp-*")), "no temporary files left behind"
+    draft = only_draft(corpus_dir)  # valid JSON, with the first answer in it
+    assert draft["intents"] == {"left": ["Swing wide right, the left is a minefield"]}
+    assert load_corpus("lander", corpus_dir, check_sizes=False) == tiny_corpus()
+    assert not list(corpus_dir.rglob(".tmp-*")), "no temporary files left behind"
 
 
 def test_openai_client_error_is_not_retried(corpus_dir):
@@ -253,3 +274,30 @@ def test_other_sbert_models_load_by_path_and_missing_ones_fail_clearly():
     np.testing.assert_allclose(by_path, embed(texts), atol=1e-6)
     with pytest.raises(OSError, match="could not load the Sentence-BERT model"):
         embed(texts, sbert_model="/no/such/sbert-model")
+
+
+def test_a_draft_of_another_domain_is_refused(tmp_path):
+    (tmp_path / "lander.json").write_text(json.dumps(tiny_corpus()))
+    (tmp_path / "draft.json").write_text(json.dumps({"draft_of": "merge", "provenance": {}, "intents": {"left": ["x"]}}))
+    proc = run_script(
+        REPO / "gen_messages.py",
+        *("--domain", "lander", "--backend", "file", "--input", tmp_path / "draft.json"),
+        *("--messages-dir", tmp_path, "--embeddings-dir", tmp_path, "--no-check-sizes"),
+        check=False,
+    )
+    assert proc.returncode == 2 and "a draft of the merge corpus, not of lander" in proc.stderr
+    assert load_corpus("lander", tmp_path, check_sizes=False) == tiny_corpus()
+
+
+def test_record_files_updates_only_the_files_given(tmp_path):
+    from envs.manifest import read_manifest, record_files, write_manifest
+
+    (tmp_path / "a.json").write_text("a")
+    (tmp_path / "b.npz").write_bytes(b"b")
+    write_manifest(tmp_path)
+    before = read_manifest(tmp_path / "MANIFEST.json")
+    (tmp_path / "a.json").write_text("changed")
+    record_files([tmp_path / "a.json"], tmp_path)
+    after = read_manifest(tmp_path / "MANIFEST.json")
+    assert after["b.npz"] == before["b.npz"] and after["a.json"]["bytes"] == len("changed")
+    assert after == read_manifest(write_manifest(tmp_path))  # what rewriting the whole manifest gives
