@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import json
 import os
+import sys
+import time
 import warnings
 from pathlib import Path
 
@@ -160,13 +162,27 @@ def sbert_identity(name_or_path: str) -> str:
     return str(Path(name_or_path).resolve()) if Path(name_or_path).exists() else name_or_path
 
 
+PROGRESS_ABOVE = 300  # phrasings: more than this (~2 s here) and encoding says what it does and how long it took
+
+
 def encode_texts(model, texts: list[str], batch_size: int = 64) -> np.ndarray:
-    """Unit-norm embeddings of ``texts`` by a loaded SBERT model, float32 ``(len(texts), dim)``."""
+    """Unit-norm embeddings of ``texts`` by a loaded SBERT model, float32 ``(len(texts), dim)``. Beyond
+    PROGRESS_ABOVE phrasings a line says so before and after (and a terminal gets sentence-transformers' bar);
+    the batches are the same either way, so are the numbers."""
     if not texts:
         return np.zeros((0, sbert_dimension(model)), dtype=np.float32)
+    loud, start = len(texts) > PROGRESS_ABOVE, time.time()
+    if loud:
+        print(f"encoding {len(texts)} phrasings with Sentence-BERT ...", flush=True)
     vectors = model.encode(
-        list(texts), batch_size=batch_size, normalize_embeddings=True, convert_to_numpy=True, show_progress_bar=False
+        list(texts),
+        batch_size=batch_size,
+        normalize_embeddings=True,
+        convert_to_numpy=True,
+        show_progress_bar=loud and sys.stderr.isatty(),
     )
+    if loud:
+        print(f"encoded {len(texts)} phrasings in {time.time() - start:.1f} s", flush=True)
     return np.asarray(vectors, dtype=np.float32)
 
 

@@ -296,3 +296,20 @@ def test_h_duplicates_dropped_within_an_intent_refused_across(tmp_path, capsys):
     assert source.phrasings["left"] == ["the left is lava", "lava, left"]
     both = write(tmp_path / "both.json", {**MINE, "right": ["the left is lava"]})
     assert "is a phrasing of both left and right" in one_line(capsys, both)
+
+
+# row 7: encoding more than a few hundred phrasings says so, before and after; the vectors are the same
+def test_encoding_hundreds_of_phrasings_reports_progress(capsys):
+    import numpy as np
+
+    from envs.sbert import PROGRESS_ABOVE, embed, load_sbert
+
+    texts = [f"keep {'left' if k % 2 else 'right'}, hazard number {k}" for k in range(PROGRESS_ABOVE + 1)]
+    loud = embed(texts)
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == f"encoding {PROGRESS_ABOVE + 1} phrasings with Sentence-BERT ..."
+    assert out[1].startswith(f"encoded {PROGRESS_ABOVE + 1} phrasings in ")
+    embed(texts[:PROGRESS_ABOVE])
+    assert capsys.readouterr().out == ""
+    silent = load_sbert().encode(texts, batch_size=64, normalize_embeddings=True, show_progress_bar=False)
+    np.testing.assert_array_equal(loud, silent)  # the same batches: the same numbers
