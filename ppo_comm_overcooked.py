@@ -556,7 +556,8 @@ if __name__ == "__main__":
         agent = Agent(saved["obs_dim"], saved["n_actions"], args.hidden_width, args.norm_obs).to(device)
         agent.load_state_dict(saved["model"])
         # into --eval-dir, named after the agent and the messages: nothing beside the checkpoint is replaced
-        run_evaluation(args, agent, encoder, eval_path(args), device)
+        with bad_input_exits(args.debug):  # a full disk: one line naming the file
+            run_evaluation(args, agent, encoder, eval_path(args), device)
         raise SystemExit(0)
 
     start_iteration, global_step, saved = 1, 0, None
@@ -782,6 +783,7 @@ if __name__ == "__main__":
     if kept:
         print(f"the evaluation at step {kept.stem.removeprefix('eval_step')} is kept as {kept}")
     if args.eval_episodes > 0:
-        run_evaluation(args, agent, encoder, run_dir / "eval.json", device)
+        with bad_input_exits(args.debug):  # a full disk: one line naming the file; agent.pt is saved
+            run_evaluation(args, agent, encoder, run_dir / "eval.json", device)
     elif kept:
         (run_dir / "eval.json").unlink()  # it evaluated an earlier agent; eval_step<N>.json has it

@@ -5,6 +5,7 @@ statistics the tables compute over seeds (``pool_seeds``, ``returns_by_intent``,
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import shutil
@@ -14,7 +15,7 @@ from typing import Literal
 import numpy as np
 import torch
 
-from envs.files import atomic_path, write_json_atomic
+from envs.files import atomic_path, disk_space_checked, write_json_atomic
 
 ACTIONS = ("greedy", "sampled")  # how evaluate_policy picks an action from the actor's logits
 
@@ -177,7 +178,17 @@ def compare_with_baseline(rows: dict, returns: dict, baseline: str = "none", con
 
 
 def write_eval(path, episodes, summary, meta: dict) -> None:
-    write_json_atomic(path, {**meta, "summary": summary, "episodes": episodes})
+    """The evaluation JSON, written atomically; a full disk is an ``InputError`` naming the file (nothing half
+    written: an earlier evaluation there stays as it was)."""
+    record = {**meta, "summary": summary, "episodes": episodes}
+    with disk_space_checked(path, lambda: len(json.dumps(record, indent=1, ensure_ascii=False)), then=evaluate_again(meta)):
+        write_json_atomic(path, record)
+
+
+def evaluate_again(meta: dict) -> str:
+    checkpoint = meta.get("checkpoint")
+    again = f": --eval-only --checkpoint {checkpoint} evaluates it again" if checkpoint else ""
+    return f"free some space; the agent is saved{again}"
 
 
 def evaluated_step(path) -> int | None:
@@ -218,5 +229,15 @@ def save_gif(frames, path, fps: int = 25, caption_prefix: str = "partner: ") -> 
         images.append(canvas)
     if not images:
         raise ValueError("no frames to write")
-    with atomic_path(path) as tmp:
-        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=int(2000 / fps), loop=0)
+
+    def write(target):
+        images[0].save(target, format="GIF", save_all=True, append_images=images[1:], duration=int(2000 / fps), loop=0)
+
+    def size() -> int:  # asked only on a full disk
+        buffer = io.BytesIO()
+        write(buffer)
+        return buffer.tell()
+
+    with disk_space_checked(path, size, then="free some space; the evaluation JSON beside it is written"):
+        with atomic_path(path) as tmp:
+            write(tmp)

@@ -55,11 +55,14 @@ def claim_dir(path: Path | str) -> Path:
 NO_SPACE = (errno.ENOSPC, errno.EDQUOT)
 
 
+RESUME_HINT = "free some space (the run goes on from its last checkpoint with --resume)"
+
+
 @contextmanager
-def disk_space_checked(path: Path | str, needed):
+def disk_space_checked(path: Path | str, needed, then: str = RESUME_HINT):
     """Turn a write of ``path`` that runs out of disk space into an ``InputError`` naming the file, the bytes it
-    needs (``needed()``, asked only then) and those free: an ``OSError`` ENOSPC or EDQUOT, or the
-    ``RuntimeError`` torch.save raises then ("[enforce fail at inline_container.cc] unexpected pos ...")."""
+    needs (``needed()``, asked only then) and those free, and what to do (``then``): an ``OSError`` ENOSPC or
+    EDQUOT, or the ``RuntimeError`` torch.save raises then ("[enforce fail at inline_container.cc] unexpected pos")."""
     from envs.cli import InputError
 
     path = Path(path)
@@ -72,8 +75,7 @@ def disk_space_checked(path: Path | str, needed):
         if not out_of_space:
             raise
         raise InputError(
-            f"{path}: no space left on the device to write it ({size:,} bytes needed, {free:,} free); "
-            "free some space (the run goes on from its last checkpoint with --resume)"
+            f"{path}: no space left on the device to write it ({size:,} bytes needed, {free:,} free); {then}"
         ) from error
 
 

@@ -313,3 +313,27 @@ def test_encoding_hundreds_of_phrasings_reports_progress(capsys):
     assert capsys.readouterr().out == ""
     silent = load_sbert().encode(texts, batch_size=64, normalize_embeddings=True, show_progress_bar=False)
     np.testing.assert_array_equal(loud, silent)  # the same batches: the same numbers
+
+
+# row 6: a full disk when the evaluation JSON or its GIF is written: one line naming the file, nothing half written
+@pytest.mark.parametrize("target", ["eval.json", "eval.gif"])
+def test_a_full_disk_at_the_evaluation_is_one_line(target, tmp_path, monkeypatch):
+    import envs.files
+
+    real_replace = envs.files.os.replace
+
+    def full_disk(src, dst):  # the temporary file is written; the disk is full when it would land
+        if str(dst).endswith(target):
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real_replace(src, dst)
+
+    monkeypatch.setattr(envs.files.os, "replace", full_disk)
+    runs = tmp_path / "runs"
+    argv = ("--comm-mode", "none", "--num-envs", "2", "--num-steps", "64", "--total-timesteps", "128")
+    proc = run_script("ppo_comm_lander.py", *argv, "--eval-episodes", "1", "--capture-video", "--runs-dir", runs, check=False)
+    run = next(runs.iterdir())
+    err = proc.stderr.strip().splitlines()[-1]
+    assert proc.returncode == 2 and err.startswith(f"error: {run / target}: no space left on the device"), proc.stderr
+    assert "free some space; " in err and ("--eval-only --checkpoint" in err) == (target == "eval.json")
+    assert (run / "agent.pt").exists() and not list(run.glob(".tmp-*")), "the agent is saved, no half-written file"
+    assert (run / "eval.json").exists() == (target == "eval.gif")
