@@ -11,11 +11,13 @@ this machine; `load_average` says how busy the machine was. `ppo`: training thro
 including updates) of `ppo_comm_<domain>.py` in `comm` against `none` mode, two runs side by side with
 one thread each (the communication overhead), and of `none` against stable-baselines3 PPO with matched
 hyperparameters on the same wrapped env, also side by side; then one `comm` run alone with its envs
-stepped in-process (sync) and in worker processes (async). `budget`: the training SPS of every Table 1
-condition (`none`, `comm_plain`, `comm`, `oracle`) in both domains, two runs side by side as a 2-CPU sweep
-runs them, each a whole run (start-up, training, the 100-episode evaluation), and from them the wall time of
-a full retrain (`--budget-seeds` seeds x the 4 conditions x 2 domains at the paper budgets, `--budget-cpus` runs
-at a time).
+stepped in-process (sync) and in worker processes (async), and its share of the env's own steps/s (both on
+one core); and `none` with the update eager against compiled (`--compile-update`), side by side. Overcooked
+has no SB3 row (SB3 has no speaking head). `budget`: the training SPS of every condition of each domain's
+headline block of Table 1 (lander `rlzoo`, merge and overcooked `paper`, overcooked with `two_way`), two runs
+side by side as a 2-CPU sweep runs them, each a whole run (start-up, training, the 100-episode evaluation), and
+from them the wall time of retraining every block (`--budget-seeds` seeds x its conditions at its budget,
+`--budget-cpus` runs at a time).
 """
 
 from __future__ import annotations
@@ -44,10 +46,11 @@ class Args:
     """messages per call for the batch-throughput figure"""
     env_steps: int = 3000
     """random-action steps per env in the env benchmark (split into alternating rounds)"""
-    ppo_steps: tuple[int, ...] = (200_000, 20_000)
-    """training steps per run in the ppo section: lander, merge"""
-    budget_steps: tuple[int, ...] = (100_000, 20_000)
-    """training steps per run in the budget section: lander, merge (SPS is extrapolated to the paper budgets)"""
+    ppo_steps: tuple[int, ...] = (200_000, 20_000, 40_960)
+    """training steps per run in the ppo section: lander, merge, overcooked"""
+    budget_steps: tuple[int, ...] = (163_840, 20_480, 40_960)
+    """training steps per run in the budget section: lander, merge, overcooked (SPS extrapolated to each block's
+    budget; lander's rlzoo batch is 16,384 steps)"""
     budget_seeds: int = 5
     """seeds per condition of the full retrain the budget section prices"""
     budget_cpus: int = 2
@@ -231,64 +234,88 @@ def _side_by_side(commands: dict, cwd, walls: dict | None = None) -> dict:
     return sps
 
 
+ENV_IDS = {"lander": "DangerZoneLander-v0", "merge": "SideMerge-v0", "overcooked": "KitchenOrders-v0"}
+
+
 def bench_ppo(args: Args) -> dict:
     import tempfile
 
     here = os.path.dirname(os.path.abspath(__file__))
     results = {}
-    for domain, steps in zip(("lander", "merge"), args.ppo_steps):
+    for domain, steps in zip(("lander", "merge", "overcooked"), args.ppo_steps):
         script = os.path.join(here, f"ppo_comm_{domain}.py")
         common = ["--total-timesteps", str(steps), "--eval-episodes", "0", "--exp-name", "bench", "--no-async-envs"]
+        none = [script, "--comm-mode", "none", *common]
+        env_sps = _steps_per_s({"env": (ENV_IDS[domain], {})}, args.env_steps * (10 if domain == "lander" else 1))["env"]
         with tempfile.TemporaryDirectory() as tmp:
-            overhead = _side_by_side(
-                {"comm": [script, "--comm-mode", "comm", *common], "none": [script, "--comm-mode", "none", *common]}, tmp
-            )
-            versus = _side_by_side(
-                {"ours": [script, "--comm-mode", "none", *common], "sb3": ["-c", SB3_PPO.format(domain=domain), str(steps)]},
-                tmp,
+            overhead = _side_by_side({"comm": [script, "--comm-mode", "comm", *common], "none": none}, tmp)
+            # its own name: two runs of one seed and mode started in the same second would claim one folder
+            compiled_none = [*none, "--compile-update", "--exp-name", "bench_compiled"]
+            compiled = _side_by_side({"eager": [*none, "--no-compile-update"], "compiled": compiled_none}, tmp)
+            # stable-baselines3 has no speaking head: Overcooked is ours alone
+            versus = (
+                _side_by_side({"ours": none, "sb3": ["-c", SB3_PPO.format(domain=domain), str(steps)]}, tmp)
+                if domain != "overcooked"
+                else {}
             )
             # one run alone, its 4 envs stepped in this process or in worker processes (uses the second core)
             alone = {
-                mode: _side_by_side({mode: [script, "--comm-mode", "comm", *common[:-1], f"--{mode}-envs"]}, tmp)
+                mode: _side_by_side({mode: [script, "--comm-mode", "comm", *common[:-1], f"--{mode}-envs"]}, tmp)[mode]
                 for mode in ("no-async", "async")
             }
-        results[domain] = {
+        row = {
             "steps": steps,
+            "env_steps_per_s": round(env_sps),
             "comm_sps": overhead["comm"],
             "none_sps": overhead["none"],
             "comm_overhead": round(1 - overhead["comm"] / overhead["none"], 3),
-            "ours_none_sps": versus["ours"],
-            "sb3_none_sps": versus["sb3"],
-            "ours_vs_sb3": round(versus["ours"] / versus["sb3"], 2),
-            "alone_sync_sps": alone["no-async"]["no-async"],
-            "alone_async_sps": alone["async"]["async"],
+            "eager_none_sps": compiled["eager"],
+            "compiled_none_sps": compiled["compiled"],
+            "compiled_vs_eager": round(compiled["compiled"] / compiled["eager"], 2),
+            "alone_sync_sps": alone["no-async"],
+            "alone_async_sps": alone["async"],
+            # training SPS over the env's own steps/s, both on one core of this run: what the learner leaves
+            "share_of_env_speed": round(alone["no-async"] / env_sps, 3),
         }
+        if versus:
+            row.update(
+                ours_none_sps=versus["ours"], sb3_none_sps=versus["sb3"], ours_vs_sb3=round(versus["ours"] / versus["sb3"], 2)
+            )
+        results[domain] = row
     results["load_average"] = {"1min": round(os.getloadavg()[0], 2)}
     return results
 
 
+# the headline block of each domain in Table 1: (preset, conditions)
+HEADLINE_BLOCKS = {
+    "lander": ("rlzoo", ("none", "comm_plain", "comm", "oracle")),
+    "merge": ("paper", ("none", "comm_plain", "comm", "oracle")),
+    "overcooked": ("paper", ("none", "comm_plain", "comm", "oracle", "two_way")),
+}
+
+
 def bench_budget(args: Args) -> dict:
+    """Whole short runs of every condition of each headline block, two at a time as a 2-CPU sweep runs them;
+    from their SPS and start-up + evaluation time, the wall time of the block's full retrain."""
     import tempfile
 
     import table1
 
     here = os.path.dirname(os.path.abspath(__file__))
-    conditions = ("none", "comm_plain", "comm", "oracle")
     results, full_retrain_s = {}, 0.0
-    for domain, steps in zip(("lander", "merge"), args.budget_steps):
-        budget = table1.DOMAINS[domain]["total_timesteps"]
+    for (domain, (preset, conditions)), steps in zip(HEADLINE_BLOCKS.items(), args.budget_steps):
+        budget = table1.PRESETS[preset]["total_timesteps"][domain]
         script = os.path.join(here, table1.DOMAINS[domain]["script"])
-        rows = {}
-        for pair in (conditions[:2], conditions[2:]):  # two at a time, as a 2-CPU sweep runs them
+        rows, block_s = {}, 0.0
+        for pair in (conditions[i : i + 2] for i in range(0, len(conditions), 2)):
             commands = {}
             for condition in pair:
                 spec = table1.condition_spec(condition, domain)
+                spec_flags = [a for key, value in spec.items() for a in (f"--{key.replace('_', '-')}", *str(value).split())]
                 commands[condition] = [
                     script,
-                    "--comm-mode",
-                    spec["comm_mode"],
-                    "--vae-checkpoint",
-                    spec["vae_checkpoint"],
+                    *spec_flags,
+                    *table1.preset_flags(preset),
                     "--total-timesteps",
                     str(steps),
                     "--exp-name",
@@ -304,13 +331,20 @@ def bench_budget(args: Args) -> dict:
                 rows[condition] = {
                     "sps": sps[condition],
                     "start_and_eval_s": round(overhead_s, 1),
-                    "paper_budget_run_min": round(run_s / 60, 1),
+                    "run_min": round(run_s / 60, 1),
                 }
-                full_retrain_s += args.budget_seeds * run_s / args.budget_cpus
-        results[domain] = {"steps": steps, "paper_budget": budget, **rows}
+                block_s += args.budget_seeds * run_s / args.budget_cpus
+        results[domain] = {
+            "preset": preset,
+            "steps": steps,
+            "budget": budget,
+            **rows,
+            "block_retrain_h": round(block_s / 3600, 2),
+        }
+        full_retrain_s += block_s
     results["full_retrain"] = {
         "seeds": args.budget_seeds,
-        "conditions": list(conditions),
+        "blocks": {d: f"{p}: {', '.join(c)}" for d, (p, c) in HEADLINE_BLOCKS.items()},
         "cpus": args.budget_cpus,
         "wall_h": round(full_retrain_s / 3600, 2),
     }
