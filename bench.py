@@ -30,6 +30,7 @@ from typing import Literal
 import torch
 import tyro
 
+from envs.domains import DOMAINS
 from envs.files import write_json_atomic
 from envs.messages import INTENTS, load_corpus
 
@@ -276,8 +277,8 @@ def bench_budget(args: Args) -> dict:
     conditions = ("none", "comm_plain", "comm", "oracle")
     results, full_retrain_s = {}, 0.0
     for domain, steps in zip(("lander", "merge"), args.budget_steps):
-        budget = table1.DOMAINS[domain]["total_timesteps"]
-        script = os.path.join(here, table1.DOMAINS[domain]["script"])
+        budget = DOMAINS[domain].total_timesteps
+        script = os.path.join(here, DOMAINS[domain].script)
         rows = {}
         for pair in (conditions[:2], conditions[2:]):  # two at a time, as a 2-CPU sweep runs them
             commands = {}

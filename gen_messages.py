@@ -29,6 +29,7 @@ from typing import Literal
 import tyro
 
 from envs.cli import InputError, bad_input_exits, quote
+from envs.domains import CORPORA, CorpusName
 from envs.embeddings import embedding_hash, embeddings_path, load_embeddings, write_embeddings
 from envs.files import write_json_atomic
 from envs.messages import (
@@ -46,7 +47,7 @@ from envs.sbert import DEFAULT_SBERT, embed
 
 @dataclass
 class Args:
-    domain: Literal["lander", "merge", "overcooked", "overcooked_cook"] = "lander"
+    domain: CorpusName = "lander"
     """which corpus: data/messages/<domain>.json"""
     backend: Literal["corpus", "openai", "file"] = "corpus"
     """corpus: use the corpus as it is (offline); openai: first ask an OpenAI-compatible endpoint for new
@@ -99,54 +100,8 @@ class Args:
     """seed for the choice of example phrasings shown to the LLM"""
 
 
-# What the LLM is told about each domain and intent. The intent is always where the hazard is / where the
-# merging vehicle comes from, so "keep right" is a `left` message in the lander domain.
-DOMAIN_BRIEFS = {
-    "lander": (
-        "A lunar lander descends toward a landing pad at the bottom centre of the screen. A partner who can see an "
-        "invisible danger zone radios the pilot where the zone is, relative to the descent path to the pad. "
-        "Entering the zone is penalised."
-    ),
-    "merge": (
-        "A car drives on a multi-lane highway. Another vehicle is about to merge into its path from the left or "
-        "from the right, and the driver cannot tell which in advance. A spotter tells the driver from which side "
-        "the merging vehicle approaches, so the driver can make room."
-    ),
-    "overcooked": (
-        "Two cooks share a restaurant kitchen. The cook fills two pots with onions and tomatoes; a waiter, who has "
-        "taken the customers' order, plates and serves the soups. Only the waiter knows which soup the customers "
-        "ordered, and tells the cook. A soup that is not the order earns nothing."
-    ),
-    "overcooked_cook": (
-        "Two cooks share a restaurant kitchen with two pots, a top one and a bottom one. The cook fetches onions and "
-        "tomatoes and fills the pots; the waiter plates and serves the soups and can also fill a pot from its own "
-        "side. The cook tells the waiter which pot the cook is filling, so the waiter fills the other one, or that "
-        "the cook is filling both and the waiter should only plate and serve. The message is about the pots, never "
-        "about which soup to make."
-    ),
-}
-INTENT_BRIEFS = {
-    "lander": {
-        "left": "the danger zone is on the LEFT of the descent path (so e.g. 'keep right' is correct advice)",
-        "right": "the danger zone is on the RIGHT of the descent path (so e.g. 'keep left' is correct advice)",
-        "center": "the danger zone sits DIRECTLY ABOVE THE PAD: do not come straight down the middle, go around it",
-        "none": "there is NO danger zone this time: the sky is clear, any path is fine",
-    },
-    "merge": {
-        "left": "the merging vehicle comes from the LEFT",
-        "right": "the merging vehicle comes from the RIGHT",
-    },
-    "overcooked": {
-        "onion": "the customers ordered ONION SOUP: three onions in the pot, no tomato",
-        "tomato": "the customers ordered TOMATO SOUP: three tomatoes in the pot, no onion",
-        "mixed": "the customers ordered the MIXED SOUP: two onions and one tomato in the pot",
-    },
-    "overcooked_cook": {
-        "top": "the cook is filling the TOP pot, so the waiter should fill the BOTTOM pot (and keep serving)",
-        "bottom": "the cook is filling the BOTTOM pot, so the waiter should fill the TOP pot (and keep serving)",
-        "both": "the cook is filling BOTH pots, so the waiter should not fill any pot: only plate and serve",
-    },
-}
+# What the LLM is told about each domain and intent is the domain's brief and intent_briefs (envs/domains); this is
+# what it is told about every one of them.
 STYLE_BRIEF = (
     "Vary the wording as real people would: terse and long, imperative and descriptive, warnings, indirect "
     "statements, negations, synonyms for the key words (the direction, the hazard, the dish), casual slang, "
@@ -158,8 +113,8 @@ RETRY_HTTP_CODES = {408, 409, 425, 429, 500, 502, 503, 504}
 def build_prompt(domain: str, intent: str, n: int, examples: list[str]) -> list[dict]:
     shown = "".join(f"- {e}\n" for e in examples)
     user = (
-        f"{DOMAIN_BRIEFS[domain]}\n\nWrite {n} new, distinct messages the partner could send when "
-        f"{INTENT_BRIEFS[domain][intent]}. {STYLE_BRIEF} Each message is one line of at most "
+        f"{CORPORA[domain].brief}\n\nWrite {n} new, distinct messages the partner could send when "
+        f"{CORPORA[domain].intent_briefs[intent]}. {STYLE_BRIEF} Each message is one line of at most "
         f"{MAX_MESSAGE_CHARS} characters and must be unambiguous about its meaning.\n\n"
         + (f"Examples of the kind of message wanted (do not repeat them):\n{shown}\n" if examples else "")
         + "Reply with a JSON list of strings and nothing else."

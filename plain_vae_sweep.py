@@ -25,12 +25,12 @@ import torch
 import tyro
 
 from envs.cli import InputError, bad_input_exits
+from envs.domains import DOMAINS
 from envs.embeddings import embedding_hash, embeddings_path, load_embeddings
 from envs.files import git_commit, write_json_atomic
 from envs.messages import INTENTS, load_corpus, normalise
 from envs.vae import MessageVAE, fit_vae
 
-PAPER_LATENT_DIM = {"lander": 2, "merge": 32, "overcooked": 8}  # vae_train.py's (tests/test_plain_vae_sweep.py checks)
 DEFAULT_OUT = Path("results/plain_vae")
 AXES = ("latent_dim", "beta", "styles", "train_fraction", "sbert_model")
 # coarse questions: name -> {intent: coarse answer}; a test phrasing of those intents is scored by the nearest of
@@ -155,7 +155,7 @@ def score(features, intent_ids, fit_mask, test_mask, intents, domain) -> dict:
 def plan(args: Args, domain: str, encoder_names: list[str]) -> list[tuple[str, object, dict]]:
     """(axis, value, setting) of every point of ``domain``; a setting is the defaults with one value changed."""
     base = {
-        "latent_dim": PAPER_LATENT_DIM[domain],
+        "latent_dim": DOMAINS[domain].latent_dim,
         "beta": args.beta,
         "styles": 0,  # 0: the whole train split, every style
         "train_fraction": 1.0,
@@ -308,10 +308,10 @@ if __name__ == "__main__":
     torch.set_num_threads(1)  # a small MLP: one thread is as fast, and leaves the other cores alone
     torch.use_deterministic_algorithms(True)
     with bad_input_exits():
-        unknown = [a for a in args.axes if a not in AXES] + [d for d in args.domains if d not in PAPER_LATENT_DIM]
+        unknown = [a for a in args.axes if a not in AXES] + [d for d in args.domains if d not in DOMAINS]
         if unknown:
             raise InputError(
-                f"unknown axis or domain {unknown[0]!r}: axes are {', '.join(AXES)}; domains {', '.join(PAPER_LATENT_DIM)}"
+                f"unknown axis or domain {unknown[0]!r}: axes are {', '.join(AXES)}; domains {', '.join(DOMAINS)}"
             )
         out_dir = output_dir(args)
         inputs = {}
@@ -358,7 +358,7 @@ if __name__ == "__main__":
             )
         results[domain] = {
             "intents": intents,
-            "latent_dim_default": PAPER_LATENT_DIM[domain],
+            "latent_dim_default": DOMAINS[domain].latent_dim,
             "n_train": int(train_mask.sum()),
             "n_test": int((~train_mask).sum()),
             "coarse_questions": {q: sorted(set(a)) for q, a in COARSE.get(domain, {}).items()},

@@ -82,7 +82,7 @@ class Args:
     # Algorithm specific arguments
     env_id: str = "KitchenOrders-v0"
     """the id of the environment"""
-    total_timesteps: int = 2_000_000
+    total_timesteps: int = 3_000_000
     """total timesteps of the experiments (ours: the paper has no Overcooked runs)"""
     learning_rate: float = 2.5e-4
     """the learning rate of the optimizer"""

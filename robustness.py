@@ -27,41 +27,15 @@ import tyro
 import table1
 from envs.cli import bad_input_exits, check_at_least, check_ray_address
 from envs.comm import MessageSource, PrecomputedLatents
+from envs.domains import DOMAINS, DomainName
 from envs.evaluation import compare_with_baseline, evaluate_policy
 from envs.files import git_commit, write_json_atomic
 from envs.messages import INTENTS
 from envs.partners import UnreliablePartner, noisy_source
 
 # Scenarios never seen in training, as env arguments on top of the training env (the first entry is the
-# training scenario itself, the reference). Lander zones are (x_min, x_max, y_min, y_max), see envs/lander.py.
-SCENARIOS = {
-    "lander": {
-        "training zones": {},
-        "zones lowered by 0.2": {
-            "zone_geometry": {"left": (-1.0, 0.08, 0.1, 0.8), "right": (-0.08, 1.0, 0.1, 0.8), "center": (-0.3, 0.3, 0.1, 0.8)}
-        },
-        "zones narrowed": {
-            "zone_geometry": {
-                "left": (-0.6, 0.08, 0.3, 1.0),
-                "right": (-0.08, 0.6, 0.3, 1.0),
-                "center": (-0.15, 0.15, 0.3, 1.0),
-            }
-        },
-        "zones widened": {
-            "zone_geometry": {
-                "left": (-1.0, 0.25, 0.3, 1.0),
-                "right": (-0.25, 1.0, 0.3, 1.0),
-                "center": (-0.45, 0.45, 0.3, 1.0),
-            }
-        },
-    },
-    "overcooked": {"training kitchen": {}},  # no variations of the kitchen yet
-    "merge": {
-        "training merge point (200-300 m)": {},
-        "early merge (120-180 m)": {"config": {"merge_x_range": [120.0, 180.0]}},
-        "late merge (320-380 m)": {"config": {"merge_x_range": [320.0, 380.0]}},
-    },
-}
+# training scenario itself, the reference): each domain's scenarios (envs/domains/<domain>.py)
+SCENARIOS = {name: domain.scenarios for name, domain in DOMAINS.items()}
 # Unreliable partners: kind -> levels; level 0 is the truthful partner of Table 1 (evaluated once, shared)
 PARTNERS = {
     "typos": (0.0, 0.1, 0.2, 0.3),  # probability per letter (envs.partners.add_typos)
@@ -97,7 +71,7 @@ class Args:
     preset: table1.Preset = "paper"
     """the agents of which training preset (table1.PRESETS): paper <agents_dir>/<domain>/, rlzoo
     <agents_dir>/<domain>/rlzoo/ (lander only); --train trains with it"""
-    domains: tuple[table1.Domain, ...] = ("lander", "merge")
+    domains: tuple[DomainName, ...] = ("lander", "merge")
     """which domains"""
     conditions: tuple[table1.Condition, ...] = MAIN_CONDITIONS + ENCODER_CONDITIONS
     """which agents; missing ones are reported and skipped"""
@@ -123,7 +97,7 @@ class Args:
     """seeds of the comm_population agents for --train"""
     encoder_seeds: int = 1
     """seeds of the agents of each other encoder (comm_keywords, comm_sbert, comm_plain_z<K>) for --train"""
-    encoder_rl_domains: tuple[table1.Domain, ...] = ("merge",)
+    encoder_rl_domains: tuple[DomainName, ...] = ("merge",)
     """domains where --train trains agents with the other encoders (a lander run is ~25 CPU-minutes, a merge
     run ~11)"""
     total_timesteps: int = 0
@@ -416,7 +390,7 @@ def timing_section(args):
     torch.set_num_threads(1)
     out = {"threads": 1}
     for domain in args.domains:
-        script = __import__(Path(table1.DOMAINS[domain]["script"]).stem)
+        script = table1.script_of(domain)
         encoder = MessageEncoder(domain)
         test = MessageSource.from_corpus(domain, "test")
         texts = [t for ts in test.phrasings.values() for t in ts]
@@ -521,7 +495,7 @@ def encoder_rl_rows(result, domain):
     curves = result.get("partners", {}).get(domain)
     if not curves:
         return []
-    paper = table1.PAPER_LATENT_DIM[domain]
+    paper = DOMAINS[domain].latent_dim
     rows = [("keyword rules (templated baseline)", "comm_keywords"), ("frozen SBERT, no VAE", "comm_sbert")]
     rows += [
         (f"plain VAE, {k}-d" + (", the paper's" if k == paper else ""), "comm_plain" if k == paper else f"comm_plain_z{k}")
@@ -590,7 +564,7 @@ def markdown(result) -> str:
 
 def scenarios_lines(domain, block) -> list[str]:
     """Unseen scenarios: a row per scenario, a column per condition present."""
-    facts = table1.DOMAINS[domain]["facts"][:1]
+    facts = DOMAINS[domain].facts[:1]
     present = [c for c in MAIN_CONDITIONS if any(c in row for row in block.values())]
     lines = [
         f"## Unseen scenarios: {domain}",

@@ -34,6 +34,7 @@ import tyro
 from envs.checkpoint import read_agent
 from envs.cli import InputError, bad_input_exits, check_at_least, check_ray_address
 from envs.comm import MessageSource, check_source
+from envs.domains import DOMAINS, DomainName
 from envs.evaluation import compare, compare_with_baseline, pool_seeds, returns_by_intent
 from envs.files import git_commit, write_json_atomic
 from envs.messages import INTENTS, SPLITS
@@ -41,43 +42,6 @@ from envs.partners import WrongIntentPartner, derangement
 from envs.references import lander_design, scripted_references
 from envs.rl_statistics import interval_estimate, pooled_iqm, probability_of_improvement
 
-DOMAINS = {  # the script and environment of each domain, its paper budget and what an episode is judged by
-    "lander": {
-        "script": "ppo_comm_lander.py",
-        "env_id": "DangerZoneLander-v0",
-        "total_timesteps": 5_000_000,
-        # steps_in_zone first: the wrong-message column shows it (where the agent flies, beyond whether
-        # it enters the zone at all); a zone can be entered only where there is one: both are over those
-        "facts": ("steps_in_zone", "entered_zone", "landed"),
-        "scripted": "results/scripted_lander.json",
-        "fact_intents": {"steps_in_zone": ("left", "right", "center"), "entered_zone": ("left", "right", "center")},
-        "intent_name": "zone",
-        "intent_facts": ("entered_zone", "landed"),  # the by-intent table: where the agent flies, per zone
-    },
-    "merge": {
-        "script": "ppo_comm_merge.py",
-        "env_id": "SideMerge-v0",
-        "total_timesteps": 200_000,
-        "facts": ("crashed",),
-        "scripted": "results/scripted_merge.json",
-        "intent_name": "side",
-        "intent_facts": ("crashed",),
-    },
-    # beyond the paper: the cook hears the order; in two_way it also tells the waiter which pot it fills
-    "overcooked": {
-        "script": "ppo_comm_overcooked.py",
-        "env_id": "KitchenOrders-v0",
-        "total_timesteps": 3_000_000,
-        "facts": ("right_soups", "wrong_soups"),
-        "scripted": "results/scripted_overcooked.json",
-        "intent_name": "order",
-        "intent_facts": ("right_soups",),
-        "speaks": True,
-        # per episode of a cook that speaks: the share of its messages of each of its intents, and the share the
-        # waiter read as meant (envs.overcooked_speech.CookSpeech)
-        "speech_facts": ("said_top", "said_bottom", "said_both", "understood"),
-    },
-}
 # Training hyperparameters on top of the scripts' defaults (CleanRL's PPO, which the paper used) and budgets.
 # rlzoo: RL Baselines3 Zoo's tuned PPO for LunarLander (hyperparams/ppo.yml: 16 envs x 1024 steps, minibatch 64,
 # 4 epochs, gamma 0.999, GAE lambda 0.98, entropy 0.01; SB3's constant learning rate 3e-4, no value clipping),
@@ -90,7 +54,7 @@ PRESETS = {
         # a domain the paper has no runs of: the same settings, titled truthfully
         "titles": {"overcooked": "CleanRL's default PPO settings (the paper has no Overcooked runs)"},
         "hyperparameters": {},
-        "total_timesteps": {d: spec["total_timesteps"] for d, spec in DOMAINS.items()},
+        "total_timesteps": {d: spec.total_timesteps for d, spec in DOMAINS.items()},
     },
     "rlzoo": {
         "title": "RL Zoo's tuned LunarLander PPO",
@@ -117,7 +81,7 @@ CONDITIONS = {
     "comm": {"comm_mode": "comm", "vae_checkpoint": "{domain}"},
     "oracle": {"comm_mode": "oracle", "vae_checkpoint": "{domain}"},
     # the agent speaks too (Overcooked: the cook tells the waiter which pot it fills, every step); only in the
-    # domains whose DOMAINS entry "speaks"
+    # domains whose script has --speak-every
     "two_way": {"comm_mode": "comm", "vae_checkpoint": "{domain}", "speak_every": "1"},
     # beyond Table 1 (robustness.py): trained with a population of partners that lie with a probability drawn
     # per episode from [0, 0.5]; not in the default --conditions
@@ -139,8 +103,7 @@ CONDITIONS = {
     },
 }
 # the choices of --domains, --presets, --conditions: tyro refuses any other
-Domain, Preset, Condition = Literal[tuple(DOMAINS)], Literal[tuple(PRESETS)], Literal[tuple(CONDITIONS)]
-PAPER_LATENT_DIM = {"lander": 2, "merge": 32, "overcooked": 8}  # paper A.1 / A.2 (overcooked: ours): comm_plain's
+Preset, Condition = Literal[tuple(PRESETS)], Literal[tuple(CONDITIONS)]
 LABELS = {
     "none": "w/o comm (`none`)",
     "comm_plain": "w/ comm, plain VAE (the paper's method)",
@@ -156,15 +119,20 @@ LABELS = {
 }
 
 
+def script_of(domain: str):
+    """The PPO script of a domain, imported by name (its Args, Agent and bookkeeping, as CleanRL's evals are handed
+    the model class)."""
+    return importlib.import_module(Path(DOMAINS[domain].script).stem)
+
+
 def condition_spec(condition: str, domain: str) -> dict | None:
     """The training arguments of a condition in a domain ({domain}, {n_intents} filled in); None where the
     condition is another name for one that exists (a plain VAE of the paper's latent size is comm_plain) or
-    does not exist there (two_way where the agent cannot speak)."""
-    if condition == f"comm_plain_z{PAPER_LATENT_DIM[domain]}":
+    does not exist there: one with an option the domain's script lacks (two_way where the agent cannot speak,
+    --speak-every; comm_robust_noisy where the partner cannot speak noisy copies, --train-noise-copies)."""
+    if condition == f"comm_plain_z{DOMAINS[domain].latent_dim}":
         return None
-    if "speak_every" in CONDITIONS[condition] and not DOMAINS[domain].get("speaks"):
-        return None
-    if "train_noise_copies" in CONDITIONS[condition] and domain not in ("lander", "merge"):  # their scripts' option
+    if any(key not in script_of(domain).Args.__dataclass_fields__ for key in CONDITIONS[condition]):
         return None
     return {k: v.format(domain=domain, n_intents=len(INTENTS[domain])) for k, v in CONDITIONS[condition].items()}
 
@@ -205,7 +173,7 @@ def missing_agents(found: dict, blocks, conditions) -> list[str]:
 def preset_of(run_args: dict) -> str:
     """The preset a run was trained with, from its Args (a field they lack has its default): the one whose
     hyperparameters it has; paper if it has the scripts' defaults for all of them; other if neither."""
-    fields = importlib.import_module("ppo_comm_lander").Args.__dataclass_fields__  # merge's PPO defaults are the same
+    fields = script_of("lander").Args.__dataclass_fields__  # the other scripts' PPO defaults are the same
     keys = {k for preset in PRESETS.values() for k in preset["hyperparameters"]}
     values = {k: run_args.get(k, fields[k].default) for k in keys}
     for name, preset in PRESETS.items():
@@ -227,7 +195,7 @@ def preset_flags(preset: str) -> list[str]:
 class Args:
     agents_dir: str = "data/agents"
     """the trained agents: <agents_dir>/<domain>/<condition>_seed<k>.pt"""
-    domains: tuple[Domain, ...] = ("lander", "merge")
+    domains: tuple[DomainName, ...] = ("lander", "merge")
     """which domains to tabulate"""
     presets: tuple[Preset, ...] = ("paper", "rlzoo")
     """training hyperparameter sets (PRESETS), each in the domains it has a budget for: paper (the scripts'
@@ -354,14 +322,14 @@ def condition_of(run_args: dict) -> str:
         return "comm_robust"
     size = re.search(r"_plain_z(\d+)$", stem)
     if size:
-        paper = any(stem == f"{domain}_plain_z{k}" for domain, k in PAPER_LATENT_DIM.items())
+        paper = any(stem == f"{name}_plain_z{domain.latent_dim}" for name, domain in DOMAINS.items())
         return "comm_plain" if paper else f"comm_plain_z{size.group(1)}"
     return "comm"
 
 
 def run_files(args, domain, name):
     """``<runs_dir>/<env_id>__*/<name>`` of the domain's runs, oldest run first (by the time in its name)."""
-    paths = glob.glob(str(Path(args.runs_dir) / f"{DOMAINS[domain]['env_id']}__*" / name))
+    paths = glob.glob(str(Path(args.runs_dir) / f"{DOMAINS[domain].env_id}__*" / name))
     return sorted(map(Path, paths), key=lambda p: int(p.parent.name.rsplit("__", 1)[-1]))
 
 
@@ -426,7 +394,7 @@ def training_commands(args):
             specs[condition] = condition_spec(condition, domain)
             if specs[condition] is None and condition.startswith("comm_plain_z"):
                 print(
-                    f"{domain}: {condition} is comm_plain ({PAPER_LATENT_DIM[domain]}-d), not trained twice", file=sys.stderr
+                    f"{domain}: {condition} is comm_plain ({DOMAINS[domain].latent_dim}-d), not trained twice", file=sys.stderr
                 )
             done[condition] = set(finished_runs(args, domain, condition, preset))
             cut_short[condition] = interrupted_runs(args, domain, condition, preset, steps)
@@ -440,12 +408,12 @@ def training_commands(args):
                 if spec is None or seed in done[condition]:
                     continue
                 if seed in cut_short[condition]:  # goes on from its last checkpoint, with its own options
-                    argv = [sys.executable, DOMAINS[domain]["script"], "--resume", str(cut_short[condition][seed])]
+                    argv = [sys.executable, DOMAINS[domain].script, "--resume", str(cut_short[condition][seed])]
                     todo.append((name, domain, condition, seed, steps, argv))
                     continue
                 argv = [
                     sys.executable,
-                    DOMAINS[domain]["script"],
+                    DOMAINS[domain].script,
                     "--comm-mode",
                     spec["comm_mode"],
                     "--vae-checkpoint",
@@ -463,8 +431,9 @@ def training_commands(args):
                         argv += [f"--{key.replace('_', '-')}", *value.split()]
                 if args.runs_dir != "runs":
                     argv += ["--runs-dir", args.runs_dir]
-                # one thread per run: the envs step in the run's own process unless it has the machine alone
-                argv.append("--async-envs" if domain == "merge" and args.jobs == 1 else "--no-async-envs")
+                # one thread per run: the envs step in the run's own process unless it has the machine alone and its
+                # script steps them in worker processes by default (merge: a highway-env step is slow)
+                argv.append("--async-envs" if script_of(domain).Args.async_envs and args.jobs == 1 else "--no-async-envs")
                 todo.append((name, domain, condition, seed, steps, argv))
     return todo
 
@@ -475,8 +444,7 @@ def check_budget(args) -> None:
     if not args.total_timesteps:
         return
     for name, domain, preset in sections(args):
-        script = importlib.import_module(Path(DOMAINS[domain]["script"]).stem)
-        options = {**vars(script.Args()), **PRESETS[preset]["hyperparameters"]}
+        options = {**vars(script_of(domain).Args()), **PRESETS[preset]["hyperparameters"]}
         batch = options["num_envs"] * options["num_steps"]
         if args.total_timesteps < batch:
             raise InputError(
@@ -518,7 +486,7 @@ _ENCODERS = {}  # (domain, encodes messages, --vae-checkpoint) -> the encoder, l
 def load_agent(domain, checkpoint):
     """(the domain's script module, the agent's training Args, the agent) from a saved checkpoint, checked
     (envs.checkpoint.read_agent: an agent of the domain, not damaged)."""
-    script = importlib.import_module(Path(DOMAINS[domain]["script"]).stem)
+    script = script_of(domain)
     saved = read_agent(checkpoint, domain)
     args = script.Args(**{k: v for k, v in script.saved_args(saved).items() if k in script.Args.__dataclass_fields__})
     args.checkpoint = str(checkpoint)
@@ -631,15 +599,15 @@ def _evaluate_task(task):
 
 def pool(domain, episodes_per_seed):
     """``pool_seeds`` with the domain's facts, each over the episodes it applies to (``fact_intents``)."""
-    return pool_seeds(episodes_per_seed, DOMAINS[domain]["facts"], DOMAINS[domain].get("fact_intents"))
+    return pool_seeds(episodes_per_seed, DOMAINS[domain].facts, DOMAINS[domain].fact_intents)
 
 
 def by_intent(domain, episodes_per_seed, facts=None) -> dict[str, dict]:
     """``{intent: pool_seeds' summary of that intent's episodes}``, with each of ``facts`` (default: the domain's
     intent_facts) that applies to the intent (a lander zone can be entered only where there is one)."""
     intents = dict.fromkeys(e["intent"] for episodes in episodes_per_seed for e in episodes)
-    applies = DOMAINS[domain].get("fact_intents", {})
-    facts = DOMAINS[domain]["intent_facts"] if facts is None else facts
+    applies = DOMAINS[domain].fact_intents
+    facts = DOMAINS[domain].intent_facts if facts is None else facts
     return {
         intent: pool_seeds(
             [[e for e in episodes if e["intent"] == intent] for episodes in episodes_per_seed],
@@ -653,7 +621,7 @@ def speech_by_intent(domain, episodes_per_seed) -> dict[str, dict]:
     """What an agent that speaks said: ``{intent or "all": {speech fact: its mean over the episodes}}``, over the
     episodes of each true intent (all seeds pooled) and over all of them; empty for an agent that does not speak
     (its episodes lack the domain's ``speech_facts``)."""
-    facts = DOMAINS[domain].get("speech_facts", ())
+    facts = DOMAINS[domain].speech_facts
     if not facts or not all(fact in e for episodes in episodes_per_seed for e in episodes for fact in facts):
         return {}
     pooled = {"all": pool_seeds(episodes_per_seed, facts)[0], **by_intent(domain, episodes_per_seed, facts)}
@@ -711,7 +679,7 @@ def tabulate(evals, blocks, paper, messages, eval_actions=("greedy",)):
             "rows": condition_rows(domain, conditions, eval_actions[0]),
             "scripted": scripted_references(
                 domain,
-                DOMAINS[domain]["scripted"],
+                DOMAINS[domain].scripted,
                 {lander_design(r["args"]) for s in conditions.values() for r in s[eval_actions[0]]},
             ),
         }
@@ -781,7 +749,7 @@ def scripted_lines(block, facts) -> list[str]:
     `none` and `comm` stand between them."""
     ref = block["scripted"]
     if ref is None:
-        return [f"Scripted references: not shipped for this setting ({DOMAINS[block['domain']]['scripted']})", ""]
+        return [f"Scripted references: not shipped for this setting ({DOMAINS[block['domain']].scripted})", ""]
     blind, informed, speaking = ref["best_blind"], ref["informed"], ref.get("informed_speaking")
     strategies = [("best blind", blind), ("informed", informed)] + ([("informed and speaking", speaking)] if speaking else [])
     described = [
@@ -815,7 +783,7 @@ def intent_lines(block) -> list[str]:
     short = {"entered_zone": "entered", "right_soups": "right soups"}
 
     def cell(figures):
-        facts = ", ".join(f"{short.get(f, f)} {figures[f]:.2f}" for f in DOMAINS[domain]["intent_facts"] if f in figures)
+        facts = ", ".join(f"{short.get(f, f)} {figures[f]:.2f}" for f in DOMAINS[domain].intent_facts if f in figures)
         return f"{figures['mean']:.1f}" + (f" ({facts})" if facts else "")
 
     lines = ["| condition | message | " + " | ".join(intents) + " |", "|---|---|" + "---|" * len(intents)]
@@ -835,16 +803,16 @@ def intent_lines(block) -> list[str]:
 def speech_lines(block) -> list[str]:
     """For the conditions that speak (``speech_by_intent``): by the episode's true intent, the share of the
     agent's messages of each of its intents and the share its partner understood; [] if none speaks."""
-    facts = DOMAINS[block["domain"]].get("speech_facts", ())
+    facts = DOMAINS[block["domain"]].speech_facts
     speakers = {c: row["speech"] for c, row in block["rows"].items() if row.get("speech")}
     if not speakers:
         return []
     lines = [
-        f"What the agent said, by the episode's true {DOMAINS[block['domain']]['intent_name']}: the share of its "
+        f"What the agent said, by the episode's true {DOMAINS[block['domain']].intent_name}: the share of its "
         "messages of each of its intents (a phrasing of it, unseen wording) and the share its partner's encoder "
         "read as meant.",
         "",
-        f"| condition | {DOMAINS[block['domain']]['intent_name']} | " + " | ".join(facts) + " |",
+        f"| condition | {DOMAINS[block['domain']].intent_name} | " + " | ".join(facts) + " |",
         "|---|---|" + "---|" * len(facts),
     ]
     for condition, speech in speakers.items():
@@ -898,7 +866,7 @@ def markdown(result) -> str:
     ]
     for block in result["domains"].values():
         domain, paper = block["domain"], block["paper"]
-        facts = DOMAINS[domain]["facts"]
+        facts = DOMAINS[domain].facts
         main = [
             "steps",
             "seeds x episodes",
@@ -931,9 +899,9 @@ def markdown(result) -> str:
             *table_lines(block["rows"], main, facts),
             "",
             *scripted_lines(block, facts),
-            f"By the episode's true {DOMAINS[domain]['intent_name']} ({headline} actions; wrong: the partner names the "
-            f"next {DOMAINS[domain]['intent_name']} of {cycles[domain]}): the return and, in brackets, "
-            + ", ".join(DOMAINS[domain]["intent_facts"])
+            f"By the episode's true {DOMAINS[domain].intent_name} ({headline} actions; wrong: the partner names the "
+            f"next {DOMAINS[domain].intent_name} of {cycles[domain]}): the return and, in brackets, "
+            + ", ".join(DOMAINS[domain].intent_facts)
             + ".",
             "",
             *intent_lines(block),

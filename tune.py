@@ -33,14 +33,14 @@ import time
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
 
 import tyro
 
 from envs.cli import InputError, bad_input_exits, check_at_least, check_ray_address
+from envs.domains import DOMAINS, DomainName
 from envs.files import git_commit, write_json_atomic
 from envs.references import scripted_references
-from table1 import DOMAINS, PRESETS
+from table1 import PRESETS
 
 REPO = Path(__file__).resolve().parent
 # the settings each search starts from (its first trial): the preset of today's headline block per domain
@@ -50,7 +50,7 @@ LANDER_DESIGN = {(100.0, True)}  # the lander agents' design (zone penalty 100, 
 
 @dataclass
 class Args:
-    domain: Literal["lander", "merge", "overcooked"] = "merge"
+    domain: DomainName = "merge"
     """the domain whose PPO script is tuned"""
     num_samples: int = 32
     """trials in the search (a resumed search counts those it has)"""
@@ -112,7 +112,7 @@ def search_space(trial) -> dict:
 def baseline_point(domain: str) -> dict:
     """Today's settings of the domain (BASELINE_PRESET over the script's defaults) in the space's terms: the
     search's first trial, so the record says what the search gained over them."""
-    script = __import__(Path(DOMAINS[domain]["script"]).stem)
+    script = __import__(Path(DOMAINS[domain].script).stem)
     settings = {**vars(script.Args()), **PRESETS[BASELINE_PRESET[domain]]["hyperparameters"]}
     point = {key: settings[key] for key in SPACE_KEYS if key != "minibatch_size"}
     point["minibatch_size"] = settings["num_envs"] * settings["num_steps"] // settings["num_minibatches"]
@@ -157,9 +157,9 @@ def script_flags(config: dict) -> list[str]:
 def references(domain: str) -> dict[str, float]:
     """{"none": the best blind plan's mean return, "oracle": the informed plan's}: the scores a trial's runs are
     measured against."""
-    refs = scripted_references(domain, DOMAINS[domain]["scripted"], LANDER_DESIGN)
+    refs = scripted_references(domain, DOMAINS[domain].scripted, LANDER_DESIGN)
     if refs is None:
-        raise InputError(f"{DOMAINS[domain]['scripted']}: the scripted references are missing; the search scores by them")
+        raise InputError(f"{DOMAINS[domain].scripted}: the scripted references are missing; the search scores by them")
     return {"none": refs["best_blind"]["mean"], "oracle": refs["informed"]["mean"]}
 
 
@@ -187,7 +187,7 @@ def progress(log: Path) -> tuple[int, float | None]:
 
 def run_command(domain: str, condition: str, config: dict, run_args) -> list[str]:
     """The PPO command line of one of a trial's runs; ``run_args``: budget, seeds, episodes, runs_dir, exp_name."""
-    script = REPO / DOMAINS[domain]["script"]
+    script = REPO / DOMAINS[domain].script
     argv = [sys.executable, str(script), "--comm-mode", condition, *script_flags(config)]
     argv += ["--total-timesteps", str(run_args["budget"]), "--seed", str(run_args["train_seed"])]
     argv += ["--eval-messages", "train", "--eval-seed", str(run_args["eval_seed"])]

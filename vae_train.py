@@ -23,7 +23,6 @@ import random
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
 
 import numpy as np
 import torch
@@ -34,22 +33,22 @@ from torch.utils.tensorboard import SummaryWriter
 
 from envs.adapter import add_lora, load_adapted_sbert, lora_state, unwrap_lora
 from envs.cli import InputError, bad_input_exits
+from envs.domains import CORPORA, CorpusName
 from envs.embeddings import embedding_hash, embeddings_path, load_embeddings
 from envs.files import git_commit, write_json_atomic
 from envs.messages import INTENTS, MIRRORED_INTENTS, load_corpus, mirror_phrasing, normalise
-from envs.partners import TRAIN_MISLEADING, add_typos, add_wrong_clause, augment
+from envs.partners import add_typos, add_wrong_clause, augment
 from envs.sbert import encode_texts, load_sbert, sbert_dimension
 from envs.spelling import SpellingCorrector, known_words, vocabulary
 from envs.vae import MessageVAE, fit_vae, load_checkpoint, save_checkpoint
 
-PAPER_LATENT_DIM = {"lander": 2, "merge": 32, "overcooked": 8, "overcooked_cook": 8}  # overcooked: ours (not in the paper)
 COMMIT = git_commit()  # read at start: a checkout during a long run must not change what its checkpoint records
 
 
 @dataclass
 class Args:
     # I/O
-    domain: Literal["lander", "merge", "overcooked", "overcooked_cook"] = "lander"
+    domain: CorpusName = "lander"
     """which corpus to encode"""
     embeddings_dir: str = "data/embeddings"
     """where gen_messages.py wrote <domain>.npz"""
@@ -70,7 +69,7 @@ class Args:
 
     # model
     latent_dim: int = 0
-    """latent size; 0 = the paper's (2 for lander, 32 for merge)"""
+    """latent size; 0 = the domain's (envs/domains: the paper's 2 for lander, 32 for merge; ours 8 for overcooked)"""
     hidden_sizes: tuple[int, ...] = (256, 128)
     """encoder MLP widths (the decoder mirrors them)"""
 
@@ -277,7 +276,7 @@ def finetune_sbert(args, sbert_model, pairs, texts, writer, read=None):
 def validation_accuracy(args, model, sbert, texts, intent_ids, fit_mask, validation_mask, mean, std, read=None):
     """Nearest-centroid intent accuracy (centroids of the fitted phrasings' latent means) on the validation
     phrasings: clean, with letter typos at 10/20/30%, and with a misleading clause (the training sentences,
-    ``envs.partners.TRAIN_MISLEADING``: the evaluation's are kept for the test split); each corrupted phrasing
+    the domain's ``train_misleading``: the evaluation's are kept for the test split); each corrupted phrasing
     passes through ``read`` (the spelling correction) if given, as MessageEncoder would read it."""
     from sklearn.neighbors import NearestCentroid
 
@@ -292,7 +291,7 @@ def validation_accuracy(args, model, sbert, texts, intent_ids, fit_mask, validat
     variants = {"clean": [texts[i] for i in held]}
     for rate in (0.1, 0.2, 0.3):
         variants[f"typos {rate:g}"] = [add_typos(texts[i], rate, rng) for i in held]
-    clauses = TRAIN_MISLEADING[args.domain]
+    clauses = CORPORA[args.domain].train_misleading
     variants["misleading"] = [add_wrong_clause(texts[i], intents[intent_ids[i]], args.domain, clauses, 1.0, rng) for i in held]
     if read:  # the corrupted phrasings only: ``texts`` were read through it already
         variants = {name: batch if name == "clean" else [read(text) for text in batch] for name, batch in variants.items()}
@@ -326,7 +325,7 @@ def scatter_plot(path, mu, intents, intent_ids, train_mask, title):
 if __name__ == "__main__":
     script_start = time.time()
     args = tyro.cli(Args, description=__doc__)
-    args.latent_dim = args.latent_dim or PAPER_LATENT_DIM[args.domain]
+    args.latent_dim = args.latent_dim or CORPORA[args.domain].latent_dim
     variant = "intent-aware" if args.intent_weight > 0 or args.finetune_epochs > 0 or args.adapter_from else "plain"
     variant = "robust" if args.augment_copies else variant  # trained on noisy copies too
     suffix = {"plain": "_plain", "intent-aware": "", "robust": "_robust"}[variant]

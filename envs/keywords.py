@@ -2,7 +2,8 @@
 
 ``KeywordIntentClassifier("lander").predict(["Danger on the left!"]) -> ["left"]``. The rules are what a
 hand-written, templated interface would check: the first rule (in order) with a keyword in the message
-wins; a message without any keyword gets the domain's ``default`` intent. Written once from the intent
+wins; a message without any keyword gets the domain's ``default`` intent. The rules of each domain are in its
+module (``envs/domains/<domain>.py``: ``keyword_rules``, ``keyword_default``). Written once from the intent
 definitions (not tuned on the corpus), so they read "The safe lane is on the right" as `right` and miss
 "Cloud over pad"; that brittleness, and what typos do to it, is what ``robustness.py`` measures against
 the semantic encoders. As a message encoder for RL they are ``envs.encoder.KeywordEncoder``.
@@ -12,60 +13,20 @@ from __future__ import annotations
 
 import re
 
-from envs.messages import INTENTS
-
-# domain -> (default intent, [(intent, keywords)]) in priority order; keywords match whole words
-RULES = {
-    "lander": (
-        "none",
-        [
-            (
-                "none",
-                [
-                    "all clear",
-                    "clear",
-                    "no danger",
-                    "no hazard",
-                    "no zone",
-                    "nothing",
-                    "safe everywhere",
-                    "all green",
-                    "no threat",
-                ],
-            ),
-            ("center", ["center", "centre", "central", "middle", "pad", "straight down", "overhead"]),
-            ("left", ["left", "port"]),
-            ("right", ["right", "starboard"]),
-        ],
-    ),
-    "merge": (
-        "left",
-        [
-            ("left", ["left", "driver side", "driver's side"]),
-            ("right", ["right", "passenger side", "ramp", "on-ramp"]),
-        ],
-    ),
-    "overcooked": (
-        "onion",
-        [
-            ("mixed", ["mixed", "mix", "combo", "combination", "blend", "two onions", "one tomato", "a tomato"]),
-            ("tomato", ["tomato", "tomatoes"]),
-            ("onion", ["onion", "onions"]),
-        ],
-    ),
-}
+from envs.domains import CORPORA
 
 
 class KeywordIntentClassifier:
     def __init__(self, domain: str):
-        if domain not in RULES:
-            raise ValueError(f"no keyword rules for domain {domain!r}; known: {sorted(RULES)}")
+        known = sorted(name for name, spec in CORPORA.items() if spec.keyword_rules)
+        if domain not in known:
+            raise ValueError(f"no keyword rules for domain {domain!r}; known: {known}")
         self.domain = domain
-        self.default, rules = RULES[domain]
-        self.intents = list(INTENTS[domain])
+        self.default = CORPORA[domain].keyword_default
+        self.intents = list(CORPORA[domain].intents)
         self.rules = [
             (intent, re.compile(r"\b(" + "|".join(re.escape(k) for k in words) + r")\b", re.IGNORECASE))
-            for intent, words in rules
+            for intent, words in CORPORA[domain].keyword_rules
         ]
 
     def predict(self, messages: list[str]) -> list[str]:

@@ -6,8 +6,8 @@ A corpus lives in ``data/messages/<domain>.json``::
      "intents": {"left": {"train": ["..."], "test": ["..."]}, ...},
      "provenance": {...}}
 
-The intents of each domain are a fixed contract (``INTENTS``): the envs' partners speak them and the
-evaluations score them. ``test`` phrasings are the "unseen wording" of the paper: they are never used
+The intents of each domain are a fixed contract (``INTENTS``, from ``envs.domains``): the envs' partners speak them
+and the evaluations score them. ``test`` phrasings are the "unseen wording" of the paper: they are never used
 to train the VAE or a policy, and no phrasing may appear in both splits, also after normalisation
 (``normalise``). Their Sentence-BERT embeddings are ``envs.embeddings``; the model, ``envs.sbert``.
 """
@@ -21,20 +21,11 @@ import unicodedata
 from pathlib import Path
 
 from envs.cli import InputError, quote
+from envs.domains import CORPORA
 from envs.files import REPO_ROOT
 
-INTENTS = {
-    # where the danger zone is, relative to the descent path to the pad ("none": no zone this episode)
-    "lander": ("left", "right", "center", "none"),
-    # from which side the merging vehicle approaches
-    "merge": ("left", "right"),
-    # the soup the customers ordered (Overcooked, envs/overcooked.py): three onions, three tomatoes, or two
-    # onions and a tomato
-    "overcooked": ("onion", "tomato", "mixed"),
-    # what the Overcooked cook tells the waiter (envs/overcooked_speech.py): which pot the cook fills, so the
-    # waiter fills the other one ("both": the cook fills both, the waiter only plates and serves)
-    "overcooked_cook": ("top", "bottom", "both"),
-}
+# the intents of each corpus, as its domain defines them (envs/domains/<domain>.py)
+INTENTS = {name: domain.intents for name, domain in CORPORA.items()}
 SPLITS = ("train", "test")
 MIN_PHRASINGS_PER_INTENT = 150
 MIN_TEST_FRACTION = 1 / 3

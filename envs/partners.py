@@ -25,7 +25,8 @@ import string
 import numpy as np
 
 from envs.comm import MessageSource
-from envs.messages import INTENTS, MAX_MESSAGE_CHARS
+from envs.domains import CORPORA
+from envs.messages import MAX_MESSAGE_CHARS
 
 # Sentences that say nothing about any intent of either domain, mixed into messages by ``add_chatter``.
 CHATTER = (
@@ -47,45 +48,11 @@ CHATTER = (
     "Anyway.",
 )
 
-# Harder noise: a clause that names a wrong intent (``{wrong}``) without saying anything about this episode
-# (misleading chatter), and one that says a wrong intent is *not* the case (a negation, consistent with the
-# message). A reader of keywords trips on both; a reader of meaning should not. Per domain, since the words
-# that name an intent differ (the lander names zones, merge the side a vehicle comes from, overcooked a soup).
-MISLEADING_CHATTER = {
-    "lander": (
-        "The {wrong} landing light was out last week, anyway.",
-        "I'm at the {wrong} desk in the tower today.",
-        "Yesterday's drill was on the {wrong}, nothing to do with now.",
-        "The {wrong} camera is being repaired, ignore it.",
-    ),
-    "merge": (
-        "The {wrong} lane was busy yesterday, anyway.",
-        "My {wrong} mirror is cracked, don't mind that.",
-        "I parked on the {wrong} this morning.",
-        "Radio check from the {wrong} booth.",
-    ),
-    "overcooked": (
-        "The {wrong} soup sold out at lunch, anyway.",
-        "Yesterday's special was the {wrong} soup, nothing to do with now.",
-        "Someone asked about {wrong} soup last week, ignore that.",
-        "The {wrong} soup recipe card fell off the wall.",
-    ),
-}
-NEGATIONS = {
-    "lander": ("The {wrong} is clear.", "Nothing on the {wrong}.", "No danger on the {wrong}."),
-    "merge": ("Not from the {wrong}.", "Nothing coming from the {wrong}.", "The {wrong} is clear."),
-    "overcooked": ("Not the {wrong} soup.", "Nobody wants {wrong} soup.", "No {wrong} soup today."),
-}
-# the words that name each intent in a wrong clause: a place, or a soup ("none" names none: a lander episode
-# without a zone)
-PLACE_WORDS = {
-    "left": ("left",),
-    "right": ("right",),
-    "center": ("center", "middle"),
-    "onion": ("onion",),  # overcooked names soups, not places
-    "tomato": ("tomato",),
-    "mixed": ("mixed",),
-}
+# Harder noise (``add_wrong_clause``): a clause that names a wrong intent without saying anything about this
+# episode (misleading chatter), and one that says a wrong intent is *not* the case (a negation, consistent with the
+# message). A reader of keywords trips on both; a reader of meaning should not. They are per domain, since the words
+# that name an intent differ (the lander names zones, merge the side a vehicle comes from, overcooked a soup): each
+# domain's ``misleading``, ``negations`` and ``place_words`` (envs/domains/<domain>.py).
 
 _LETTERS = string.ascii_lowercase
 
@@ -130,14 +97,15 @@ def add_chatter(text: str, rate: float, rng: np.random.Generator, sentences=CHAT
 
 
 def add_wrong_clause(text: str, intent: str, domain: str, templates, rate: float, rng: np.random.Generator) -> str:
-    """With probability ``rate``, one clause of ``templates`` (``MISLEADING_CHATTER`` or ``NEGATIONS`` of the
-    domain) before or after the message, naming a place of an intent other than ``intent``; the shortest
+    """With probability ``rate``, one clause of ``templates`` (the domain's ``misleading`` or ``negations``, or their
+    train_ ones) before or after the message, naming a place of an intent other than ``intent``; the shortest
     clause where that one would make the message longer than a message may be, none where any would."""
     if not 0.0 <= rate <= 1.0:
         raise ValueError(f"clause rate must be in [0, 1], got {rate}")
     if rng.random() >= rate:
         return text
-    wrong = [word for other in INTENTS[domain] if other != intent for word in PLACE_WORDS.get(other, ())]
+    places = CORPORA[domain].place_words
+    wrong = [word for other in CORPORA[domain].intents if other != intent for word in places.get(other, ())]
     word = wrong[int(rng.integers(len(wrong)))]
     clause = templates[int(rng.integers(len(templates)))].format(wrong=word)
     if len(text) + 1 + len(clause) > MAX_MESSAGE_CHARS:  # a message stays a message: the shortest clause, or none
@@ -159,14 +127,14 @@ def noisy_source(
     ``typo_rate`` per letter, then chatter with probability ``chatter_rate``, then (each only if its rate is
     above 0, so the corruptions above stay as they were) a misleading clause with probability
     ``misleading_rate`` and a negation with probability ``negation_rate`` (``add_wrong_clause``)."""
-    rng = np.random.default_rng([seed, 104729])
+    rng, domain = np.random.default_rng([seed, 104729]), CORPORA[source.domain]
 
     def corrupt(text, intent):
         text = add_chatter(add_typos(text, typo_rate, rng), chatter_rate, rng)
         if misleading_rate > 0:
-            text = add_wrong_clause(text, intent, source.domain, MISLEADING_CHATTER[source.domain], misleading_rate, rng)
+            text = add_wrong_clause(text, intent, source.domain, domain.misleading, misleading_rate, rng)
         if negation_rate > 0:
-            text = add_wrong_clause(text, intent, source.domain, NEGATIONS[source.domain], negation_rate, rng)
+            text = add_wrong_clause(text, intent, source.domain, domain.negations, negation_rate, rng)
         return text
 
     phrasings = {intent: [corrupt(text, intent) for text in texts] for intent, texts in source.phrasings.items()}
@@ -177,7 +145,8 @@ def noisy_source(
 
 
 # Training noise of the robust encoder (vae_train.py --augment-copies): the same kinds of corruption with
-# sentences of their own, so no evaluation sentence (CHATTER, MISLEADING_CHATTER, NEGATIONS) is ever trained on
+# sentences of their own (these, and each domain's train_misleading and train_negations), so no evaluation sentence
+# (CHATTER, a domain's misleading and negations) is ever trained on
 TRAIN_CHATTER = (
     "Quick update from me.",
     "Give me one second here.",
@@ -190,28 +159,6 @@ TRAIN_CHATTER = (
     "Thanks, talk soon.",
     "Still there?",
 )
-TRAIN_MISLEADING = {
-    "lander": (
-        "The {wrong} fuel gauge was fixed this morning.",
-        "Someone parked a truck on the {wrong} of the hangar.",
-        "Last month's report mentioned the {wrong}, never mind that.",
-    ),
-    "merge": (
-        "The {wrong} turn signal on my van is broken.",
-        "I had lunch at the diner on the {wrong} side.",
-        "Yesterday the {wrong} exit was closed, doesn't matter now.",
-    ),
-    "overcooked": (
-        "The {wrong} soup was popular last week.",
-        "My cousin makes a great {wrong} soup.",
-        "The {wrong} soup pot got scrubbed this morning, whatever.",
-    ),
-}
-TRAIN_NEGATIONS = {
-    "lander": ("The {wrong} side is safe.", "All quiet on the {wrong}.", "Nothing to worry about on the {wrong}."),
-    "merge": ("Nobody on the {wrong}.", "Not the {wrong} side.", "The {wrong} side is empty."),
-    "overcooked": ("No one ordered {wrong} soup.", "Skip the {wrong} soup.", "Forget the {wrong} soup."),
-}
 
 
 def augment(
@@ -226,11 +173,12 @@ def augment(
 ) -> str:
     """One noisy copy of a *train* phrasing for the robust encoder: typos at a rate drawn from
     ``[0, max_typo_rate]``, then with these probabilities a chatter sentence, a misleading clause and a
-    negation, all from the training sentences above (``TRAIN_CHATTER``, ``TRAIN_MISLEADING``, ``TRAIN_NEGATIONS``)."""
+    negation, all from the training sentences (``TRAIN_CHATTER``, the domain's ``train_misleading`` and
+    ``train_negations``)."""
     text = add_typos(text, float(rng.uniform(0.0, max_typo_rate)), rng)
     text = add_chatter(text, chatter, rng, TRAIN_CHATTER)
-    text = add_wrong_clause(text, intent, domain, TRAIN_MISLEADING[domain], misleading, rng)
-    return add_wrong_clause(text, intent, domain, TRAIN_NEGATIONS[domain], negation, rng)
+    text = add_wrong_clause(text, intent, domain, CORPORA[domain].train_misleading, misleading, rng)
+    return add_wrong_clause(text, intent, domain, CORPORA[domain].train_negations, negation, rng)
 
 
 def with_noisy_copies(source: MessageSource, copies: int, seed: int, max_typo_rate: float = 0.5) -> MessageSource:

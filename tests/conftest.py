@@ -372,15 +372,19 @@ def make_agent(domain, comm_mode, seed, path, **overrides):
     ``overrides`` say otherwise)."""
     import torch
 
-    from envs.messages import INTENTS
+    from envs.comm import MessageSource
+    from envs.domains import CORPORA, DOMAINS
 
     script = importlib.import_module(f"ppo_comm_{domain}")
-    base_dim = {"lander": 8, "merge": 25, "overcooked": 29}[domain]
-    message_dim = overrides.get("message_dim", {"lander": 2, "merge": 32, "overcooked": 8}[domain])
-    obs_dim = base_dim + (len(INTENTS[domain]) if comm_mode == "oracle" else message_dim)
-    n_actions = {"lander": 4, "merge": 5, "overcooked": 6}[domain]
+    source = MessageSource.from_corpus(domain, "train")
+    env = script.make_env(DOMAINS[domain].env_id, comm_mode="none", source=source, encoder=None, message_every=0,
+                          message_dim=0, env_kwargs={})()  # fmt: skip
+    base_dim, n_actions = int(np.prod(env.observation_space.shape)), int(env.action_space.n)  # the env's own sizes
+    env.close()
+    message_dim = overrides.get("message_dim", DOMAINS[domain].latent_dim)
+    obs_dim = base_dim + (len(DOMAINS[domain].intents) if comm_mode == "oracle" else message_dim)
     if overrides.get("speak_every"):  # the Overcooked cook that speaks: a second action head
-        n_actions = [n_actions, len(INTENTS["overcooked_cook"])]
+        n_actions = [n_actions, len(CORPORA["overcooked_cook"].intents)]
     torch.manual_seed(seed)
     agent = script.Agent(obs_dim, n_actions)
     optimizer = torch.optim.Adam(agent.parameters())

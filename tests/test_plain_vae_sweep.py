@@ -47,7 +47,6 @@ def test_defaults_are_vae_train_s():
     ours, theirs = sweep.Args(), vae_train.Args()
     for name in ("epochs", "batch_size", "learning_rate", "beta", "hidden_sizes"):
         assert getattr(ours, name) == getattr(theirs, name), name
-    assert all(sweep.PAPER_LATENT_DIM[d] == vae_train.PAPER_LATENT_DIM[d] for d in sweep.PAPER_LATENT_DIM)
 
 
 def test_default_point_is_vae_train_plain_vae(styled, tiny_vae):

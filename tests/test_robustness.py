@@ -51,14 +51,15 @@ def test_noisy_training_copies_use_training_sentences_only(lander_test):
     them, reproducible from the seed, with no sentence of an evaluation's chatter, misleading or negating sets."""
     import re
 
-    from envs.partners import MISLEADING_CHATTER, NEGATIONS, with_noisy_copies
+    from envs.domains import DOMAINS
+    from envs.partners import with_noisy_copies
 
     small = MessageSource("lander", {i: texts[:20] for i, texts in lander_test.phrasings.items()}, "small")
     noisy = with_noisy_copies(small, 3, seed=4)  # MessageSource validates every phrasing
     assert noisy.phrasings == with_noisy_copies(small, 3, seed=4).phrasings
     assert noisy.phrasings != with_noisy_copies(small, 3, seed=5).phrasings
     assert with_noisy_copies(small, 0, seed=4).phrasings == small.phrasings
-    templates = MISLEADING_CHATTER["lander"] + NEGATIONS["lander"]
+    templates = DOMAINS["lander"].misleading + DOMAINS["lander"].negations
     evaluation = [re.escape(s) for s in CHATTER] + [re.escape(t).replace(r"\{wrong\}", r"\w+") for t in templates]
     for intent, texts in small.phrasings.items():
         assert noisy.phrasings[intent][: len(texts)] == texts and len(noisy.phrasings[intent]) == 4 * len(texts)
@@ -77,11 +78,13 @@ def test_harder_noise_names_only_wrong_intents(domain):
     corruptions exactly as they were (their latents are cached under the same names)."""
     import re
 
-    from envs.partners import MISLEADING_CHATTER, NEGATIONS, PLACE_WORDS
+    from envs.domains import DOMAINS
 
     test = MessageSource.from_corpus(domain, "test")
-    place = re.compile(r"\b(" + "|".join(w for words in PLACE_WORDS.values() for w in words) + r")\b")
-    for rate, templates in (("misleading_rate", MISLEADING_CHATTER[domain]), ("negation_rate", NEGATIONS[domain])):
+    places = DOMAINS[domain].place_words
+    every = {w for spec in DOMAINS.values() for words in spec.place_words.values() for w in words}
+    place = re.compile(r"\b(" + "|".join(sorted(every)) + r")\b")
+    for rate, templates in (("misleading_rate", DOMAINS[domain].misleading), ("negation_rate", DOMAINS[domain].negations)):
         noisy = noisy_source(test, seed=7, **{rate: 1.0})  # MessageSource validates every phrasing
         assert noisy.phrasings == noisy_source(test, seed=7, **{rate: 1.0}).phrasings
         added = 0
@@ -93,8 +96,8 @@ def test_harder_noise_names_only_wrong_intents(domain):
                 clause = text[: -len(clean)].strip() if text.endswith(clean) else text[len(clean) :].strip()
                 assert any(re.fullmatch(re.escape(tp).replace(r"\{wrong\}", r"\w+"), clause) for tp in templates)
                 named = set(place.findall(clause))
-                assert len(named) == 1 and not named & set(PLACE_WORDS.get(intent, ()))
-                assert all(any(w in PLACE_WORDS.get(i, ()) for i in INTENTS[domain]) for w in named)
+                assert len(named) == 1 and not named & set(places.get(intent, ()))
+                assert all(any(w in places.get(i, ()) for i in INTENTS[domain]) for w in named)
         assert added >= 0.99 * sum(len(v) for v in test.phrasings.values())
     old = noisy_source(test, typo_rate=0.2, chatter_rate=0.5, seed=7)
     assert old.name == noisy_source(test, 0.2, 0.5, 7, misleading_rate=0, negation_rate=0).name

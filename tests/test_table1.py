@@ -9,6 +9,7 @@ import torch
 from conftest import FULL_CHECKS, REPO, make_agent, run_script, sample_per
 
 from envs.comm import MessageSource
+from envs.domains import DOMAINS
 from envs.messages import INTENTS
 
 
@@ -313,7 +314,7 @@ def test_shipped_agents_reproduce_their_evaluation(tmp_path):
     import table1
 
     agents = REPO / "data" / "agents"
-    shipped = sorted(p for p in agents.rglob("*_seed*.pt") if p.relative_to(agents).parts[0] in table1.DOMAINS)
+    shipped = sorted(p for p in agents.rglob("*_seed*.pt") if p.relative_to(agents).parts[0] in DOMAINS)
     assert shipped, "no agents in data/agents (python table1.py --ship)"
     defaults = table1.Args()
     table1_rows = ("none", "comm_plain", "comm", "oracle")  # every one in Table 1's domains (overcooked has no comm_plain)
@@ -511,7 +512,7 @@ def test_every_training_command_trains_the_condition_it_is_for(tmp_path, domain)
 
     import table1
 
-    script = importlib.import_module(table1.DOMAINS[domain]["script"].removesuffix(".py"))
+    script = importlib.import_module(DOMAINS[domain].script.removesuffix(".py"))
     conditions = [c for c in table1.CONDITIONS if table1.condition_spec(c, domain) is not None]
     argv = ("--print-commands", "--domains", domain, "--presets", "paper", "--conditions", *conditions, "--seeds", "1")
     proc = run_script(REPO / "table1.py", *argv, "--runs-dir", tmp_path, "--agents-dir", tmp_path / "none")
@@ -519,7 +520,7 @@ def test_every_training_command_trains_the_condition_it_is_for(tmp_path, domain)
     assert len(commands) == len(conditions), proc.stdout
     for condition, command in zip(conditions, commands):
         words = shlex.split(command)
-        run_args = tyro.cli(script.Args, args=words[words.index(table1.DOMAINS[domain]["script"]) + 1 :])
+        run_args = tyro.cli(script.Args, args=words[words.index(DOMAINS[domain].script) + 1 :])
         assert table1.condition_of(vars(run_args)) == condition, command
 
 

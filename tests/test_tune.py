@@ -21,7 +21,7 @@ def sampled_configs(n=20, seed=0):
 
 @pytest.mark.parametrize("domain", ["lander", "merge", "overcooked"])
 def test_sampled_settings_are_flags_the_script_takes(domain):
-    script = __import__(tune.DOMAINS[domain]["script"].removesuffix(".py"))
+    script = __import__(tune.DOMAINS[domain].script.removesuffix(".py"))
     for config in sampled_configs():
         args = tyro.cli(script.Args, args=tune.script_flags(config))
         for key in tune.SPACE_KEYS:
@@ -33,7 +33,7 @@ def test_sampled_settings_are_flags_the_script_takes(domain):
 
 @pytest.mark.parametrize("domain", ["lander", "merge", "overcooked"])
 def test_the_first_trial_is_todays_preset(domain):
-    script = __import__(tune.DOMAINS[domain]["script"].removesuffix(".py"))
+    script = __import__(tune.DOMAINS[domain].script.removesuffix(".py"))
     point = tune.baseline_point(domain)
     args = tyro.cli(script.Args, args=tune.script_flags(point))
     preset = tune.PRESETS[tune.BASELINE_PRESET[domain]]["hyperparameters"]

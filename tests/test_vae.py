@@ -147,8 +147,9 @@ def test_noise_augmentation_copies_only_what_it_is_given():
     epoch seed, with sentences no evaluation uses; with every noise off they are the pairs themselves."""
     from types import SimpleNamespace
 
+    from envs.domains import DOMAINS
     from envs.messages import normalise
-    from envs.partners import CHATTER, MISLEADING_CHATTER, NEGATIONS
+    from envs.partners import CHATTER
     from vae_train import noisy_copies
 
     corpus = tiny_corpus()
@@ -162,7 +163,7 @@ def test_noise_augmentation_copies_only_what_it_is_given():
     assert copies == noisy_copies(args, pairs, intents, 1) and copies != noisy_copies(args, pairs, intents, 2)
     assert np.mean([text != source for (text, _), (source, _) in zip(copies, [p for p in pairs for _ in range(2)])]) > 0.8
     assert not {normalise(text) for text, _ in copies} & test
-    templates = [s for d in ("lander", "merge", "overcooked") for s in (*MISLEADING_CHATTER[d], *NEGATIONS[d])]
+    templates = [s for d in DOMAINS.values() for s in (*d.misleading, *d.negations)]
     words = ("left", "right", "center", "middle", "onion", "tomato", "mixed")
     evaluation = [*CHATTER, *(s.format(wrong=w) for s in templates for w in words)]
     assert not any(sentence in text for text, _ in copies for sentence in evaluation)

@@ -1,0 +1,23 @@
+"""The domains, one module each: what is specific to a domain and is not its environment class or its PPO script
+(``envs.domains.base.Domain`` says what that is). Every script and test reads a domain from here.
+
+    DOMAINS["lander"].intents          # ("left", "right", "center", "none")
+    DOMAINS["merge"].total_timesteps   # 200_000, the paper's budget
+
+A new domain is a module beside these (a ``Domain``) and its name in ``DOMAINS`` below.
+"""
+
+from typing import Literal
+
+from envs.domains.base import Domain
+from envs.domains.lander import LANDER
+from envs.domains.merge import MERGE
+from envs.domains.overcooked import COOK, OVERCOOKED
+
+# the RL domains (an environment, a PPO script, a Table 1 block), in the tables' order
+DOMAINS: dict[str, Domain] = {domain.name: domain for domain in (LANDER, MERGE, OVERCOOKED)}
+# every message corpus (data/messages/<name>.json): the RL domains' and the Overcooked cook's own
+CORPORA: dict[str, Domain] = {**DOMAINS, COOK.name: COOK}
+# the choices of a --domain option: tyro refuses any other
+DomainName = Literal[tuple(DOMAINS)]
+CorpusName = Literal[tuple(CORPORA)]
