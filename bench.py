@@ -177,7 +177,7 @@ steps = int(sys.argv[1])
 source = MessageSource.resolve("train", script.DOMAIN)
 a = script.Args(comm_mode="none")
 vec = DummyVecEnv([script.make_env(a.env_id, comm_mode="none", source=source, encoder=None, message_every=a.message_every,
-                                   message_dim=a.message_dim, env_kwargs=script.env_kwargs(a), training=True)
+                                   message_dim=a.message_dim, env_kwargs=script.SCRIPT.env_kwargs(a), training=True)
                    for _ in range(a.num_envs)])
 model = PPO("MlpPolicy", vec, learning_rate=lambda f: f * a.learning_rate, n_steps=a.num_steps,
             batch_size=a.num_envs * a.num_steps // a.num_minibatches, n_epochs=a.update_epochs, gamma=a.gamma,

@@ -16,7 +16,6 @@ import random
 import time
 from collections import deque
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Literal
 
 import gymnasium as gym
@@ -28,14 +27,13 @@ import tyro
 from torch.distributions.categorical import Categorical
 from torch.utils.tensorboard import SummaryWriter
 
-from envs.checkpoint import read_agent, save_atomically, with_digests
-from envs.cli import InputError, bad_input_exits, check_at_least, check_training_args
-from envs.comm import CommWrapper, MessageSource, PrecomputedLatents, check_source
-from envs.evaluation import evaluate_policy, evaluated_step, info_at, keep_earlier_eval, save_gif, summarise, write_eval
-from envs.files import claim_dir, git_commit
-from envs.messages import INTENTS
+from envs.cli import InputError, bad_input_exits, check_training_args
+from envs.comm import CommWrapper, MessageSource, PrecomputedLatents
+from envs.evaluation import info_at
+from envs.files import claim_dir
 from envs.normalization import ObservationNorm
 from envs.partners import UnreliablePartner, with_noisy_copies
+from envs.runs import Script
 from envs.wrappers import FinalInfoOnly
 
 DOMAIN = "lander"
@@ -69,8 +67,8 @@ class Args:
     capture_video: bool = False
     """write a GIF of the first evaluation episode, with the message the agent heard, beside the eval JSON"""
     debug: bool = False
-    """on bad input (a damaged or foreign file, a messages file that breaks a rule) show the traceback too, not
-    only the one-line error (or set SEEDS_DEBUG=1)"""
+    """on bad input (a damaged or foreign file, a messages file that breaks a rule) show the traceback too, not only
+    the one-line error (or set SEEDS_DEBUG=1)"""
 
     # Algorithm specific arguments
     env_id: str = "DangerZoneLander-v0"
@@ -127,10 +125,8 @@ class Args:
     message_dim: int = 2
     """size of the message latent (paper A.1: 2); must match the encoder (--vae-checkpoint)"""
     vae_checkpoint: str = "lander"
-    """the message encoder: a shipped VAE by name (lander: intent-aware, lander_plain: the paper's plain VAE,
-    lander_plain_z8: plain with an 8-d latent) or a checkpoint path; or an encoder baseline: keywords (one-hot
-    of the intent keyword rules find; --message-dim 4), sbert or sbert:<model> (frozen SBERT embeddings, no VAE;
-    --message-dim 384)"""
+    """the message encoder: a shipped VAE (lander, lander_plain: the paper's, lander_plain_z8) or a checkpoint path;
+    or a baseline: keywords (one-hot of the keyword rules' intent; --message-dim 4), sbert[:<model>] (--message-dim 384)"""
     train_messages: str = "train"
     """phrasings the partner uses in training: a corpus split (train/test) or a JSON file {intent: [...]}"""
     on_unknown: Literal["error", "warn", "ignore"] = "error"
@@ -140,17 +136,14 @@ class Args:
     """the partner speaks at reset and every N steps, a new phrasing each time (1: every step, as in
     Algorithm 1; 0: only at reset)"""
     partner_deception: tuple[float, float] = (0.0, 0.0)
-    """training partner names a wrong intent for the episode with a probability drawn per episode from
-    [low, high] (a population of partners, Strouse et al. 2021); 0 0: truthful, as in the paper. Evaluation
-    always uses the truthful partner (robustness.py evaluates the others)"""
+    """training partner names a wrong intent for the episode with a probability drawn per episode from [low, high] (a
+    population of partners, Strouse et al. 2021); 0 0: truthful, as in the paper. Evaluation is always truthful"""
     partner_silence: tuple[float, float] = (0.0, 0.0)
     """training partner drops each message (zeros in the slot) with a probability drawn per episode from
     [low, high]; 0 0: never silent"""
     train_noise_copies: int = 0
-    """the training partner also speaks this many noisy copies of each training phrasing (envs.partners.augment:
-    typos at a rate drawn up to 0.5, chatter, misleading and negating clauses, all from sentences no evaluation
-    uses, as the robust encoder was trained on), drawn once from --seed; 0: the clean phrasings, as in the
-    paper. Evaluation stays clean (robustness.py evaluates noisy partners)"""
+    """the training partner also speaks this many noisy copies of each phrasing (envs.partners.augment, the robust
+    encoder's noise), drawn once from --seed; 0: the clean phrasings, as in the paper. Evaluation stays clean"""
 
     # Checkpoints and evaluation
     runs_dir: str = "runs"
@@ -158,10 +151,8 @@ class Args:
     save_every: int = 100
     """save <runs_dir>/<run>/agent.pt every N iterations (and at the end)"""
     resume: str = ""
-    """continue the run of this checkpoint (runs/<run>/agent.pt) in its directory, with its Args: only
-    --total-timesteps (upwards), --save-every, --eval-episodes and --debug may be given anew, other options are
-    refused. A finished run that has its eval.json is left as it is; a raised budget trains on, and the run's
-    evaluation so far is kept as eval_step<N>.json"""
+    """continue the run of this checkpoint (runs/<run>/agent.pt) with its Args: only --total-timesteps (upwards),
+    --save-every, --eval-episodes and --debug may be given anew; its evaluation so far is kept as eval_step<N>.json"""
     eval_episodes: int = 100
     """evaluation episodes at the end, balanced over zone configurations (0: no evaluation and no eval.json; --eval-only
     needs 1 or more)"""
@@ -287,173 +278,19 @@ def compute_gae(rewards, values, dones, next_value, next_done, gamma, gae_lambda
     return torch.from_numpy(advantages).to(device), torch.from_numpy(advantages + values).to(device)
 
 
-COMMIT = git_commit()  # recorded in every checkpoint
-
-
-def save_agent(path, agent, optimizer, args, iteration, global_step, obs_dim, n_actions):
-    """Weights + optimizer + vars(args) + what is needed to rebuild the observation, written atomically, with the
-    SHA-256 of the weights and of the optimizer state (envs.checkpoint: checked on load)."""
-    checkpoint = {
-        "model": agent.state_dict(),
-        "optimizer": optimizer.state_dict(),
-        "args": vars(args),
-        "iteration": iteration,
-        "global_step": global_step,
-        "obs_dim": obs_dim,
-        "n_actions": n_actions,
-        "domain": DOMAIN,
-        "intents": list(INTENTS[DOMAIN]),
-        "commit": COMMIT,
-    }
-    with bad_input_exits(args.debug):  # a full disk: one line naming the file, the last checkpoint kept as it was
-        save_atomically(path, with_digests(checkpoint, ("model", "optimizer")))
-
-
-RESUME_OPTIONS = ("total_timesteps", "save_every", "eval_episodes", "debug")  # what --resume may set anew
-
-
-def saved_args(saved) -> dict:
-    """A checkpoint's Args, with ENV_ARGS_ADDED's value for an env argument it predates (its env had none) and
-    today's network where it predates --hidden-width and --norm-obs."""
-    return {"hidden_width": 64, "norm_obs": False, **ENV_ARGS_ADDED, **saved["args"]}
-
-
-def resumed_args(saved, resume) -> Args:
-    """The Args of the run that ``saved`` (its agent.pt, at path ``resume``) continues, with this command line on
-    top: the options of RESUME_OPTIONS (--total-timesteps only upwards); any other option that differs from the
-    run's is an InputError that names it, so nothing given is dropped silently."""
-    fields = Args.__dataclass_fields__
-    run = Args(**{k: tuple(v) if isinstance(v, list) else v for k, v in saved_args(saved).items() if k in fields})
-    run.resume = resume
-    args = tyro.cli(Args, default=run, description=__doc__)  # the command line again, over the run's Args
-    refused = [k for k in fields if getattr(args, k) != getattr(run, k) and k not in RESUME_OPTIONS]
-    if refused:
-        given = ", ".join(f"--{k.replace('_', '-')} (the run has {getattr(run, k)!r})" for k in refused)
-        raise InputError(
-            f"{resume}: --resume continues the run with its own options, and {given} cannot change "
-            "(only --total-timesteps upwards, --save-every, --eval-episodes, --debug); start a new run "
-            "for other settings"
-        )
-    if args.total_timesteps < run.total_timesteps:
-        raise InputError(
-            f"{resume}: --total-timesteps {args.total_timesteps} is below the run's "
-            f"{run.total_timesteps}; --resume can only raise it"
-        )
-    return args
-
-
-def eval_path(args) -> Path:
-    """Where --eval-only writes: <eval_dir, default runs_dir/evals>/<agent>__<messages>.json, the agent named by its
-    folder and file (a run's agent.pt by its run directory), the messages by their corpus split or file name."""
-    checkpoint = Path(args.checkpoint)
-    agent = checkpoint.parent.name if checkpoint.stem == "agent" else f"{checkpoint.parent.name}_{checkpoint.stem}"
-    messages = args.eval_messages if args.eval_messages in ("train", "test") else Path(args.eval_messages).stem
-    return Path(args.eval_dir or Path(args.runs_dir) / "evals") / f"{agent}__{messages}.json"
-
-
-def env_kwargs(args) -> dict:
-    return {key: getattr(args, key) for key in ENV_ARGS}
-
-
-def load_message_encoder(args, *sources):
-    """The encoder --vae-checkpoint names (None unless --comm-mode comm), checked to read every phrasing of the
-    message ``sources`` (envs.comm.check_source: an InputError that names the phrasing otherwise)."""
-    if args.comm_mode != "comm":
-        return None
-    from envs.encoder import load_encoder
-
-    encoder = load_encoder(args.vae_checkpoint, DOMAIN, latent_dim=args.message_dim, on_unknown=args.on_unknown)
-    for source in sources:
-        check_source(encoder, source)
-    return encoder
-
-
-def run_evaluation(args, agent, encoder, out_path, device, partner=None):
-    """Episodes (--eval-actions: greedy or sampled) on the evaluation phrasings (default: unseen wording) ->
-    ``out_path`` (JSON); ``partner`` (envs.partners) replaces the truthful partner, e.g. table1.py's liar."""
-    source = MessageSource.resolve(args.eval_messages, DOMAIN)
-    env = make_env(
-        args.env_id,
-        comm_mode=args.comm_mode,
-        source=source,
-        encoder=encoder,
-        message_every=args.message_every,
-        message_dim=args.message_dim,
-        env_kwargs=env_kwargs(args),
-        render_mode="rgb_array" if args.capture_video else None,
-        partner=partner,
-    )()
-    start = time.time()
-    episodes, frames = evaluate_policy(
-        env,
-        agent,
-        list(INTENTS[DOMAIN]),
-        args.eval_episodes,
-        args.eval_seed,
-        INTENT_OPTION,
-        episode_facts,
-        device,
-        record_first=args.capture_video,
-        actions=args.eval_actions,
-    )
-    facts = [key for key in episodes[0] if key not in ("episode", "seed", "intent", "return", "length", "message")]
-    summary = summarise(episodes, facts)
-    partner_info = {"partner": repr(partner)} if partner is not None else {}
-    write_eval(
-        out_path,
-        episodes,
-        summary,
-        {
-            "comm_mode": args.comm_mode,
-            "eval_messages": source.name,
-            **partner_info,
-            "vae_checkpoint": args.vae_checkpoint,
-            "checkpoint": args.checkpoint,
-            "args": vars(args),
-        },
-    )
-    told = f", partner {partner!r}" if partner is not None else ""
-    print(
-        f"eval on {source.name}{told} ({args.eval_episodes} episodes, {time.time() - start:.0f}s): "
-        f"return {summary['mean_return']:.2f} +- {summary['se_return']:.2f} (SE), "
-        + ", ".join(f"{key} {summary['mean_' + key]:.2f}" for key in facts)
-        + f" -> {out_path}"
-    )
-    if frames:
-        gif = Path(out_path).with_suffix(".gif")
-        save_gif(frames, gif)
-        print(f"wrote {gif}")
-    env.close()
-    return summary
+SCRIPT = Script(DOMAIN, Args, make_env, Agent, INTENT_OPTION, episode_facts, ENV_ARGS, ENV_ARGS_ADDED, __doc__)
 
 
 if __name__ == "__main__":
     args = tyro.cli(Args, description=__doc__)
     device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
 
-    if args.eval_only:
-        # bad input (a damaged or foreign checkpoint, a bad messages file) ends here: one line, exit code 2
-        with bad_input_exits(args.debug):
-            check_at_least(args, {"eval_episodes": 1, "eval_seed": 0})
-            if not args.checkpoint:
-                raise InputError("--eval-only needs --checkpoint PATH")
-            saved = read_agent(args.checkpoint, DOMAIN)
-            run_args = saved_args(saved)
-            built_as_trained = ("comm_mode", "message_dim", "vae_checkpoint", "env_id", "message_every", *ENV_ARGS)
-            for key in (*built_as_trained, "hidden_width", "norm_obs"):
-                setattr(args, key, run_args[key])  # the observation must be built as in training
-            encoder = load_message_encoder(args, MessageSource.resolve(args.eval_messages, DOMAIN))
-        agent = Agent(saved["obs_dim"], saved["n_actions"], args.hidden_width, args.norm_obs).to(device)
-        agent.load_state_dict(saved["model"])
-        # into --eval-dir, named after the agent and the messages: nothing beside the checkpoint is replaced
-        run_evaluation(args, agent, encoder, eval_path(args), device)
+    if args.eval_only:  # --checkpoint evaluated into --eval-dir (envs.runs), no training
+        SCRIPT.evaluate_checkpoint(args, device)
         raise SystemExit(0)
 
-    start_iteration, global_step, saved = 1, 0, None
     with bad_input_exits(args.debug):  # checked before anything is written (the run's directory, its logs)
-        if args.resume:  # the run's own Args and directory; training goes on to its total_timesteps
-            saved = read_agent(args.resume, DOMAIN, for_resume=True)
-            args = resumed_args(saved, args.resume)
+        args, saved = SCRIPT.resume(args)  # --resume: the run's own Args and checkpoint; it trains on to its budget
         check_training_args(args)  # seeds, counts, a budget of at least one batch
         train_source = MessageSource.resolve(args.train_messages, DOMAIN)
         if args.train_noise_copies < 0:
@@ -465,21 +302,7 @@ if __name__ == "__main__":
     args.batch_size = int(args.num_envs * args.num_steps)
     args.minibatch_size = int(args.batch_size // args.num_minibatches)
     args.num_iterations = args.total_timesteps // args.batch_size
-    if saved is None:
-        run_name = f"{args.env_id}__{args.exp_name}__{args.comm_mode}__{args.seed}__{int(time.time())}"
-        run_dir = Path(args.runs_dir) / run_name
-    else:
-        run_dir = Path(args.resume).parent
-        evaluated = evaluated_step(run_dir / "eval.json")
-        if evaluated == saved["global_step"] and saved["iteration"] >= args.num_iterations:
-            print(  # a finished evaluation is never redone or overwritten
-                f"nothing to do: {run_dir} has trained its {args.num_iterations} iterations and has its "
-                f"evaluation (eval.json); a --total-timesteps above {args.total_timesteps} trains on, "
-                f"--eval-only --checkpoint {args.resume} evaluates it again (into --eval-dir)"
-            )
-            raise SystemExit(0)
-        if evaluated is not None:  # nothing is moved until the new checkpoint is saved
-            print(f"training on: the evaluation at step {evaluated} will be kept as eval_step{evaluated}.json")
+    run_dir = SCRIPT.run_dir(args, saved)  # a new one, or the resumed run's (which exits if it has nothing to do)
 
     # TRY NOT TO MODIFY: seeding
     random.seed(args.seed)
@@ -492,7 +315,7 @@ if __name__ == "__main__":
     # episode boundaries), episode stats come in infos["final_info"]. The encoder is made after seeding, as it
     # always was (a VAE's construction draws from torch's generator), and must read every phrasing of the run
     with bad_input_exits(args.debug):
-        encoder = load_message_encoder(args, train_source, eval_source)
+        encoder = SCRIPT.load_message_encoder(args, train_source, eval_source)
         if saved is None:  # this run's alone: another one of the same name started in the same second is refused
             claim_dir(run_dir)
     writer = SummaryWriter(str(run_dir))
@@ -512,7 +335,7 @@ if __name__ == "__main__":
                 encoder=train_latents,
                 message_every=args.message_every,
                 message_dim=args.message_dim,
-                env_kwargs=env_kwargs(args),
+                env_kwargs=SCRIPT.env_kwargs(args),
                 partner=partner,
                 training=True,
             )
@@ -528,6 +351,7 @@ if __name__ == "__main__":
     # fused: Adam's update in one kernel instead of a Python loop over the 12 tensors (same rule; rounding differs
     # in the 7th digit), a quarter of each minibatch step at this network size
     optimizer = optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5, fused=True)
+    start_iteration, global_step = 1, 0
     if saved is not None:
         agent.load_state_dict(saved["model"])
         optimizer.load_state_dict(saved["optimizer"])
@@ -681,18 +505,8 @@ if __name__ == "__main__":
                 flush=True,
             )
         if iteration % args.save_every == 0 or iteration == args.num_iterations:
-            save_agent(run_dir / "agent.pt", agent, optimizer, args, iteration, global_step, obs_dim, n_actions)
+            SCRIPT.save_agent(run_dir / "agent.pt", agent, optimizer, args, iteration, global_step, obs_dim, n_actions)
 
     envs.close()
     writer.close()
-    if start_iteration > args.num_iterations:
-        print(f"nothing to train: the checkpoint is at iteration {start_iteration - 1} of {args.num_iterations}")
-    args.checkpoint = str(run_dir / "agent.pt")
-    # the new checkpoint is saved: an evaluation of an earlier step is copied aside, then replaced in one rename
-    kept = keep_earlier_eval(run_dir / "eval.json", global_step)
-    if kept:
-        print(f"the evaluation at step {kept.stem.removeprefix('eval_step')} is kept as {kept}")
-    if args.eval_episodes > 0:
-        run_evaluation(args, agent, encoder, run_dir / "eval.json", device)
-    elif kept:
-        (run_dir / "eval.json").unlink()  # it evaluated an earlier agent; eval_step<N>.json has it
+    SCRIPT.finish(args, agent, encoder, run_dir, start_iteration, global_step, device)  # keeps an earlier eval, evaluates

@@ -164,7 +164,7 @@ def evaluate_setting(task):
     torch.set_num_threads(1)
     domain, path, source, latents, env_extra, partner, episodes, seed = task
     script, run_args, agent = table1.load_agent(domain, path)
-    voice = script.cook_voice(run_args, run_args.cook_eval_messages) if hasattr(script, "cook_voice") else {}
+    voice = script.voice(run_args)[0] if script.voice else {}
     env = script.make_env(
         run_args.env_id,
         comm_mode=run_args.comm_mode,
@@ -176,7 +176,7 @@ def evaluate_setting(task):
         partner=partner,
         **voice,  # an agent that speaks (the Overcooked cook) says unseen wording of its own corpus
     )()
-    rows, _ = evaluate_policy(env, agent, list(INTENTS[domain]), episodes, seed, script.INTENT_OPTION, script.episode_facts)
+    rows, _ = evaluate_policy(env, agent, list(INTENTS[domain]), episodes, seed, script.intent_option, script.episode_facts)
     env.close()
     return rows
 
@@ -190,7 +190,7 @@ class Latents:
         self.tables = {}
 
     def get(self, script, run_args, source):
-        key = (script.DOMAIN, run_args.vae_checkpoint, source.name)
+        key = (script.domain, run_args.vae_checkpoint, source.name)
         if key not in self.tables:
             self.tables[key] = PrecomputedLatents(table1.message_encoder(script, run_args), source)
         return self.tables[key]
@@ -390,7 +390,7 @@ def timing_section(args):
     torch.set_num_threads(1)
     out = {"threads": 1}
     for domain in args.domains:
-        script = table1.script_of(domain)
+        script = table1.script_of(domain).SCRIPT
         encoder = MessageEncoder(domain)
         test = MessageSource.from_corpus(domain, "test")
         texts = [t for ts in test.phrasings.values() for t in ts]

@@ -484,9 +484,10 @@ _ENCODERS = {}  # (domain, encodes messages, --vae-checkpoint) -> the encoder, l
 
 
 def load_agent(domain, checkpoint):
-    """(the domain's script module, the agent's training Args, the agent) from a saved checkpoint, checked
-    (envs.checkpoint.read_agent: an agent of the domain, not damaged)."""
-    script = script_of(domain)
+    """(the domain script's bookkeeping, ``SCRIPT`` (envs.runs.Script: its Args, make_env, Agent, evaluation), the
+    agent's training Args, the agent) from a saved checkpoint, checked (envs.checkpoint.read_agent: an agent of the
+    domain, not damaged)."""
+    script = script_of(domain).SCRIPT
     saved = read_agent(checkpoint, domain)
     args = script.Args(**{k: v for k, v in script.saved_args(saved).items() if k in script.Args.__dataclass_fields__})
     args.checkpoint = str(checkpoint)
@@ -498,7 +499,7 @@ def load_agent(domain, checkpoint):
 def message_encoder(script, run_args):
     """The message encoder of an agent (``script.load_message_encoder``: None unless it hears encoded messages),
     loaded once per process for all the agents that share it."""
-    key = (script.DOMAIN, run_args.comm_mode == "comm", run_args.vae_checkpoint)
+    key = (script.domain, run_args.comm_mode == "comm", run_args.vae_checkpoint)
     if key not in _ENCODERS:
         _ENCODERS[key] = script.load_message_encoder(run_args)
     return _ENCODERS[key]

@@ -389,4 +389,4 @@ def make_agent(domain, comm_mode, seed, path, **overrides):
     agent = script.Agent(obs_dim, n_actions)
     optimizer = torch.optim.Adam(agent.parameters())
     args = script.Args(comm_mode=comm_mode, seed=seed, **{"vae_checkpoint": PLAIN[domain], **overrides})
-    script.save_agent(path, agent, optimizer, args, 1, 0, obs_dim, n_actions)
+    script.SCRIPT.save_agent(path, agent, optimizer, args, 1, 0, obs_dim, n_actions)

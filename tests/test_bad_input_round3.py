@@ -148,7 +148,7 @@ def test_e_a_full_disk_at_a_checkpoint_is_one_line(raised, tmp_path, monkeypatch
     optimizer = torch.optim.Adam(agent.parameters())
     path = tmp_path / "run" / "agent.pt"
     with pytest.raises(SystemExit) as exit:
-        script.save_agent(path, agent, optimizer, script.Args(), 1, 512, 8, 3)
+        script.SCRIPT.save_agent(path, agent, optimizer, script.Args(), 1, 512, 8, 3)
     err = capsys.readouterr().err.strip()
     assert exit.value.code == 2 and err.startswith(f"error: {path}: no space left") and "\n" not in err
     assert "bytes needed" in err and " free)" in err

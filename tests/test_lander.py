@@ -382,4 +382,4 @@ def test_an_agent_of_the_per_step_design_is_evaluated_in_it():
     assert args.zone_penalty == 8.0 and args.zone_ends_episode is False
     import ppo_comm_lander
 
-    assert ppo_comm_lander.env_kwargs(args) == {"zone_penalty": 8.0, "zone_ends_episode": False}
+    assert ppo_comm_lander.SCRIPT.env_kwargs(args) == {"zone_penalty": 8.0, "zone_ends_episode": False}

@@ -57,7 +57,7 @@ def plain_loop(script, args) -> dict:
                 encoder=None,
                 message_every=args.message_every,
                 message_dim=args.message_dim,
-                env_kwargs=script.env_kwargs(args),
+                env_kwargs=script.SCRIPT.env_kwargs(args),
                 partner=partner,
             )
             for _ in range(args.num_envs)

@@ -330,7 +330,7 @@ def test_shipped_agents_reproduce_their_evaluation(tmp_path):
         saved = torch.load(path, weights_only=True)
         assert "optimizer" not in saved and len(saved["commit"]) == 40 and saved["domain"] == domain
         script = importlib.import_module(f"ppo_comm_{domain}")
-        design = {key: script.saved_args(saved)[key] for key in script.ENV_ARGS}
+        design = {key: script.SCRIPT.saved_args(saved)[key] for key in script.ENV_ARGS}
         if design == {key: getattr(script.Args(), key) for key in script.ENV_ARGS}:  # of the env's current design:
             assert saved["args"]["total_timesteps"] == table1.PRESETS[preset]["total_timesteps"][domain]
         assert table1.preset_of(saved["args"]) == preset, path
