@@ -31,6 +31,7 @@ import torch
 import tyro
 
 from envs.domains import DOMAINS
+from envs.experiments import condition_spec
 from envs.files import write_json_atomic
 from envs.messages import INTENTS, load_corpus
 
@@ -271,8 +272,6 @@ def bench_ppo(args: Args) -> dict:
 def bench_budget(args: Args) -> dict:
     import tempfile
 
-    import table1
-
     here = os.path.dirname(os.path.abspath(__file__))
     conditions = ("none", "comm_plain", "comm", "oracle")
     results, full_retrain_s = {}, 0.0
@@ -283,7 +282,7 @@ def bench_budget(args: Args) -> dict:
         for pair in (conditions[:2], conditions[2:]):  # two at a time, as a 2-CPU sweep runs them
             commands = {}
             for condition in pair:
-                spec = table1.condition_spec(condition, domain)
+                spec = condition_spec(condition, domain)
                 commands[condition] = [
                     script,
                     "--comm-mode",

@@ -16,7 +16,7 @@ import json
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
@@ -24,7 +24,7 @@ import numpy as np
 import torch
 import tyro
 
-import table1
+from envs import experiments, training
 from envs.cli import bad_input_exits, check_at_least, check_ray_address
 from envs.comm import MessageSource, PrecomputedLatents
 from envs.domains import DOMAINS, DomainName
@@ -54,7 +54,7 @@ HARDER_NOISE = {
 # the agents of the scenario and partner tables; agents trained with other encoders (table1's comm_keywords,
 # comm_sbert, comm_plain_z<K>) are evaluated in the partners section only and tabled with the encoders
 MAIN_CONDITIONS = ("none", "comm_plain", "comm", "two_way", "oracle", "comm_population", "comm_robust", "comm_robust_noisy")
-ENCODER_CONDITIONS = ("comm_keywords", "comm_sbert", *(f"comm_plain_z{k}" for k in table1.PLAIN_LATENT_SIZES))
+ENCODER_CONDITIONS = ("comm_keywords", "comm_sbert", *(f"comm_plain_z{k}" for k in experiments.PLAIN_LATENT_SIZES))
 
 
 @dataclass
@@ -68,12 +68,12 @@ class Args:
     """which sections to run"""
     agents_dir: str = "data/agents"
     """the trained agents: <agents_dir>/<domain>/<condition>_seed<k>.pt (python table1.py --ship)"""
-    preset: table1.Preset = "paper"
-    """the agents of which training preset (table1.PRESETS): paper <agents_dir>/<domain>/, rlzoo
+    preset: experiments.Preset = "paper"
+    """the agents of which training preset (envs.experiments.PRESETS): paper <agents_dir>/<domain>/, rlzoo
     <agents_dir>/<domain>/rlzoo/ (lander only); --train trains with it"""
     domains: tuple[DomainName, ...] = ("lander", "merge")
     """which domains"""
-    conditions: tuple[table1.Condition, ...] = MAIN_CONDITIONS + ENCODER_CONDITIONS
+    conditions: tuple[experiments.Condition, ...] = MAIN_CONDITIONS + ENCODER_CONDITIONS
     """which agents; missing ones are reported and skipped"""
     episodes: int = 60
     """evaluation episodes per agent and setting, balanced over intents, the same seeds for every agent"""
@@ -89,7 +89,7 @@ class Args:
     <runs_dir>/robustness__<what differs>, so a quick or partial run never replaces the tracked results"""
     vae_dir: str = "data/vae"
     """the encoders of the encoders section: <domain>.pt, <domain>_plain.pt, <domain>_plain_z<K>.pt"""
-    latent_sizes: tuple[int, ...] = table1.PLAIN_LATENT_SIZES
+    latent_sizes: tuple[int, ...] = experiments.PLAIN_LATENT_SIZES
     """plain-VAE latent sizes of the encoders section (--train trains the missing ones)"""
     train: bool = False
     """train what is missing (latent-size VAEs; comm_population and other-encoder agents), then run"""
@@ -153,7 +153,7 @@ def agent_paths(args, domain):
     """{condition: [checkpoint paths]} of the agents present (of --preset)."""
     found = {}
     for condition in args.conditions:
-        paths = [str(path) for path in table1.shipped_files(args, domain, args.preset, condition)]
+        paths = [str(path) for path in experiments.shipped_files(args, domain, args.preset, condition)]
         if paths:
             found[condition] = paths
     return found
@@ -163,7 +163,7 @@ def evaluate_setting(task):
     """One agent, one setting -> its per-episode returns and facts (runs in a worker process)."""
     torch.set_num_threads(1)
     domain, path, source, latents, env_extra, partner, episodes, seed = task
-    script, run_args, agent = table1.load_agent(domain, path)
+    script, run_args, agent = experiments.load_agent(domain, path)
     voice = script.voice(run_args)[0] if script.voice else {}
     env = script.make_env(
         run_args.env_id,
@@ -183,8 +183,8 @@ def evaluate_setting(task):
 
 class Latents:
     """The latent tables of (encoder, message source) pairs, each computed once in the main process (or read
-    from the disk cache, ``envs.latent_cache``) and handed to the workers; the encoders are table1's
-    (``table1.message_encoder``, one per process)."""
+    from the disk cache, ``envs.latent_cache``) and handed to the workers; the encoders are Table 1's
+    (``envs.experiments.message_encoder``, one per process)."""
 
     def __init__(self):
         self.tables = {}
@@ -192,14 +192,14 @@ class Latents:
     def get(self, script, run_args, source):
         key = (script.domain, run_args.vae_checkpoint, source.name)
         if key not in self.tables:
-            self.tables[key] = PrecomputedLatents(table1.message_encoder(script, run_args), source)
+            self.tables[key] = PrecomputedLatents(experiments.message_encoder(script, run_args), source)
         return self.tables[key]
 
 
 def run_settings(args, domain, settings, agents, latents, pool):
     """settings: {name: (message source, env kwargs, partner)} -> {name: {condition: pooled stats + vs none}}."""
     tasks, keys = [], []
-    loaded = {path: table1.load_agent(domain, path) for paths in agents.values() for path in paths}
+    loaded = {path: experiments.load_agent(domain, path) for paths in agents.values() for path in paths}
     for name, (source, env_extra, partner) in settings.items():
         for condition, paths in agents.items():
             for path in paths:
@@ -225,7 +225,7 @@ def run_settings(args, domain, settings, agents, latents, pool):
     for name, per_condition in results.items():
         stats, returns = {}, {}
         for condition, rows_per_seed in per_condition.items():
-            stats[condition], returns[condition] = table1.pool(domain, rows_per_seed)
+            stats[condition], returns[condition] = experiments.pool(domain, rows_per_seed)
         compare_with_baseline(stats, returns, "none")
         compare_with_baseline(stats, returns, "comm", conditions=("comm_population",))
         table[name] = stats
@@ -390,7 +390,7 @@ def timing_section(args):
     torch.set_num_threads(1)
     out = {"threads": 1}
     for domain in args.domains:
-        script = table1.script_of(domain).SCRIPT
+        script = experiments.script_of(domain).SCRIPT
         encoder = MessageEncoder(domain)
         test = MessageSource.from_corpus(domain, "test")
         texts = [t for ts in test.phrasings.values() for t in ts]
@@ -455,7 +455,7 @@ def time_llm(args, domain, texts):
 
 def train_missing(args):
     """Latent-size VAEs, then comm_population agents and agents of the other encoders (ENCODER_CONDITIONS, in
-    --encoder-rl-domains) at the paper budgets, in one queue (table1's runner), shipped to --agents-dir."""
+    --encoder-rl-domains) at the paper budgets, in one queue (Table 1's runner, envs.training), shipped to --agents-dir."""
     import subprocess
     import sys
 
@@ -477,15 +477,15 @@ def train_missing(args):
         ray_address=args.ray_address,
         total_timesteps=args.total_timesteps,
     )
-    sweeps = [replace(table1.Args(), domains=args.domains, conditions=("comm_population",), seeds=args.seeds, **common)]
+    sweeps = [training.Sweep(domains=args.domains, conditions=("comm_population",), seeds=args.seeds, **common)]
     encoder_domains = tuple(d for d in args.domains if d in args.encoder_rl_domains)
     if encoder_domains and args.encoder_seeds:
         sweeps.append(
-            replace(table1.Args(), domains=encoder_domains, conditions=ENCODER_CONDITIONS, seeds=args.encoder_seeds, **common)
+            training.Sweep(domains=encoder_domains, conditions=ENCODER_CONDITIONS, seeds=args.encoder_seeds, **common)
         )
-    table1.train(*sweeps)
+    training.train(*sweeps)
     for sweep in sweeps:
-        table1.ship(sweep)
+        training.ship(sweep)
 
 
 def encoder_rl_rows(result, domain):
@@ -499,7 +499,7 @@ def encoder_rl_rows(result, domain):
     rows = [("keyword rules (templated baseline)", "comm_keywords"), ("frozen SBERT, no VAE", "comm_sbert")]
     rows += [
         (f"plain VAE, {k}-d" + (", the paper's" if k == paper else ""), "comm_plain" if k == paper else f"comm_plain_z{k}")
-        for k in table1.PLAIN_LATENT_SIZES
+        for k in experiments.PLAIN_LATENT_SIZES
     ]
     rows += [("intent-aware (ours)", "comm"), ("robust (ours, noise-augmented)", "comm_robust")]
     variants = {
@@ -769,7 +769,7 @@ if __name__ == "__main__":
     rl_sections = [s for s in ("scenarios", "partners") if s in args.sections]
     if rl_sections:
         agents = {domain: agent_paths(args, domain) for domain in args.domains}
-        missing = table1.missing_agents(agents, [(d, d) for d in args.domains], args.conditions)
+        missing = experiments.missing_agents(agents, [(d, d) for d in args.domains], args.conditions)
         if not any(agents.values()):
             raise SystemExit(
                 f"no agents in {args.agents_dir} for {args.domains} x {args.conditions} (python table1.py --ship, or --train)"

@@ -38,9 +38,9 @@ import tyro
 
 from envs.cli import InputError, bad_input_exits, check_at_least, check_ray_address
 from envs.domains import DOMAINS, DomainName
+from envs.experiments import PRESETS, script_of
 from envs.files import git_commit, write_json_atomic
 from envs.references import scripted_references
-from table1 import PRESETS
 
 REPO = Path(__file__).resolve().parent
 # the settings each search starts from (its first trial): the preset of today's headline block per domain
@@ -112,7 +112,7 @@ def search_space(trial) -> dict:
 def baseline_point(domain: str) -> dict:
     """Today's settings of the domain (BASELINE_PRESET over the script's defaults) in the space's terms: the
     search's first trial, so the record says what the search gained over them."""
-    script = __import__(Path(DOMAINS[domain].script).stem)
+    script = script_of(domain)
     settings = {**vars(script.Args()), **PRESETS[BASELINE_PRESET[domain]]["hyperparameters"]}
     point = {key: settings[key] for key in SPACE_KEYS if key != "minibatch_size"}
     point["minibatch_size"] = settings["num_envs"] * settings["num_steps"] // settings["num_minibatches"]

@@ -19,7 +19,7 @@ import torch
 import tyro
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-import table1  # noqa: E402
+from envs import experiments  # noqa: E402
 from envs.comm import MessageSource  # noqa: E402
 from envs.evaluation import evaluate_policy  # noqa: E402
 from envs.files import git_commit  # noqa: E402
@@ -41,7 +41,7 @@ SETTINGS = {  # setting -> (condition, wrong message?, colour, label)
 class Args:
     agents_dir: str = "data/agents"
     """the shipped agents (table1.py's layout)"""
-    preset: table1.Preset = "rlzoo"
+    preset: experiments.Preset = "rlzoo"
     """the agents of which training preset (rlzoo: data/agents/lander/rlzoo/, paper: data/agents/lander/)"""
     episodes: int = 100
     """episodes per agent and setting (Table 1: 100)"""
@@ -69,13 +69,13 @@ class RecordPath(gym.Wrapper):
 
 def flights(path, episodes, wrong):
     """[(zone, the (x, y) path, entered the zone)] of one agent's Table 1 episodes."""
-    script, args, agent = table1.load_agent("lander", path)
+    script, args, agent = experiments.load_agent("lander", path)
     env = RecordPath(
         script.make_env(
             args.env_id,
             comm_mode=args.comm_mode,
             source=MessageSource.resolve("test", "lander"),
-            encoder=table1.message_encoder(script, args),
+            encoder=experiments.message_encoder(script, args),
             message_every=args.message_every,
             message_dim=args.message_dim,
             env_kwargs=script.env_kwargs(args),
@@ -100,7 +100,7 @@ def main(args):
     import matplotlib.pyplot as plt
 
     torch.set_num_threads(1)
-    folder = table1.agents_path(args, "lander", args.preset)
+    folder = experiments.agents_path(args, "lander", args.preset)
     zones = INTENTS["lander"]
     agents = {name: sorted(folder.glob(f"{SETTINGS[name][0]}_seed*.pt")) for name in args.settings}
     for name in [name for name in agents if not agents[name]]:
@@ -142,12 +142,14 @@ def main(args):
         ax.set_title(f"zone: {zone} (the next: {wrong_of[zone]})")
     for ax in grid[-1]:
         ax.set_xlabel("x")
-    fig.suptitle(f"Lander flight paths, {table1.PRESETS[args.preset]['title']}: zone shaded, x where an episode ended in it")
+    fig.suptitle(
+        f"Lander flight paths, {experiments.PRESETS[args.preset]['title']}: zone shaded, x where an episode ended in it"
+    )
     fig.tight_layout()
     out = Path(args.out)
     fig.savefig(out.with_suffix(".png"), dpi=110)
     lines = [
-        f"# Where the lander agents fly ({table1.PRESETS[args.preset]['title']})",
+        f"# Where the lander agents fly ({experiments.PRESETS[args.preset]['title']})",
         "",
         f"`python {' '.join(sys.argv)}` at commit {git_commit()[:12]}; agents in `{folder}`; {args.episodes} "
         "greedy episodes per agent and setting on unseen wording (Table 1's). Per true zone: the share of "

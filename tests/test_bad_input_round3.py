@@ -14,6 +14,7 @@ import torch
 import tyro
 from conftest import REPO, FakeLLM, assert_one_line_error, chat, run_script
 
+from envs import report, training
 from envs.cli import InputError
 
 SCRIPTS = ("ppo_comm_lander.py", "ppo_comm_merge.py", "ppo_comm_overcooked.py")
@@ -38,7 +39,7 @@ def test_a_sweep_never_reports_a_run_without_its_checkpoint_as_finished(tmp_path
     from envs.sweep import Run, problem_of
 
     args = table1.Args(domains=("merge",), conditions=("none",), runs_dir=str(tmp_path / "runs"))
-    run = Run("merge/none/seed1", 512, [], tmp_path / "log", lambda: table1.lacks(args, "merge", "none", "paper", 1))
+    run = Run("merge/none/seed1", 512, [], tmp_path / "log", lambda: training.lacks(args, "merge", "none", "paper", 1))
     assert problem_of(run, 3) == "exit 3"
     assert "no run of seed 1" in problem_of(run, 0), "exit 0 without agent.pt and eval.json is a failure"
     folder = tmp_path / "runs" / "SideMerge-v0__table1_none__none__1__100"
@@ -240,10 +241,8 @@ def test_g_table1_shows_the_episodes_it_evaluated(tmp_path):
 
 
 def test_g_an_overcooked_block_is_not_titled_with_the_papers_settings():
-    import table1
-
-    assert table1.block_title("lander", "paper") == "lander, the paper's PPO settings (CleanRL's defaults)"
-    title = table1.block_title("overcooked", "paper")
+    assert report.block_title("lander", "paper") == "lander, the paper's PPO settings (CleanRL's defaults)"
+    title = report.block_title("overcooked", "paper")
     assert "the paper's PPO settings" not in title and "the paper has no Overcooked runs" in title
 
 

@@ -9,6 +9,7 @@ import torch
 from conftest import REPO, assert_one_line_error, find_run, observation_size, run_script
 
 import envs  # noqa: F401
+from envs import experiments
 from envs.comm import CommWrapper, MessageSource
 from envs.lander import ZONE_CONFIGS, ZONES, DangerZoneLander, in_zone
 
@@ -374,11 +375,9 @@ def test_compare_on_known_values():
 
 def test_an_agent_of_the_per_step_design_is_evaluated_in_it():
     # shipped before zone_ends_episode existed: its checkpoint lacks the key, and its env must not get the new default
-    import table1
-
     path = REPO / "data" / "agents" / "legacy" / "lander_zone_penalty8" / "rlzoo" / "comm_seed1.pt"
     assert "zone_ends_episode" not in torch.load(path, weights_only=True)["args"]
-    _, args, _ = table1.load_agent("lander", path)
+    _, args, _ = experiments.load_agent("lander", path)
     assert args.zone_penalty == 8.0 and args.zone_ends_episode is False
     import ppo_comm_lander
 

@@ -5,7 +5,7 @@ import importlib.util
 import numpy as np
 from conftest import REPO, make_agent
 
-import table1
+from envs import experiments
 
 
 def test_flight_paths_are_table1s_episodes(tmp_path):
@@ -15,10 +15,12 @@ def test_flight_paths_are_table1s_episodes(tmp_path):
     folder = tmp_path / "lander" / "rlzoo"
     folder.mkdir(parents=True)
     for condition, mode in (("none", "none"), ("comm", "comm")):
-        make_agent("lander", mode, 1, folder / f"{condition}_seed1.pt", **table1.PRESETS["rlzoo"]["hyperparameters"])
+        make_agent("lander", mode, 1, folder / f"{condition}_seed1.pt", **experiments.PRESETS["rlzoo"]["hyperparameters"])
     # each episode's path starts where the lander does and ends where the episode did: in the zone if it entered
     flights = paths.flights(folder / "comm_seed1.pt", 8, wrong=True)
-    recorded = table1.evaluate_agent("lander", folder / "comm_seed1.pt", "test", 8, tmp_path / "e.json", wrong_message=True)
+    recorded = experiments.evaluate_agent(
+        "lander", folder / "comm_seed1.pt", "test", 8, tmp_path / "e.json", wrong_message=True
+    )
     assert [zone for zone, _, _ in flights] == [e["intent"] for e in recorded["episodes"]]
     assert [entered for _, _, entered in flights] == [bool(e.get("entered_zone")) for e in recorded["episodes"]]
     for (zone, xy, entered), episode in zip(flights, recorded["episodes"]):
@@ -31,7 +33,7 @@ def test_flight_paths_are_table1s_episodes(tmp_path):
     paths.main(args)
     text = out.with_suffix(".md").read_text()
     assert out.with_suffix(".png").stat().st_size > 10_000
-    none = table1.evaluate_agent("lander", folder / "none_seed1.pt", "test", 8, tmp_path / "n.json")["episodes"]
+    none = experiments.evaluate_agent("lander", folder / "none_seed1.pt", "test", 8, tmp_path / "n.json")["episodes"]
     left = np.mean([e["entered_zone"] for e in none if e["intent"] == "left"])
     assert f"| w/o comm (`none`) | 1 | {left:.2f}, " in text
     assert "| oracle" not in text  # no oracle agents: its row is left out, not made up

@@ -9,6 +9,7 @@ import torch
 from conftest import REPO, make_agent, run_script
 
 import envs  # noqa: F401
+from envs import experiments
 from envs.comm import CommWrapper, MessageSource
 from envs.keywords import KeywordIntentClassifier
 from envs.lander import DangerZoneLander
@@ -246,9 +247,7 @@ def test_scripts_train_with_baseline_encoders(tmp_path):
     run = find_run(tmp_path, "SideMerge-v0__ppo_comm_merge", "comm")
     saved = torch.load(run / "agent.pt", weights_only=True)
     assert saved["obs_dim"] == 25 + 2 and saved["args"]["vae_checkpoint"] == "keywords"
-    import table1
-
-    assert table1.condition_of(saved["args"]) == "comm_keywords"
+    assert experiments.condition_of(saved["args"]) == "comm_keywords"
     bad = run_script(
         REPO / "ppo_comm_merge.py", "--vae-checkpoint", "keywords", "--total-timesteps", "512", cwd=tmp_path, check=False
     )

@@ -6,6 +6,7 @@ import sys
 
 import pytest
 
+from envs import experiments, training
 from envs.sweep import Run, last_step, run_sweep
 
 # a stand-in for a training script: progress lines as the PPO scripts print them, its thread setting, a marker
@@ -54,7 +55,7 @@ def test_table1_train_skips_when_every_run_is_finished(tmp_path, capsys):
     import table1
 
     args = table1.Args(domains=("merge",), conditions=("none",), seeds=0, runs_dir=str(tmp_path / "runs"))
-    table1.train(args)  # nothing to do: Ray is not even started
+    training.train(args)  # nothing to do: Ray is not even started
     assert "every run is finished" in capsys.readouterr().out
 
 
@@ -65,7 +66,7 @@ def test_table1_train_resumes_a_run_that_was_cut_short(tmp_path):
     from envs.checkpoint import read_agent
 
     runs = tmp_path / "runs"
-    steps = table1.PRESETS["paper"]["total_timesteps"]["merge"]
+    steps = experiments.PRESETS["paper"]["total_timesteps"]["merge"]
 
     def checkpoint(seed, stamp, **overrides):
         path = runs / f"SideMerge-v0__table1_none__none__{seed}__{stamp}" / "agent.pt"
@@ -78,9 +79,19 @@ def test_table1_train_resumes_a_run_that_was_cut_short(tmp_path):
     damaged = checkpoint(3, 102)
     damaged.write_bytes(damaged.read_bytes()[:500])
     args = table1.Args(domains=("merge",), conditions=("none",), seeds=3, runs_dir=str(runs), skip_shipped=False)
-    argv = {seed: argv for _, _, _, seed, _, argv in table1.training_commands(args)}
+    argv = {seed: argv for _, _, _, seed, _, argv in training.training_commands(args)}
     assert argv[1][1:] == ["ppo_comm_merge.py", "--resume", str(cut_short)]
     assert "--resume" not in argv[2] and "--resume" not in argv[3]  # trained from the start
     finished = {"args": read_agent(cut_short, "merge", for_resume=True)["args"]}
     (cut_short.parent / "eval.json").write_text(json.dumps(finished))  # it finished after all: nothing to do
-    assert 1 not in {seed for _, _, _, seed, _, _ in table1.training_commands(args)}
+    assert 1 not in {seed for _, _, _, seed, _, _ in training.training_commands(args)}
+
+
+def test_a_sweep_has_table1s_defaults():
+    # robustness.py --train describes its runs as a Sweep, table1.py --train by its Args: the same runs either way
+    import dataclasses
+
+    import table1
+
+    for field in dataclasses.fields(training.Sweep):
+        assert getattr(training.Sweep(), field.name) == getattr(table1.Args(), field.name), field.name

@@ -8,6 +8,7 @@ import pytest
 import torch
 from conftest import FULL_CHECKS, REPO, make_agent, run_script, sample_per
 
+from envs import experiments, training
 from envs.comm import MessageSource
 from envs.domains import DOMAINS
 from envs.messages import INTENTS
@@ -22,8 +23,6 @@ def fixture_agents(tmp_path_factory):
             for seed in (1, 2):
                 make_agent(domain, mode, seed, root / domain / f"{condition}_seed{seed}.pt")
     # the lander's second preset: one seed of two conditions, trained (here: saved) with its hyperparameters
-    import table1
-
     (root / "lander" / "rlzoo").mkdir()
     for condition, mode in (("none", "none"), ("oracle", "oracle")):
         make_agent(
@@ -31,7 +30,7 @@ def fixture_agents(tmp_path_factory):
             mode,
             1,
             root / "lander" / "rlzoo" / f"{condition}_seed1.pt",
-            **table1.PRESETS["rlzoo"]["hyperparameters"],
+            **experiments.PRESETS["rlzoo"]["hyperparameters"],
             total_timesteps=3_000_000,
         )
     return root
@@ -319,11 +318,11 @@ def test_shipped_agents_reproduce_their_evaluation(tmp_path):
     defaults = table1.Args()
     table1_rows = ("none", "comm_plain", "comm", "oracle")  # every one in Table 1's domains (overcooked has no comm_plain)
     found = {
-        block: {c: True for c in table1_rows if table1.shipped_files(defaults, domain, preset, c)}
-        for block, domain, preset in table1.sections(defaults)
+        block: {c: True for c in table1_rows if experiments.shipped_files(defaults, domain, preset, c)}
+        for block, domain, preset in experiments.sections(defaults)
     }
-    blocks = [(block, domain) for block, domain, _ in table1.sections(defaults)]
-    assert not table1.missing_agents(found, blocks, table1_rows), found
+    blocks = [(block, domain) for block, domain, _ in experiments.sections(defaults)]
+    assert not experiments.missing_agents(found, blocks, table1_rows), found
     for path in shipped:
         domain, *preset = path.relative_to(agents).parts[:-1]  # <domain>/ (paper) or <domain>/<preset>/
         preset = preset[0] if preset else "paper"
@@ -332,8 +331,8 @@ def test_shipped_agents_reproduce_their_evaluation(tmp_path):
         script = importlib.import_module(f"ppo_comm_{domain}")
         design = {key: script.SCRIPT.saved_args(saved)[key] for key in script.ENV_ARGS}
         if design == {key: getattr(script.Args(), key) for key in script.ENV_ARGS}:  # of the env's current design:
-            assert saved["args"]["total_timesteps"] == table1.PRESETS[preset]["total_timesteps"][domain]
-        assert table1.preset_of(saved["args"]) == preset, path
+            assert saved["args"]["total_timesteps"] == experiments.PRESETS[preset]["total_timesteps"][domain]
+        assert experiments.preset_of(saved["args"]) == preset, path
         curve = json.loads(path.with_name(path.stem + "_curve.json").read_text())
         assert len(curve["steps"]) == len(curve["episodic_return"]) > 10
 
@@ -415,15 +414,15 @@ def test_rlzoo_commands_parse_back_to_the_preset(tmp_path):
         runs_dir=str(tmp_path),
         agents_dir=str(tmp_path / "no_agents"),
     )
-    todo = table1.training_commands(args)  # merge has no rlzoo budget: lander only, seed by seed
+    todo = training.training_commands(args)  # merge has no rlzoo budget: lander only, seed by seed
     assert [(c, s) for _, _, c, s, _, _ in todo] == [(c, s) for s in (1, 2) for c in args.conditions]
     for name, domain, _, _, steps, argv in todo:
         assert (name, domain, steps) == ("lander_rlzoo", "lander", 6_000_000)
         run_args = tyro.cli(ppo_comm_lander.Args, args=argv[2:])
-        assert table1.preset_of(vars(run_args)) == "rlzoo"
+        assert experiments.preset_of(vars(run_args)) == "rlzoo"
         assert run_args.num_envs * run_args.num_steps // run_args.num_minibatches == 64  # RL Zoo's batch_size
-    assert table1.preset_of(vars(ppo_comm_lander.Args())) == "paper"
-    assert table1.preset_of(vars(ppo_comm_lander.Args(gamma=0.999))) == "other"
+    assert experiments.preset_of(vars(ppo_comm_lander.Args())) == "paper"
+    assert experiments.preset_of(vars(ppo_comm_lander.Args(gamma=0.999))) == "other"
 
 
 def test_a_partial_table_never_replaces_the_shipped_one(tmp_path):
@@ -454,18 +453,16 @@ def test_a_partial_table_never_replaces_the_shipped_one(tmp_path):
 
 
 def test_population_condition_in_table1():
-    import table1
-
     base = {"comm_mode": "comm", "vae_checkpoint": "merge"}
-    assert table1.condition_of(base) == "comm"
-    assert table1.condition_of({**base, "partner_deception": [0.0, 0.5], "partner_silence": [0.0, 0.0]}) == "comm_population"
-    assert table1.condition_of({**base, "partner_silence": [0.5, 0.5]}) == "other_partner"
+    assert experiments.condition_of(base) == "comm"
+    assert (
+        experiments.condition_of({**base, "partner_deception": [0.0, 0.5], "partner_silence": [0.0, 0.0]}) == "comm_population"
+    )
+    assert experiments.condition_of({**base, "partner_silence": [0.5, 0.5]}) == "other_partner"
 
 
 def test_encoder_conditions_in_table1():
     # a run with another encoder must never be counted as Table 1's comm or comm_plain
-    import table1
-
     expected = {
         "keywords": "comm_keywords",
         "sbert": "comm_sbert",
@@ -481,26 +478,24 @@ def test_encoder_conditions_in_table1():
         "runs/vae/lander_robust.pt": "comm_robust",
     }
     for encoder, condition in expected.items():
-        assert table1.condition_of({"comm_mode": "comm", "vae_checkpoint": encoder}) == condition, encoder
-    assert table1.condition_spec("comm_plain_z2", "lander") is None  # the 2-d plain VAE is lander's comm_plain
-    assert table1.condition_spec("comm_plain_z2", "merge")["vae_checkpoint"] == "merge_plain_z2"
-    assert table1.condition_spec("comm_keywords", "lander")["message_dim"] == "4"
+        assert experiments.condition_of({"comm_mode": "comm", "vae_checkpoint": encoder}) == condition, encoder
+    assert experiments.condition_spec("comm_plain_z2", "lander") is None  # the 2-d plain VAE is lander's comm_plain
+    assert experiments.condition_spec("comm_plain_z2", "merge")["vae_checkpoint"] == "merge_plain_z2"
+    assert experiments.condition_spec("comm_keywords", "lander")["message_dim"] == "4"
     for condition in ("comm_keywords", "comm_sbert", "comm_plain_z8", "comm_robust", "comm_robust_noisy"):
-        spec = table1.condition_spec(condition, "merge")
-        assert table1.condition_of(spec) == condition  # trains what condition_of names
+        spec = experiments.condition_spec(condition, "merge")
+        assert experiments.condition_of(spec) == condition  # trains what condition_of names
 
 
 def test_noisy_training_partner_conditions():
     # a partner that also spoke noisy copies makes comm_robust_noisy with the robust encoder only: the same
     # training partner with another encoder, or with deception besides, is none of table1's conditions
-    import table1
-
-    spec = table1.condition_spec("comm_robust_noisy", "lander")
+    spec = experiments.condition_spec("comm_robust_noisy", "lander")
     assert spec["vae_checkpoint"] == "lander_robust" and int(spec["train_noise_copies"]) > 0
-    assert table1.condition_of({**spec, "train_noise_copies": 0}) == "comm_robust"
+    assert experiments.condition_of({**spec, "train_noise_copies": 0}) == "comm_robust"
     for other in ({"vae_checkpoint": "lander"}, {"comm_mode": "none"}, {"partner_deception": [0.0, 0.5]}):
-        assert table1.condition_of({**spec, **other}) == "other_partner", other
-    assert table1.condition_spec("comm_robust_noisy", "overcooked") is None  # its script has no such partner
+        assert experiments.condition_of({**spec, **other}) == "other_partner", other
+    assert experiments.condition_spec("comm_robust_noisy", "overcooked") is None  # its script has no such partner
 
 
 @pytest.mark.parametrize("domain", ["lander", "merge"])
@@ -510,10 +505,8 @@ def test_every_training_command_trains_the_condition_it_is_for(tmp_path, domain)
 
     import tyro
 
-    import table1
-
     script = importlib.import_module(DOMAINS[domain].script.removesuffix(".py"))
-    conditions = [c for c in table1.CONDITIONS if table1.condition_spec(c, domain) is not None]
+    conditions = [c for c in experiments.CONDITIONS if experiments.condition_spec(c, domain) is not None]
     argv = ("--print-commands", "--domains", domain, "--presets", "paper", "--conditions", *conditions, "--seeds", "1")
     proc = run_script(REPO / "table1.py", *argv, "--runs-dir", tmp_path, "--agents-dir", tmp_path / "none")
     commands = proc.stdout.splitlines()
@@ -521,22 +514,20 @@ def test_every_training_command_trains_the_condition_it_is_for(tmp_path, domain)
     for condition, command in zip(conditions, commands):
         words = shlex.split(command)
         run_args = tyro.cli(script.Args, args=words[words.index(DOMAINS[domain].script) + 1 :])
-        assert table1.condition_of(vars(run_args)) == condition, command
+        assert experiments.condition_of(vars(run_args)) == condition, command
 
 
 def test_two_way_condition_in_table1(tmp_path):
     # the Overcooked cook that speaks: a condition of that domain only, told apart from the cooks that do not
-    import table1
-
-    assert table1.condition_spec("two_way", "lander") is None and table1.condition_spec("two_way", "merge") is None
-    spec = table1.condition_spec("two_way", "overcooked")
-    assert table1.condition_of(spec) == "two_way" and table1.condition_of({**spec, "speak_every": 0}) == "comm"
-    assert table1.condition_of({**spec, "waiter_encoder": "exact"}) == "other_speaker"
-    assert table1.condition_of({**spec, "vae_checkpoint": "overcooked_plain"}) == "other_speaker"
+    assert experiments.condition_spec("two_way", "lander") is None and experiments.condition_spec("two_way", "merge") is None
+    spec = experiments.condition_spec("two_way", "overcooked")
+    assert experiments.condition_of(spec) == "two_way" and experiments.condition_of({**spec, "speak_every": 0}) == "comm"
+    assert experiments.condition_of({**spec, "waiter_encoder": "exact"}) == "other_speaker"
+    assert experiments.condition_of({**spec, "vae_checkpoint": "overcooked_plain"}) == "other_speaker"
     # only table1's own setting is two_way: speaking every step, the waiter reading with the shipped encoder
-    assert table1.condition_of({**spec, "waiter_encoder": "data/vae/overcooked_cook.pt"}) == "two_way"
+    assert experiments.condition_of({**spec, "waiter_encoder": "data/vae/overcooked_cook.pt"}) == "two_way"
     for other in ({"speak_every": 5}, {"waiter_encoder": "overcooked_cook_plain"}, {"partner_deception": [0.0, 0.5]}):
-        assert table1.condition_of({**spec, **other}) == "other_speaker", other
+        assert experiments.condition_of({**spec, **other}) == "other_speaker", other
     argv = ("--print-commands", "--domains", "overcooked", "--conditions", "comm", "two_way", "--seeds", "1")
     proc = run_script(REPO / "table1.py", *argv, "--runs-dir", tmp_path, "--agents-dir", tmp_path / "none")
     commands = proc.stdout.splitlines()

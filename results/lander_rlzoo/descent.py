@@ -13,14 +13,14 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
-import table1  # noqa: E402
+from envs import experiments  # noqa: E402
 from envs.comm import MessageSource  # noqa: E402
 
 ZONES = ("left", "right", "center", "none")
 
 
 def descent(path, episodes=100):
-    script, args, agent = table1.load_agent("lander", path)
+    script, args, agent = experiments.load_agent("lander", path)
     encoder = script.load_message_encoder(args)
     source = MessageSource.resolve("test", "lander")
     env = script.make_env(
