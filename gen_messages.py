@@ -16,13 +16,10 @@ from __future__ import annotations
 import datetime
 import json
 import math
-import os
 import random
 import re
 import sys
 import time
-import urllib.error
-import urllib.request
 from dataclasses import dataclass
 from typing import Literal
 
@@ -32,6 +29,7 @@ from envs.cli import InputError, bad_input_exits, quote
 from envs.domains import CORPORA, CorpusName
 from envs.embeddings import embedding_hash, embeddings_path, load_embeddings, write_embeddings
 from envs.files import write_json_atomic
+from envs.llm import chat_completion
 from envs.messages import (
     INTENTS,
     MAX_MESSAGE_CHARS,
@@ -107,7 +105,6 @@ STYLE_BRIEF = (
     "statements, negations, synonyms for the key words (the direction, the hazard, the dish), casual slang, "
     "realistic typos, ALL CAPS, and messages of two or three sentences."
 )
-RETRY_HTTP_CODES = {408, 409, 425, 429, 500, 502, 503, 504}
 
 
 def build_prompt(domain: str, intent: str, n: int, examples: list[str]) -> list[dict]:
@@ -123,42 +120,6 @@ def build_prompt(domain: str, intent: str, n: int, examples: list[str]) -> list[
         {"role": "system", "content": "You write diverse, realistic radio messages for a simulation data set."},
         {"role": "user", "content": user},
     ]
-
-
-def chat_completion(args: Args, messages: list[dict]) -> str:
-    """The text of one chat-completions reply, retrying with exponential backoff on errors and time-outs."""
-    url = args.base_url.rstrip("/") + "/chat/completions"
-    payload = json.dumps({"model": args.model, "messages": messages, "temperature": args.temperature}).encode()
-    headers = {"Content-Type": "application/json"}
-    if os.environ.get(args.api_key_env):
-        headers["Authorization"] = f"Bearer {os.environ[args.api_key_env]}"
-    for attempt in range(args.max_retries + 1):
-        delay = args.retry_backoff * 2**attempt
-        try:
-            request = urllib.request.Request(url, data=payload, headers=headers, method="POST")
-            with urllib.request.urlopen(request, timeout=args.timeout) as response:
-                body = json.loads(response.read().decode("utf-8"))
-            content = body["choices"][0]["message"]["content"]
-            if not isinstance(content, str):
-                raise TypeError("message content is not a string")
-            return content
-        except urllib.error.HTTPError as exc:
-            detail = exc.read().decode("utf-8", "replace")[:300]
-            if exc.code not in RETRY_HTTP_CODES:  # a bad key, model name or URL does not get better by retrying
-                raise RuntimeError(f"{url} answered HTTP {exc.code}: {detail}") from exc
-            error = f"HTTP {exc.code}"
-            retry_after = exc.headers.get("Retry-After", "") if exc.headers else ""
-            if retry_after.replace(".", "", 1).isdigit():
-                delay = max(delay, float(retry_after))
-        except (urllib.error.URLError, TimeoutError, ConnectionError, OSError) as exc:
-            error = f"{type(exc).__name__}: {getattr(exc, 'reason', exc)}"
-        except (json.JSONDecodeError, UnicodeDecodeError, KeyError, IndexError, TypeError) as exc:
-            error = f"malformed reply ({type(exc).__name__}: {exc})"
-        if attempt == args.max_retries:
-            raise RuntimeError(f"{url}: gave up after {attempt + 1} attempts, last error: {error}")
-        print(f"    {error}; retry {attempt + 1}/{args.max_retries} in {delay:.1f}s", flush=True)
-        time.sleep(delay)
-    raise AssertionError("unreachable")
 
 
 def parse_reply(content: str) -> list:

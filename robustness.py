@@ -435,18 +435,16 @@ def timing_section(args):
 
 
 def time_llm(args, domain, texts):
-    import gen_messages
+    from envs.llm import Endpoint, chat_completion
 
-    llm = gen_messages.Args(
-        domain=domain, backend="openai", base_url=args.llm_base_url, model=args.llm_model, api_key_env=args.llm_api_key_env
-    )
+    llm = Endpoint(args.llm_base_url, args.llm_model, args.llm_api_key_env)
     intents = ", ".join(INTENTS[domain])
     state = {"k": 0}
 
     def ask():
         text = texts[state["k"] % len(texts)]
         state["k"] += 1
-        gen_messages.chat_completion(
+        chat_completion(
             llm, [{"role": "user", "content": f"Message: {text}\nWhich of {intents} does it mean? Answer with one word."}]
         )
 

@@ -14,6 +14,7 @@ Stage 1, messages and encoders
     ``encoder``       ``MessageEncoder``: message -> latent; the keyword and frozen-SBERT baselines
     ``keywords``      the templated baseline: a domain's keyword rules as an intent classifier
     ``latent_cache``  latents of whole message sources, cached on disk
+    ``llm``           a chat-completions call to an OpenAI-compatible endpoint (new phrasings; robustness timing)
 Stage 2, environments and communication
     ``lander``, ``lander_scripted``   DangerZoneLander-v0, and scripted landers: what the message is worth
     ``merge``, ``merge_scripted``     SideMerge-v0, and scripted drivers: what the message is worth

@@ -364,9 +364,6 @@ def observation_size(script, mode, source):
     return int(np.prod(env.observation_space.shape))
 
 
-PLAIN = {domain: str(REPO / "data" / "vae" / f"{domain}_plain.pt") for domain in ("lander", "merge", "overcooked")}
-
-
 def make_agent(domain, comm_mode, seed, path, **overrides):
     """A checkpoint exactly as a training run writes it, with untrained weights (the shipped plain VAE unless
     ``overrides`` say otherwise)."""
@@ -388,5 +385,6 @@ def make_agent(domain, comm_mode, seed, path, **overrides):
     torch.manual_seed(seed)
     agent = script.Agent(obs_dim, n_actions)
     optimizer = torch.optim.Adam(agent.parameters())
-    args = script.Args(comm_mode=comm_mode, seed=seed, **{"vae_checkpoint": PLAIN[domain], **overrides})
+    plain = str(REPO / "data" / "vae" / f"{domain}_plain.pt")
+    args = script.Args(comm_mode=comm_mode, seed=seed, **{"vae_checkpoint": plain, **overrides})
     script.SCRIPT.save_agent(path, agent, optimizer, args, 1, 0, obs_dim, n_actions)

@@ -253,3 +253,15 @@ def test_other_sbert_models_load_by_path_and_missing_ones_fail_clearly():
     np.testing.assert_allclose(by_path, embed(texts), atol=1e-6)
     with pytest.raises(OSError, match="could not load the Sentence-BERT model"):
         embed(texts, sbert_model="/no/such/sbert-model")
+
+
+def test_an_endpoint_waits_as_gen_messages_does():
+    # robustness.py times an LLM call with envs.llm.Endpoint, gen_messages.py asks with its Args: the same patience
+    import dataclasses
+
+    import gen_messages
+    from envs.llm import Endpoint
+
+    for field in dataclasses.fields(Endpoint):
+        if field.default is not dataclasses.MISSING:
+            assert getattr(gen_messages.Args(), field.name) == field.default, field.name
