@@ -38,7 +38,7 @@ def messages_name(messages: str) -> str:
     return messages if messages in ("train", "test") else Path(messages).stem
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # compared and hashed by identity: it holds classes and functions
 class Script:
     """What a PPO script hands its bookkeeping: its domain and the pieces of it the bookkeeping calls."""
 

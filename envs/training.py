@@ -33,7 +33,7 @@ from envs.files import write_json_atomic
 @dataclass
 class Sweep:
     """The runs of a sweep: every domain, preset (in the domains it has a budget for) and condition, seeds 1 to
-    ``seeds``. The defaults are table1.py's (tests/test_table1.py checks)."""
+    ``seeds``. The defaults are table1.py's (tests/test_sweep.py checks)."""
 
     domains: tuple[str, ...] = ("lander", "merge")
     presets: tuple[str, ...] = ("paper", "rlzoo")
