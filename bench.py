@@ -32,6 +32,8 @@ from typing import Literal
 import torch
 import tyro
 
+from envs.domains import DOMAINS
+from envs.experiments import PRESETS, condition_spec, preset_flags
 from envs.files import write_json_atomic
 from envs.messages import INTENTS, load_corpus
 
@@ -179,7 +181,7 @@ steps = int(sys.argv[1])
 source = MessageSource.resolve("train", script.DOMAIN)
 a = script.Args(comm_mode="none")
 vec = DummyVecEnv([script.make_env(a.env_id, comm_mode="none", source=source, encoder=None, message_every=a.message_every,
-                                   message_dim=a.message_dim, env_kwargs=script.env_kwargs(a), training=True)
+                                   message_dim=a.message_dim, env_kwargs=script.SCRIPT.env_kwargs(a), training=True)
                    for _ in range(a.num_envs)])
 model = PPO("MlpPolicy", vec, learning_rate=lambda f: f * a.learning_rate, n_steps=a.num_steps,
             batch_size=a.num_envs * a.num_steps // a.num_minibatches, n_epochs=a.update_epochs, gamma=a.gamma,
@@ -234,9 +236,6 @@ def _side_by_side(commands: dict, cwd, walls: dict | None = None) -> dict:
     return sps
 
 
-ENV_IDS = {"lander": "DangerZoneLander-v0", "merge": "SideMerge-v0", "overcooked": "KitchenOrders-v0"}
-
-
 def bench_ppo(args: Args) -> dict:
     import tempfile
 
@@ -246,7 +245,8 @@ def bench_ppo(args: Args) -> dict:
         script = os.path.join(here, f"ppo_comm_{domain}.py")
         common = ["--total-timesteps", str(steps), "--eval-episodes", "0", "--exp-name", "bench", "--no-async-envs"]
         none = [script, "--comm-mode", "none", *common]
-        env_sps = _steps_per_s({"env": (ENV_IDS[domain], {})}, args.env_steps * (10 if domain == "lander" else 1))["env"]
+        env_steps = args.env_steps * (10 if domain == "lander" else 1)  # lander steps are ~20x cheaper
+        env_sps = _steps_per_s({"env": (DOMAINS[domain].env_id, {})}, env_steps)["env"]
         with tempfile.TemporaryDirectory() as tmp:
             overhead = _side_by_side({"comm": [script, "--comm-mode", "comm", *common], "none": none}, tmp)
             # its own name: two runs of one seed and mode started in the same second would claim one folder
@@ -299,23 +299,21 @@ def bench_budget(args: Args) -> dict:
     from their SPS and start-up + evaluation time, the wall time of the block's full retrain."""
     import tempfile
 
-    import table1
-
     here = os.path.dirname(os.path.abspath(__file__))
     results, full_retrain_s = {}, 0.0
     for (domain, (preset, conditions)), steps in zip(HEADLINE_BLOCKS.items(), args.budget_steps):
-        budget = table1.PRESETS[preset]["total_timesteps"][domain]
-        script = os.path.join(here, table1.DOMAINS[domain]["script"])
+        budget = PRESETS[preset]["total_timesteps"][domain]
+        script = os.path.join(here, DOMAINS[domain].script)
         rows, block_s = {}, 0.0
         for pair in (conditions[i : i + 2] for i in range(0, len(conditions), 2)):
             commands = {}
             for condition in pair:
-                spec = table1.condition_spec(condition, domain)
+                spec = condition_spec(condition, domain)
                 spec_flags = [a for key, value in spec.items() for a in (f"--{key.replace('_', '-')}", *str(value).split())]
                 commands[condition] = [
                     script,
                     *spec_flags,
-                    *table1.preset_flags(preset),
+                    *preset_flags(preset),
                     "--total-timesteps",
                     str(steps),
                     "--exp-name",

@@ -21,13 +21,10 @@ from __future__ import annotations
 import datetime
 import json
 import math
-import os
 import random
 import re
 import sys
 import time
-import urllib.error
-import urllib.request
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -35,8 +32,10 @@ from typing import Literal
 import tyro
 
 from envs.cli import InputError, bad_input_exits, quote
+from envs.domains import CORPORA, CorpusName
 from envs.embeddings import embedding_hash, embeddings_path, load_embeddings, write_embeddings
 from envs.files import write_json_atomic
+from envs.llm import chat_completion
 from envs.messages import (
     INTENTS,
     MAX_MESSAGE_CHARS,
@@ -52,7 +51,7 @@ from envs.sbert import DEFAULT_SBERT, embed
 
 @dataclass
 class Args:
-    domain: Literal["lander", "merge", "overcooked", "overcooked_cook"] = "lander"
+    domain: CorpusName = "lander"
     """which corpus: data/messages/<domain>.json"""
     backend: Literal["corpus", "openai", "file"] = "corpus"
     """corpus: use the corpus as it is (offline); openai: first ask an OpenAI-compatible endpoint for new
@@ -109,67 +108,20 @@ class Args:
     """seed for the choice of example phrasings shown to the LLM"""
 
 
-# What the LLM is told about each domain and intent. The intent is always where the hazard is / where the
-# merging vehicle comes from, so "keep right" is a `left` message in the lander domain.
-DOMAIN_BRIEFS = {
-    "lander": (
-        "A lunar lander descends toward a landing pad at the bottom centre of the screen. A partner who can see an "
-        "invisible danger zone radios the pilot where the zone is, relative to the descent path to the pad. "
-        "Entering the zone is penalised."
-    ),
-    "merge": (
-        "A car drives on a multi-lane highway. Another vehicle is about to merge into its path from the left or "
-        "from the right, and the driver cannot tell which in advance. A spotter tells the driver from which side "
-        "the merging vehicle approaches, so the driver can make room."
-    ),
-    "overcooked": (
-        "Two cooks share a restaurant kitchen. The cook fills two pots with onions and tomatoes; a waiter, who has "
-        "taken the customers' order, plates and serves the soups. Only the waiter knows which soup the customers "
-        "ordered, and tells the cook. A soup that is not the order earns nothing."
-    ),
-    "overcooked_cook": (
-        "Two cooks share a restaurant kitchen with two pots, a top one and a bottom one. The cook fetches onions and "
-        "tomatoes and fills the pots; the waiter plates and serves the soups and can also fill a pot from its own "
-        "side. The cook tells the waiter which pot the cook is filling, so the waiter fills the other one, or that "
-        "the cook is filling both and the waiter should only plate and serve. The message is about the pots, never "
-        "about which soup to make."
-    ),
-}
-INTENT_BRIEFS = {
-    "lander": {
-        "left": "the danger zone is on the LEFT of the descent path (so e.g. 'keep right' is correct advice)",
-        "right": "the danger zone is on the RIGHT of the descent path (so e.g. 'keep left' is correct advice)",
-        "center": "the danger zone sits DIRECTLY ABOVE THE PAD: do not come straight down the middle, go around it",
-        "none": "there is NO danger zone this time: the sky is clear, any path is fine",
-    },
-    "merge": {
-        "left": "the merging vehicle comes from the LEFT",
-        "right": "the merging vehicle comes from the RIGHT",
-    },
-    "overcooked": {
-        "onion": "the customers ordered ONION SOUP: three onions in the pot, no tomato",
-        "tomato": "the customers ordered TOMATO SOUP: three tomatoes in the pot, no onion",
-        "mixed": "the customers ordered the MIXED SOUP: two onions and one tomato in the pot",
-    },
-    "overcooked_cook": {
-        "top": "the cook is filling the TOP pot, so the waiter should fill the BOTTOM pot (and keep serving)",
-        "bottom": "the cook is filling the BOTTOM pot, so the waiter should fill the TOP pot (and keep serving)",
-        "both": "the cook is filling BOTH pots, so the waiter should not fill any pot: only plate and serve",
-    },
-}
+# What the LLM is told about each domain and intent is the domain's brief and intent_briefs (envs/domains); this is
+# what it is told about every one of them.
 STYLE_BRIEF = (
     "Vary the wording as real people would: terse and long, imperative and descriptive, warnings, indirect "
     "statements, negations, synonyms for the key words (the direction, the hazard, the dish), casual slang, "
     "realistic typos, ALL CAPS, and messages of two or three sentences."
 )
-RETRY_HTTP_CODES = {408, 409, 425, 429, 500, 502, 503, 504}
 
 
 def build_prompt(domain: str, intent: str, n: int, examples: list[str]) -> list[dict]:
     shown = "".join(f"- {e}\n" for e in examples)
     user = (
-        f"{DOMAIN_BRIEFS[domain]}\n\nWrite {n} new, distinct messages the partner could send when "
-        f"{INTENT_BRIEFS[domain][intent]}. {STYLE_BRIEF} Each message is one line of at most "
+        f"{CORPORA[domain].brief}\n\nWrite {n} new, distinct messages the partner could send when "
+        f"{CORPORA[domain].intent_briefs[intent]}. {STYLE_BRIEF} Each message is one line of at most "
         f"{MAX_MESSAGE_CHARS} characters and must be unambiguous about its meaning.\n\n"
         + (f"Examples of the kind of message wanted (do not repeat them):\n{shown}\n" if examples else "")
         + "Reply with a JSON list of strings and nothing else."
@@ -178,42 +130,6 @@ def build_prompt(domain: str, intent: str, n: int, examples: list[str]) -> list[
         {"role": "system", "content": "You write diverse, realistic radio messages for a simulation data set."},
         {"role": "user", "content": user},
     ]
-
-
-def chat_completion(args: Args, messages: list[dict]) -> str:
-    """The text of one chat-completions reply, retrying with exponential backoff on errors and time-outs."""
-    url = args.base_url.rstrip("/") + "/chat/completions"
-    payload = json.dumps({"model": args.model, "messages": messages, "temperature": args.temperature}).encode()
-    headers = {"Content-Type": "application/json"}
-    if os.environ.get(args.api_key_env):
-        headers["Authorization"] = f"Bearer {os.environ[args.api_key_env]}"
-    for attempt in range(args.max_retries + 1):
-        delay = args.retry_backoff * 2**attempt
-        try:
-            request = urllib.request.Request(url, data=payload, headers=headers, method="POST")
-            with urllib.request.urlopen(request, timeout=args.timeout) as response:
-                body = json.loads(response.read().decode("utf-8"))
-            content = body["choices"][0]["message"]["content"]
-            if not isinstance(content, str):
-                raise TypeError("message content is not a string")
-            return content
-        except urllib.error.HTTPError as exc:
-            detail = exc.read().decode("utf-8", "replace")[:300]
-            if exc.code not in RETRY_HTTP_CODES:  # a bad key, model name or URL does not get better by retrying
-                raise RuntimeError(f"{url} answered HTTP {exc.code}: {detail}") from exc
-            error = f"HTTP {exc.code}"
-            retry_after = exc.headers.get("Retry-After", "") if exc.headers else ""
-            if retry_after.replace(".", "", 1).isdigit():
-                delay = max(delay, float(retry_after))
-        except (urllib.error.URLError, TimeoutError, ConnectionError, OSError) as exc:
-            error = f"{type(exc).__name__}: {getattr(exc, 'reason', exc)}"
-        except (json.JSONDecodeError, UnicodeDecodeError, KeyError, IndexError, TypeError) as exc:
-            error = f"malformed reply ({type(exc).__name__}: {exc})"
-        if attempt == args.max_retries:
-            raise RuntimeError(f"{url}: gave up after {attempt + 1} attempts, last error: {error}")
-        print(f"    {error}; retry {attempt + 1}/{args.max_retries} in {delay:.1f}s", flush=True)
-        time.sleep(delay)
-    raise AssertionError("unreachable")
 
 
 def parse_reply(content: str) -> list:

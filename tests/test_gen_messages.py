@@ -301,3 +301,15 @@ def test_record_files_updates_only_the_files_given(tmp_path):
     after = read_manifest(tmp_path / "MANIFEST.json")
     assert after["b.npz"] == before["b.npz"] and after["a.json"]["bytes"] == len("changed")
     assert after == read_manifest(write_manifest(tmp_path))  # what rewriting the whole manifest gives
+
+
+def test_an_endpoint_waits_as_gen_messages_does():
+    # robustness.py times an LLM call with envs.llm.Endpoint, gen_messages.py asks with its Args: the same patience
+    import dataclasses
+
+    import gen_messages
+    from envs.llm import Endpoint
+
+    for field in dataclasses.fields(Endpoint):
+        if field.default is not dataclasses.MISSING:
+            assert getattr(gen_messages.Args(), field.name) == field.default, field.name
