@@ -281,9 +281,8 @@ def compute_gae(rewards, values, dones, next_value, next_done, gamma, gae_lambda
     return torch.from_numpy(advantages).to(device), torch.from_numpy(advantages + values).to(device)
 
 
-def ppo_loss(agent, obs, actions, logprobs, advantages, returns, values, args):
-    """PPO's clipped loss on one minibatch (CleanRL's, unchanged) and its diagnostics: (loss, pg_loss, v_loss,
-    entropy_loss, old_approx_kl, approx_kl, clipfrac). A function so that --compile-update can compile it."""
+def ppo_loss(agent, obs, actions, logprobs, mb_advantages, returns, values, args):
+    """CleanRL's PPO loss on one minibatch, and its diagnostics; a function, so that --compile-update can compile it."""
     _, newlogprob, entropy, newvalue = agent.get_action_and_value(obs, actions)
     logratio = newlogprob - logprobs
     ratio = logratio.exp()
@@ -294,7 +293,6 @@ def ppo_loss(agent, obs, actions, logprobs, advantages, returns, values, args):
         approx_kl = ((ratio - 1) - logratio).mean()
         clipfrac = ((ratio - 1.0).abs() > args.clip_coef).float().mean()
 
-    mb_advantages = advantages
     if args.norm_adv:
         mb_advantages = (mb_advantages - mb_advantages.mean()) / (mb_advantages.std() + 1e-8)
 
@@ -307,11 +305,7 @@ def ppo_loss(agent, obs, actions, logprobs, advantages, returns, values, args):
     newvalue = newvalue.view(-1)
     if args.clip_vloss:
         v_loss_unclipped = (newvalue - returns) ** 2
-        v_clipped = values + torch.clamp(
-            newvalue - values,
-            -args.clip_coef,
-            args.clip_coef,
-        )
+        v_clipped = values + torch.clamp(newvalue - values, -args.clip_coef, args.clip_coef)
         v_loss_clipped = (v_clipped - returns) ** 2
         v_loss_max = torch.max(v_loss_unclipped, v_loss_clipped)
         v_loss = 0.5 * v_loss_max.mean()
@@ -473,17 +467,10 @@ if __name__ == "__main__":
             np.random.shuffle(b_inds)
             for start in range(0, args.batch_size, args.minibatch_size):
                 end = start + args.minibatch_size
-                mb_inds = torch.from_numpy(b_inds[start:end])  # one index tensor for the 7 lookups below
-
+                mb_inds = torch.from_numpy(b_inds[start:end])  # one index tensor for the 6 lookups below
+                minibatch = (b_obs, b_actions.long(), b_logprobs, b_advantages, b_returns, b_values)
                 loss, pg_loss, v_loss, entropy_loss, old_approx_kl, approx_kl, clipfrac = minibatch_loss(
-                    agent,
-                    b_obs[mb_inds],
-                    b_actions.long()[mb_inds],
-                    b_logprobs[mb_inds],
-                    b_advantages[mb_inds],
-                    b_returns[mb_inds],
-                    b_values[mb_inds],
-                    args,
+                    agent, *(x[mb_inds] for x in minibatch), args
                 )
                 clipfracs += [clipfrac.item()]
 
