@@ -4,7 +4,10 @@ multi-agent domain).
 ``gym.make("KitchenOrders-v0")`` — registered in ``envs/__init__.py``, 400 steps per episode (Overcooked's
 standard horizon). Built on the MDP layer of the ``overcooked`` package (a maintained fork of
 HumanCompatibleAI's overcooked_ai), not its ``Overcooked`` multi-agent env, whose potential-based shaping
-crashes with random actions.
+crashes with random actions. The state is the package's ``OvercookedState``; it steps by
+``envs/overcooked_fast.py``'s ``KitchenDynamics``, equal to the package's ``get_state_transition`` state for
+state and a fraction of its cost (``fast_kitchen=False`` steps with the package's own, which
+``tests/test_overcooked.py`` compares it with).
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from overcooked.mdp.actions import Action, Direction
 from overcooked.mdp.overcooked_mdp import OvercookedGridworld, OvercookedState
 
 from envs.messages import INTENTS
+from envs.overcooked_fast import KitchenDynamics
 
 # The two rooms: the cook (1) on the left with the onion (O) and tomato (T) dispensers, the waiter (2) on the
 # right with the dishes (D), the serving window (S) and its own dispensers, mirrored (tomatoes at the top,
@@ -92,11 +96,13 @@ class KitchenOrdersEnv(gym.Env):
     - `render_mode`: `"rgb_array"` frames as the overcooked package draws the kitchen.
     - `orders=tuple(ORDERS)`: the orders sampled at reset (uniformly); `reset(options={"order": "onion"})`
       fixes one for that episode.
+    - `fast_kitchen=True`: step the kitchen with `envs.overcooked_fast.KitchenDynamics`; `False`: with the
+      overcooked package's `get_state_transition` (the same states, ~20x slower).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 8}
 
-    def __init__(self, render_mode: str | None = None, orders=tuple(ORDERS)):
+    def __init__(self, render_mode: str | None = None, orders=tuple(ORDERS), fast_kitchen: bool = True):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.render_mode = render_mode
@@ -113,6 +119,7 @@ class KitchenOrdersEnv(gym.Env):
                 "delivery_reward": SOUP_REWARD,
             },
         )
+        self.kitchen = KitchenDynamics(self.mdp) if fast_kitchen else None
         self.pots = sorted(self.mdp.get_pot_locations(), key=lambda p: p[1])  # top, bottom
         self.width, self.height = self.mdp.width, self.mdp.height
         floor = [(x, y) for y, row in enumerate(self.mdp.terrain_mtx) for x, c in enumerate(row) if c == " "]
@@ -148,7 +155,10 @@ class KitchenOrdersEnv(gym.Env):
         waiter_reward, _ = self._placement(1, waiter_action, cook_put)
         shaping = cook_reward + waiter_reward
         served = self._served_soup(waiter_action)
-        self.state, _ = self.mdp.get_state_transition(self.state, (cook_action, waiter_action))
+        if self.kitchen is not None:
+            self.state = self.kitchen.step(self.state, (cook_action, waiter_action))
+        else:
+            self.state, _ = self.mdp.get_state_transition(self.state, (cook_action, waiter_action))
         right = int(served is not None and Counter(served) == Counter(ORDERS[self.order]))
         self.soups += served is not None
         self.right_soups += right

@@ -151,6 +151,165 @@ def test_two_ingredients_into_one_pot_in_one_step_are_judged_one_after_the_other
         assert len(env.pot_ingredients(top)) == min(sum(inside) + 2, 3)
 
 
+def state_dump(x):
+    """Everything a kitchen state holds, with its classes, in order (the dict order of the pots and counters
+    too): players, held objects, soups and their ingredients, cooking ticks, orders, timestep. A soup's
+    ``_recipe`` is left out: a cache the package fills when asked."""
+    from overcooked.mdp.overcooked_mdp import ObjectState, OvercookedState, PlayerState, Recipe
+
+    if isinstance(x, (OvercookedState, PlayerState, ObjectState)):
+        return type(x).__name__, [(k, state_dump(v)) for k, v in vars(x).items() if k != "_recipe"]
+    if isinstance(x, Recipe):
+        return "Recipe", x.ingredients
+    if isinstance(x, dict):
+        return "dict", [(k, state_dump(v)) for k, v in x.items()]
+    if isinstance(x, (list, tuple)):
+        return type(x).__name__, [state_dump(v) for v in x]
+    return type(x).__name__, repr(x)
+
+
+def mutable_parts(state) -> set:
+    """The ids of a state's mutable parts: players, objects, the objects dict, ingredient and order lists."""
+    objects = [*state.objects.values(), *(p.held_object for p in state.players if p.held_object is not None)]
+    soups = [o for o in objects if o.name == "soup"]
+    objects += [ingredient for soup in soups for ingredient in soup._ingredients]
+    lists = [state.objects, state._all_orders, state._bonus_orders, *(soup._ingredients for soup in soups)]
+    return {id(part) for part in [*state.players, *objects, *lists]}
+
+
+def assert_equal_steps(ours, theirs):
+    """Two results of reset or step equal in values, dtypes and types."""
+    assert len(ours) == len(theirs)
+    for value, other in zip(ours, theirs):
+        if isinstance(value, np.ndarray):
+            assert value.dtype == other.dtype and value.shape == other.shape and value.tobytes() == other.tobytes()
+        else:
+            assert type(value) is type(other) and repr(value) == repr(other)
+
+
+def test_the_fast_kitchen_plays_whole_episodes_as_the_overcooked_package():
+    """envs/overcooked_fast.py against the package's get_state_transition: whole episodes of random and scripted
+    cooks, silent and speaking (what they tell the waiter), every order, several seeds; the same states,
+    observations, rewards, terminations and infos at every step."""
+    from envs.overcooked_fast import KitchenDynamics
+
+    fast, package = KitchenOrdersEnv(), KitchenOrdersEnv(fast_kitchen=False)
+    assert isinstance(fast.kitchen, KitchenDynamics) and package.kitchen is None
+    steps, soups, told = 0, 0, set()
+    for seed in range(4):
+        for order in ORDERS:
+            for cook in ("random", "scripted", "scripted, speaking"):
+                rng = np.random.default_rng([seed, len(cook)])
+                plan = PLANS[(seed + len(cook)) % len(PLANS)]
+                assert_equal_steps(*(env.reset(seed=seed, options={"order": order}) for env in (fast, package)))
+                for t in range(400):
+                    if cook == "random" or (cook.endswith("speaking") and t % 25 == 0):
+                        said = COOK_INTENTS[int(rng.integers(len(COOK_INTENTS)))]
+                        fast.tell_waiter(said)
+                        package.tell_waiter(said)
+                        told.add(said)
+                    action = int(rng.integers(6)) if cook == "random" else cook_action(fast, plan)
+                    previous = fast.state  # kept alive, so that no id of its parts is taken again
+                    ours, theirs = fast.step(action), package.step(action)
+                    assert_equal_steps(ours, theirs)
+                    assert state_dump(fast.state) == state_dump(package.state), (seed, order, cook, t)
+                    assert not mutable_parts(previous) & mutable_parts(fast.state), "the new state shares a part with the old"
+                    steps += 1
+                soups += ours[4]["soups"]
+    assert steps == 4 * 3 * 3 * 400 and soups > 200 and told == set(COOK_INTENTS)
+
+
+def random_kitchen_state(env, rng):
+    """A state the package accepts that episodes rarely or never reach: both players anywhere on the floor (in
+    one room, next to each other: collisions; often facing a pot, the window or a counter), holding anything,
+    soups of any contents and tick in the pots (some with their own cook_time), objects and soups on the
+    counters."""
+    from overcooked.mdp.overcooked_mdp import ObjectState, OvercookedState, PlayerState, SoupState
+
+    def soup(position, cook_time=None):
+        onions = int(rng.integers(4))
+        tomatoes = int(rng.integers(4 - onions))
+        if onions + tomatoes == 0:
+            return None
+        ingredients = [ObjectState(name, position) for name in ["onion"] * onions + ["tomato"] * tomatoes]
+        return SoupState(position, ingredients, int(rng.choice([-1, -1, 0, 5, 9, 10, 10, 12])), cook_time)
+
+    def thing(position):
+        name = rng.choice(["onion", "tomato", "dish", "dish", "soup", "soup", "nothing"])
+        if name == "soup":
+            return SoupState.get_soup(position, 2, 1, cooking_tick=10)  # a soup in hand is ready
+        return None if name == "nothing" else ObjectState(str(name), position)
+
+    floor = sorted(env.floor)
+    cells = [floor[k] for k in rng.choice(len(floor), 2, replace=False)]
+    if rng.random() < 0.5:  # the waiter next to the cook
+        x, y = cells[0]
+        near = [c for c in [(x + 1, y), (x - 1, y), (x, y + 1), (x, y - 1)] if c in env.floor]
+        cells[1] = near[int(rng.integers(len(near)))]
+    facing = [Direction.ALL_DIRECTIONS[int(rng.integers(4))] for _ in cells]
+    for k, (x, y) in enumerate(cells):
+        features = [d for d in Direction.ALL_DIRECTIONS if env.mdp.get_terrain_type_at_pos((x + d[0], y + d[1])) in "PSX"]
+        if features and rng.random() < 0.5:
+            facing[k] = features[int(rng.integers(len(features)))]
+    players = [PlayerState(c, d, thing(c)) for c, d in zip(cells, facing)]
+    objects = {}
+    for pot in env.pots:
+        if rng.random() < 0.7 and (inside := soup(pot, 15 if rng.random() < 0.2 else None)) is not None:
+            objects[pot] = inside
+    for counter in env.mdp.get_counter_locations():
+        if rng.random() < 0.15 and (on_it := thing(counter)) is not None:
+            objects[counter] = on_it
+    return OvercookedState(players, objects, all_orders=env.mdp.start_all_orders, timestep=int(rng.integers(400)))
+
+
+def test_the_fast_kitchen_steps_any_state_as_the_overcooked_package():
+    """KitchenDynamics.step against get_state_transition from random states (counters, collisions, soups
+    everywhere), random joint actions, three steps from each; neither changes the state it is given, both
+    refuse an illegal action, and KitchenDynamics refuses a kitchen it was not written for."""
+    import types
+
+    from envs.overcooked_fast import KitchenDynamics
+
+    env = KitchenOrdersEnv()
+    kitchen, rng = KitchenDynamics(env.mdp), np.random.default_rng(0)
+    seen = dict.fromkeys(("collision", "counter", "plated", "served", "potted", "cooked"), 0)
+    for _ in range(1000):
+        state = random_kitchen_state(env, rng)
+        given = state_dump(state)
+        for _ in range(3):
+            joint = tuple(Action.ALL_ACTIONS[int(rng.choice(6, p=[0.15, 0.15, 0.15, 0.15, 0.1, 0.3]))] for _ in range(2))
+            theirs, _ = env.mdp.get_state_transition(state, joint)
+            ours = kitchen.step(state, joint)
+            dumped = state_dump(ours)
+            assert dumped == state_dump(theirs), (state, joint)
+            assert state_dump(state) == given, "the state given was changed"
+            targets = [
+                (p.position[0] + a[0], p.position[1] + a[1]) if a in Direction.ALL_DIRECTIONS else p.position
+                for p, a in zip(state.players, joint)
+            ]
+            targets = [t if t in env.floor else p.position for t, p in zip(targets, state.players)]
+            seen["collision"] += targets[0] == targets[1] or targets == list(state.player_positions)[::-1]
+            on_counters = [[p for p in s.objects if p not in env.pots] for s in (state, ours)]
+            seen["counter"] += on_counters[0] != on_counters[1]
+            held = [[p.held_object.name if p.held_object else None for p in s.players] for s in (state, ours)]
+            faces = [env.mdp.get_terrain_type_at_pos(Action.move_in_direction(*p.pos_and_or)) for p in state.players]
+            seen["plated"] += ["dish", "soup"] in [[held[0][k], held[1][k]] for k in range(2)]
+            seen["served"] += ["soup", None, "S"] in [[held[0][k], held[1][k], faces[k]] for k in range(2)]
+            pots = [[len(s.objects[p].ingredients) if p in s.objects else 0 for p in env.pots] for s in (state, ours)]
+            seen["potted"] += any(after > before for before, after in zip(*pots))
+            seen["cooked"] += any(o.name == "soup" and o._cooking_tick == 1 for o in ours.objects.values())
+            state, given = ours, dumped
+    assert all(count >= 10 for count in seen.values()), seen
+    env.reset(seed=0)
+    for step in (kitchen.step, env.mdp.get_state_transition):
+        with pytest.raises(ValueError, match="Illegal action"):
+            step(env.state, ("jump", Action.STAY))
+    for players, old_dynamics in ((3, True), (2, False)):
+        mdp = types.SimpleNamespace(num_players=players, old_dynamics=old_dynamics)
+        with pytest.raises(ValueError, match="two-player kitchens with old_dynamics"):
+            KitchenDynamics(mdp)
+
+
 def test_telling_the_waiter_which_pot_is_worth_far_more_than_its_error():
     # a smaller version of python -m envs.overcooked_scripted: 2 tuning and 3 evaluation seeds
     r = value_of_speaking(range(2), range(500, 503))
