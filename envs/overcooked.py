@@ -12,6 +12,7 @@ state and a fraction of its cost (``fast_kitchen=False`` steps with the package'
 
 from __future__ import annotations
 
+import functools
 import os
 from collections import Counter, deque
 
@@ -21,7 +22,7 @@ from overcooked.mdp.actions import Action, Direction
 from overcooked.mdp.overcooked_mdp import OvercookedGridworld, OvercookedState
 
 from envs.messages import INTENTS
-from envs.overcooked_fast import KitchenDynamics
+from envs.overcooked_fast import KitchenDynamics, soup_cook_time, soup_is_cooking, soup_is_ready
 
 # The two rooms: the cook (1) on the left with the onion (O) and tomato (T) dispensers, the waiter (2) on the
 # right with the dishes (D), the serving window (S) and its own dispensers, mirrored (tomatoes at the top,
@@ -48,6 +49,9 @@ PLACEMENT_REWARD = 3.0  # shaping: an ingredient into a pot that the order still
 ACTIONS = (Direction.NORTH, Direction.SOUTH, Direction.EAST, Direction.WEST, Action.STAY, Action.INTERACT)
 HELD = (None, "onion", "tomato", "dish", "soup")
 ORDER_INGREDIENTS = ("onion", "tomato")
+# the observation's one-hots of the cook's facing and of what a player holds, built once
+FACING = {d: [float(d == e) for e in Direction.ALL_DIRECTIONS] for d in Direction.ALL_DIRECTIONS}
+HOLDING = {held: [float(held == h) for h in HELD] for held in HELD}
 
 
 def needs(pot_ingredients, order: str) -> Counter:
@@ -56,6 +60,13 @@ def needs(pot_ingredients, order: str) -> Counter:
     missing = Counter(ORDERS[order]) - Counter(pot_ingredients)
     extra = Counter(pot_ingredients) - Counter(ORDERS[order])
     return Counter() if extra else missing
+
+
+@functools.cache
+def missing_ingredients(pot_ingredients: tuple, order: str) -> tuple:
+    """The ingredients ``needs`` lists, sorted (onion first): what the waiter fetches, and what the shaping
+    rewards; remembered, as both ask at every step."""
+    return tuple(sorted(needs(pot_ingredients, order)))
 
 
 class KitchenOrdersEnv(gym.Env):
@@ -207,7 +218,7 @@ class KitchenOrdersEnv(gym.Env):
         soup = self.state.get_object(pot) if self.state.has_object(pot) else None
         if len(inside) >= 3 or (soup is not None and not soup.is_idle):
             return 0.0, None  # the pot takes nothing more
-        return (PLACEMENT_REWARD if ingredient in needs(inside, self.order) else 0.0), (pot, ingredient)
+        return (PLACEMENT_REWARD if ingredient in missing_ingredients(inside, self.order) else 0.0), (pot, ingredient)
 
     def dispensers(self, ingredient: str) -> list:
         """Where ``ingredient`` (onion or tomato) is dispensed, in both rooms."""
@@ -232,18 +243,20 @@ class KitchenOrdersEnv(gym.Env):
             x, y = player.position
             obs += [x / (self.width - 1), y / (self.height - 1)]
             if index == 0:
-                obs += [float(player.orientation == d) for d in Direction.ALL_DIRECTIONS]
-            held = player.get_object().name if player.has_object() else None
-            obs += [float(held == h) for h in HELD]
+                obs += FACING.get(player.orientation, [0.0] * 4)
+            held = player.held_object.name if player.held_object is not None else None
+            obs += HOLDING.get(held, [0.0] * len(HELD))
         for pot in self.pots:
-            soup = self.state.get_object(pot) if self.state.has_object(pot) else None
+            soup = self.state.objects.get(pot)
             ingredients = soup.ingredients if soup else []
             obs += [ingredients.count("onion") / 3, ingredients.count("tomato") / 3]
-            cooking = bool(soup and soup.is_cooking)
-            obs += [float(cooking), soup.cook_time_remaining / COOK_TIME if cooking else 0.0]
-            obs += [float(bool(soup and soup.is_ready))]
-        obs.append(1.0 - self.t / 400)
-        return np.clip(np.array(obs, np.float32), 0.0, 1.0)
+            cooking = bool(soup and soup_is_cooking(soup))
+            # the cooking time left, clipped to [0, 1] (a soup given a longer cook_time than the pot's)
+            left = min(max(0, soup_cook_time(soup) - soup._cooking_tick) / COOK_TIME, 1.0) if cooking else 0.0
+            obs += [float(cooking), left]
+            obs += [float(bool(soup and soup_is_ready(soup)))]
+        obs.append(max(1.0 - self.t / 400, 0.0))  # clipped at 0 past the 400th step (without the TimeLimit)
+        return np.array(obs, np.float32)  # every other entry is within [0, 1] by construction
 
     def _info(self) -> dict:
         return {
@@ -259,12 +272,19 @@ def path_to(env: KitchenOrdersEnv, player: int, target_tiles, blocked=()) -> obj
     """The first action of a shortest path that brings ``player`` next to one of ``target_tiles`` and facing
     it (breadth-first over floor cells; moving against a non-floor tile turns without moving), or INTERACT
     when it already faces one. STAY when none can be reached."""
-    state = env.state
-    start, facing = state.players[player].position, state.players[player].orientation
-    targets = set(target_tiles)
+    player_state = env.state.players[player]
+    return first_action(
+        env.floor, player_state.position, player_state.orientation, frozenset(target_tiles), frozenset(blocked)
+    )
+
+
+@functools.cache
+def first_action(floor: frozenset, start: tuple, facing: tuple, targets: frozenset, blocked: frozenset) -> object:
+    """``path_to``'s answer from ``start`` facing ``facing``, remembered: the scripted players ask at every step,
+    from the few cells of a small kitchen."""
     if (start[0] + facing[0], start[1] + facing[1]) in targets:
         return Action.INTERACT
-    floor = env.floor - set(blocked)
+    floor = floor - blocked
     first_move, queue = {start: None}, deque([start])  # cell -> the first action of the path to it
     while queue:
         cell = queue.popleft()
@@ -296,26 +316,26 @@ class Waiter:
 
     def act(self, state):
         env, waiter = self.env, state.players[1]
-        held = waiter.get_object().name if waiter.has_object() else None
+        held = waiter.held_object.name if waiter.held_object is not None else None
         cook = [state.players[0].position]
-        soups = {p: state.get_object(p) for p in env.pots if state.has_object(p)}
-        ready = [p for p, soup in soups.items() if soup.is_ready]
+        soups = {p: state.objects[p] for p in env.pots if p in state.objects}
+        ready = [p for p, soup in soups.items() if soup_is_ready(soup)]
         if held == "soup":
             return path_to(env, 1, env.mdp.get_serving_locations(), cook)
         own = self._pots()
         if held in ORDER_INGREDIENTS:
-            takers = [p for p in own if held in needs(env.pot_ingredients(p), env.order)]
+            takers = [p for p in own if held in missing_ingredients(env.pot_ingredients(p), env.order)]
             if not takers:
                 waiter.remove_object()  # the bin
                 return Action.STAY
             return path_to(env, 1, takers[:1], cook)
         if held is None:
-            missing = needs(env.pot_ingredients(own[0]), env.order) if own and not ready else None
+            missing = missing_ingredients(env.pot_ingredients(own[0]), env.order) if own and not ready else ()
             if missing:  # fetch what its pot lacks, onions first
-                return path_to(env, 1, env.dispensers(sorted(missing)[0]), cook)
+                return path_to(env, 1, env.dispensers(missing[0]), cook)
             return path_to(env, 1, env.mdp.get_dish_dispenser_locations(), cook)
         # with a dish: plate a ready soup, else wait facing the pot that will be ready first
-        waiting = sorted(soups, key=lambda p: (not soups[p].is_cooking, -len(soups[p].ingredients)))
+        waiting = sorted(soups, key=lambda p: (not soup_is_cooking(soups[p]), -len(soups[p]._ingredients)))
         action = path_to(env, 1, (ready or waiting or env.pots)[:1], cook)
         return action if ready or action != Action.INTERACT else Action.STAY
 

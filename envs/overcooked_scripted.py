@@ -17,7 +17,7 @@ import itertools
 import numpy as np
 from overcooked.mdp.actions import Action
 
-from envs.overcooked import ACTIONS, COOK_INTENTS, ORDERS, KitchenOrdersEnv, needs, path_to
+from envs.overcooked import ACTIONS, COOK_INTENTS, ORDERS, KitchenOrdersEnv, missing_ingredients, path_to
 
 PLANS = tuple(itertools.product(ORDERS, repeat=2))  # (top pot's soup, bottom pot's soup)
 TUNE_SEEDS, EVAL_SEEDS = range(20), range(1000, 1100)
@@ -30,7 +30,7 @@ def cook_action(env: KitchenOrdersEnv, plan) -> int:
     held = cook.get_object().name if cook.has_object() else None
     idle = [not state.has_object(p) or state.get_object(p).is_idle for p in env.pots]
     lacking = [
-        needs(env.pot_ingredients(p), soup) if free and soup is not None else None
+        missing_ingredients(env.pot_ingredients(p), soup) if free and soup is not None else None
         for p, soup, free in zip(env.pots, plan, idle)
     ]
     if held is not None:  # into a pot whose soup lacks it; else hold it until one does
@@ -39,8 +39,8 @@ def cook_action(env: KitchenOrdersEnv, plan) -> int:
     else:
         missing = next((m for m in lacking if m), None)
         if missing is None:  # its pots busy: fetch the first ingredient of its next soup (the top pot's first)
-            missing = {ORDERS[next(soup for soup in plan if soup is not None)][0]: 1}
-        ingredient = sorted(missing)[0]
+            missing = (ORDERS[next(soup for soup in plan if soup is not None)][0],)
+        ingredient = missing[0]
         action = path_to(env, 0, env.dispensers(ingredient))
     return ACTIONS.index(action)
 
