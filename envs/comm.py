@@ -253,7 +253,7 @@ class CommWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def _observe(self, obs, info):
         info = {**info, "message": self.message, "intent": self.named_intent if self.message else ""}
-        return np.concatenate([obs, self.message_vector]).astype(np.float32), info
+        return np.concatenate([obs, self.message_vector], dtype=np.float32), info
 
     def reset(self, *, seed=None, options=None):
         obs, info = self.env.reset(seed=seed, options=options)

@@ -62,6 +62,7 @@ class CookSpeech(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if source.domain != SPEECH_DOMAIN:
             raise ValueError(f"the cook speaks phrasings of {SPEECH_DOMAIN}, got a source of {source.domain}")
         self.source, self.reading, self.speak_every = source, reading, speak_every
+        self.kitchen = env.unwrapped  # whose waiter hears the cook; looked up once, not through every wrapper each step
         self.action_space = gym.spaces.MultiDiscrete([env.action_space.n, len(COOK_INTENTS)])
         self.rng = np.random.default_rng()
         self._clear()
@@ -85,7 +86,7 @@ class CookSpeech(gym.Wrapper, gym.utils.RecordConstructorArgs):
             texts = self.source.phrasings[self.cook_intent]
             self.cook_message = texts[int(self.rng.integers(len(texts)))]
             heard = self.cook_intent if self.reading is None else self.reading.understand(self.cook_message)
-            self.env.unwrapped.tell_waiter(heard)
+            self.kitchen.tell_waiter(heard)
             self.said[self.cook_intent] += 1
             self.understood += heard == self.cook_intent
         self.t += 1
