@@ -16,6 +16,7 @@ Stage 2, environments and communication
     ``overcooked``, ``overcooked_scripted``   KitchenOrders-v0 (Overcooked, a waiter who knows the order), and
                       scripted cooks: what the message is worth
     ``highway_fast``  bit-identical, faster highway-env road, vehicles and observation for SideMerge
+    ``overcooked_fast``   the overcooked package's state transition for our kitchen, state for state, faster
     ``comm``          the heuristic partner and the message slot of the observation (``CommWrapper``)
     ``partners``      unreliable partners: typos, chatter, deception, silence
     ``wrappers``      small wrappers of the PPO training loop

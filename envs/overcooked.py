@@ -49,9 +49,10 @@ PLACEMENT_REWARD = 3.0  # shaping: an ingredient into a pot that the order still
 ACTIONS = (Direction.NORTH, Direction.SOUTH, Direction.EAST, Direction.WEST, Action.STAY, Action.INTERACT)
 HELD = (None, "onion", "tomato", "dish", "soup")
 ORDER_INGREDIENTS = ("onion", "tomato")
-# the observation's one-hots of the cook's facing and of what a player holds, built once
+# the observation's one-hots of the cook's facing and of what a player holds, and an empty pot's features, built once
 FACING = {d: [float(d == e) for e in Direction.ALL_DIRECTIONS] for d in Direction.ALL_DIRECTIONS}
 HOLDING = {held: [float(held == h) for h in HELD] for held in HELD}
+NOT_FACING, NOT_HOLDING, EMPTY_POT = [0.0] * len(Direction.ALL_DIRECTIONS), [0.0] * len(HELD), [0.0] * 5
 
 
 def needs(pot_ingredients, order: str) -> Counter:
@@ -238,23 +239,23 @@ class KitchenOrdersEnv(gym.Env):
         return None
 
     def _obs(self) -> np.ndarray:
-        obs = []
-        for index, player in enumerate(self.state.players):
-            x, y = player.position
-            obs += [x / (self.width - 1), y / (self.height - 1)]
-            if index == 0:
-                obs += FACING.get(player.orientation, [0.0] * 4)
-            held = player.held_object.name if player.held_object is not None else None
-            obs += HOLDING.get(held, [0.0] * len(HELD))
+        cook, waiter = self.state.players
+        obs = [cook.position[0] / (self.width - 1), cook.position[1] / (self.height - 1)]
+        obs += FACING.get(cook.orientation, NOT_FACING)
+        obs += HOLDING.get(cook.held_object.name if cook.held_object is not None else None, NOT_HOLDING)
+        obs += [waiter.position[0] / (self.width - 1), waiter.position[1] / (self.height - 1)]
+        obs += HOLDING.get(waiter.held_object.name if waiter.held_object is not None else None, NOT_HOLDING)
         for pot in self.pots:
             soup = self.state.objects.get(pot)
-            ingredients = soup.ingredients if soup else []
-            obs += [ingredients.count("onion") / 3, ingredients.count("tomato") / 3]
-            cooking = bool(soup and soup_is_cooking(soup))
+            if soup is None:
+                obs += EMPTY_POT
+                continue
+            ingredients, tick = soup.ingredients, soup._cooking_tick
+            cook_time = soup_cook_time(soup) if tick >= 0 else None  # none before it starts (no recipe yet)
+            cooking, ready = tick >= 0 and tick < cook_time, tick >= 0 and tick >= cook_time
             # the cooking time left, clipped to [0, 1] (a soup given a longer cook_time than the pot's)
-            left = min(max(0, soup_cook_time(soup) - soup._cooking_tick) / COOK_TIME, 1.0) if cooking else 0.0
-            obs += [float(cooking), left]
-            obs += [float(bool(soup and soup_is_ready(soup)))]
+            left = min(max(0, cook_time - tick) / COOK_TIME, 1.0) if cooking else 0.0
+            obs += [ingredients.count("onion") / 3, ingredients.count("tomato") / 3, float(cooking), left, float(ready)]
         obs.append(max(1.0 - self.t / 400, 0.0))  # clipped at 0 past the 400th step (without the TimeLimit)
         return np.array(obs, np.float32)  # every other entry is within [0, 1] by construction
 
