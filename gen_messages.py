@@ -65,7 +65,8 @@ class Args:
     force: bool = False
     """recompute the embeddings even if the content hash says they are up to date"""
     check_sizes: bool = True
-    """enforce the shipped-corpus minimums (150 phrasings per intent, a third held out); off for small corpora"""
+    """enforce the shipped-corpus minimums (150 phrasings per intent, 30 in a tutorial domain; a third held out); off for
+    small corpora"""
     debug: bool = False
     """on bad input (a corpus or --input file that breaks a rule) show the traceback too (or SEEDS_DEBUG=1)"""
 

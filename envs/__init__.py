@@ -1,5 +1,5 @@
 """Shared, tested code of the project, one concern per module. Importing ``envs`` (or any submodule) registers the
-environments with Gymnasium and imports nothing else, so it stays cheap.
+environment of every domain (``envs.domains``) with Gymnasium and imports nothing else, so it stays cheap.
 
 Domains
     ``domains``       one module per domain (``domains/lander.py``, ...): what is specific to it and is not its
@@ -43,9 +43,8 @@ Files and bad input
 
 from gymnasium.envs.registration import register, registry
 
-if "DangerZoneLander-v0" not in registry:
-    register(id="DangerZoneLander-v0", entry_point="envs.lander:DangerZoneLander", max_episode_steps=600)
-if "SideMerge-v0" not in registry:
-    register(id="SideMerge-v0", entry_point="envs.merge:SideMergeEnv", max_episode_steps=256)
-if "KitchenOrders-v0" not in registry:
-    register(id="KitchenOrders-v0", entry_point="envs.overcooked:KitchenOrdersEnv", max_episode_steps=400)
+from envs.domains import DOMAINS
+
+for _domain in DOMAINS.values():  # each domain's env, as its module names it (envs/domains/<name>.py)
+    if _domain.env_id not in registry:
+        register(id=_domain.env_id, entry_point=_domain.entry_point, max_episode_steps=_domain.max_episode_steps)

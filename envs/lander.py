@@ -1,6 +1,7 @@
 """Lunar Lander with an invisible danger zone (the paper's Lunar Lander domain).
 
-``gym.make("DangerZoneLander-v0")`` — registered in ``envs/__init__.py``, episode cap 600 steps (paper A.1).
+``gym.make("DangerZoneLander-v0")`` — registered by ``envs/__init__.py`` from its domain (``envs/domains/lander.py``),
+episode cap 600 steps (paper A.1).
 """
 
 from __future__ import annotations

@@ -1,6 +1,7 @@
 """Highway merge with a vehicle cutting in from a side the agent cannot observe (the paper's Merge domain).
 
-``gym.make("SideMerge-v0")`` — registered in ``envs/__init__.py``, episode cap 256 steps (paper A.2).
+``gym.make("SideMerge-v0")`` — registered by ``envs/__init__.py`` from its domain (``envs/domains/merge.py``),
+episode cap 256 steps (paper A.2).
 
 Stock ``merge-v0`` has one on-ramp on the right, so the side of the merge is never in doubt. Here
 two merge lanes flank a three-lane highway and a vehicle rides on each, level with the ego; at a

@@ -28,6 +28,7 @@ from envs.files import REPO_ROOT
 INTENTS = {name: domain.intents for name, domain in CORPORA.items()}
 SPLITS = ("train", "test")
 MIN_PHRASINGS_PER_INTENT = 150
+MIN_TUTORIAL_PHRASINGS_PER_INTENT = 30  # a tutorial domain's hand-written corpus (envs.domains.base.Domain.tutorial)
 MIN_TEST_FRACTION = 1 / 3
 MAX_MESSAGE_CHARS = 300  # a radio message, not an essay; longer LLM replies are rejected
 # a user's messages file (--eval-messages, --train-messages, table1.py --messages): what SBERT encodes in about a
@@ -110,10 +111,15 @@ def validate_message(text) -> str | None:
     return None
 
 
+def min_phrasings(domain: str) -> int:
+    """The phrasings per intent a shipped corpus of ``domain`` needs: 150, or 30 in a tutorial domain."""
+    return MIN_TUTORIAL_PHRASINGS_PER_INTENT if CORPORA[domain].tutorial else MIN_PHRASINGS_PER_INTENT
+
+
 def validate_corpus(corpus: dict, domain: str | None = None, *, check_sizes: bool = True) -> None:
     """Raise ``CorpusError`` listing every problem: schema, intents, bad phrasings, duplicates, leakage.
 
-    ``check_sizes`` enforces the shipped-corpus minimums (150 phrasings per intent, a third held out);
+    ``check_sizes`` enforces the shipped-corpus minimums (``min_phrasings`` per intent, a third held out);
     tests and small user corpora can turn it off.
     """
     problems = []
@@ -154,8 +160,8 @@ def validate_corpus(corpus: dict, domain: str | None = None, *, check_sizes: boo
                     seen[key] = (intent, split)
         if check_sizes and all(isinstance(splits.get(s), list) for s in SPLITS):
             n_train, n_test = len(splits["train"]), len(splits["test"])
-            if n_train + n_test < MIN_PHRASINGS_PER_INTENT:
-                problems.append(f"{intent}: {n_train + n_test} phrasings, need at least {MIN_PHRASINGS_PER_INTENT}")
+            if n_train + n_test < min_phrasings(domain):
+                problems.append(f"{intent}: {n_train + n_test} phrasings, need at least {min_phrasings(domain)}")
             if n_test < MIN_TEST_FRACTION * (n_train + n_test) - 1e-9:
                 problems.append(f"{intent}: only {n_test} of {n_train + n_test} phrasings are held out as test")
     if problems:

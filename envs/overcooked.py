@@ -1,10 +1,10 @@
 """Overcooked with an order only the partner knows: a learned cook and a scripted waiter (the paper's proposed
 multi-agent domain).
 
-``gym.make("KitchenOrders-v0")`` — registered in ``envs/__init__.py``, 400 steps per episode (Overcooked's
-standard horizon). Built on the MDP layer of the ``overcooked`` package (a maintained fork of
-HumanCompatibleAI's overcooked_ai), not its ``Overcooked`` multi-agent env, whose potential-based shaping
-crashes with random actions.
+``gym.make("KitchenOrders-v0")`` — registered by ``envs/__init__.py`` from its domain (``envs/domains/overcooked.py``),
+400 steps per episode (Overcooked's standard horizon). Built on the MDP layer of the ``overcooked`` package (a
+maintained fork of HumanCompatibleAI's overcooked_ai), not its ``Overcooked`` multi-agent env, whose potential-based
+shaping crashes with random actions.
 """
 
 from __future__ import annotations

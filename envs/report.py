@@ -141,6 +141,8 @@ def speech_lines(block) -> list[str]:
 
 def block_title(domain: str, preset: str) -> str:
     """The heading of a domain's block: the preset's title, or its own for a domain the paper has no runs of."""
+    if DOMAINS[domain].tutorial and preset == "paper":
+        return f"{domain}, CleanRL's default PPO settings (a tutorial domain, not the paper's: docs/new_domain.md)"
     return f"{domain}, {PRESETS[preset].get('titles', {}).get(domain, PRESETS[preset]['title'])}"
 
 
@@ -228,6 +230,8 @@ def markdown(result) -> str:
             f"{paper['none']['mean']} +- {paper['none']['se']}, Cohen's d {paper['cohens_d']}, "
             f"p < {paper['p_below']}."
             if paper
+            else "Paper: not a domain of the paper (a tutorial domain: docs/new_domain.md)."
+            if DOMAINS[domain].tutorial
             else "Paper: not a domain of the paper (it proposes Overcooked as future work).",
             "",
         ]

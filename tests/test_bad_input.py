@@ -14,6 +14,7 @@ from conftest import REPO, assert_one_line_error, find_run, make_agent, run_scri
 from envs.checkpoint import CheckpointError, read_agent
 from envs.cli import bad_input_exits, quote
 from envs.comm import MessagesError, MessageSource, check_source
+from envs.domains import DOMAINS
 from envs.embeddings import array_digest, load_embeddings
 from envs.manifest import DamagedFile, check, write_manifest
 from envs.sbert import UnreadableMessage
@@ -490,8 +491,9 @@ def test_help_says_what_the_script_does(script):
             assert computed not in help_text
         flag = help_text[help_text.index("--torch-deterministic") : help_text.index("--cuda")]
         assert "cudnn.deterministic" in flag and "=False" not in flag
+    domains = "--domains [{" + ",".join(DOMAINS) + "}"  # every registered domain (envs/domains), in its order
     if script == "table1.py":
-        assert "--domains [{lander,merge,overcooked}" in help_text
+        assert domains in help_text
     if script == "robustness.py":
         assert "--sections [{scenarios,partners,encoders,timing}" in help_text
-        assert "--domains [{lander,merge,overcooked}" in help_text
+        assert domains in help_text

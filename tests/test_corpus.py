@@ -6,7 +6,7 @@ import pytest
 from conftest import tiny_corpus
 
 from envs.embeddings import embedding_hash, embeddings_path, load_embeddings
-from envs.messages import INTENTS, MIN_PHRASINGS_PER_INTENT, CorpusError, flatten, load_corpus, normalise, validate_corpus
+from envs.messages import INTENTS, CorpusError, flatten, load_corpus, min_phrasings, normalise, validate_corpus
 
 
 @pytest.mark.parametrize("domain", sorted(INTENTS))
@@ -17,7 +17,7 @@ def test_shipped_corpus_schema_and_sizes(domain):
     assert corpus["provenance"]["history"], "the corpus must say how it was made"
     for intent, splits in corpus["intents"].items():
         n_train, n_test = len(splits["train"]), len(splits["test"])
-        assert n_train + n_test >= MIN_PHRASINGS_PER_INTENT, intent
+        assert n_train + n_test >= min_phrasings(domain), intent  # 150, or 30 in a tutorial domain
         assert n_test * 3 >= n_train + n_test, f"{intent}: less than a third held out"
         assert all(isinstance(t, str) and t.strip() for t in splits["train"] + splits["test"])
 

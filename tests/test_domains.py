@@ -2,6 +2,7 @@
 
 import importlib
 
+import gymnasium as gym
 import pytest
 from conftest import REPO
 
@@ -31,6 +32,8 @@ def test_an_rl_domain_agrees_with_its_script(name):
     assert (script.DOMAIN, args.env_id, args.total_timesteps) == (name, domain.env_id, domain.total_timesteps)
     assert args.message_dim == domain.latent_dim and args.vae_checkpoint == name
     assert (REPO / domain.scripted).exists() and domain.read_scripted is not None
+    spec = gym.spec(domain.env_id)  # registered from the domain (envs/__init__.py)
+    assert (spec.entry_point, spec.max_episode_steps) == (domain.entry_point, domain.max_episode_steps)
     assert next(iter(domain.scenarios.values())) == {}, "the first scenario is the training one"
     assert set(domain.intent_facts) | set(domain.fact_intents) <= set(domain.facts)
     assert all(set(intents) <= set(domain.intents) for intents in domain.fact_intents.values())

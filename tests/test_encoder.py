@@ -10,6 +10,7 @@ from conftest import REPO
 
 from envs.checkpoint import CheckpointError
 from envs.comm import MessageSource, PrecomputedLatents
+from envs.domains import CORPORA
 from envs.encoder import MessageEncoder, checkpoint_path
 from envs.latent_cache import encode_cached
 from envs.messages import INTENTS, load_corpus
@@ -138,11 +139,12 @@ def nearest_centroid_accuracy(encoder, domain):
 @pytest.mark.parametrize("domain", sorted(INTENTS))
 def test_shipped_encoder_understands_unseen_wording(domain, session_encoder):
     encoder = session_encoder(domain)
-    assert encoder.latent_dim == {"lander": 2, "merge": 32, "overcooked": 8, "overcooked_cook": 8}[domain]
+    assert encoder.latent_dim == CORPORA[domain].latent_dim
     accuracy = nearest_centroid_accuracy(encoder, domain)
     # the shipped encoders' measured accuracies are 0.950, 0.988, 0.944 and 0.956 (docs/encoders.md,
-    # docs/overcooked.md: the waiter's order and the cook's pot)
-    assert accuracy >= {"lander": 0.95, "merge": 0.95, "overcooked": 0.93, "overcooked_cook": 0.94}[domain]
+    # docs/overcooked.md: the waiter's order and the cook's pot); a tutorial domain's is its metrics file's
+    if not CORPORA[domain].tutorial:
+        assert accuracy >= {"lander": 0.95, "merge": 0.95, "overcooked": 0.93, "overcooked_cook": 0.94}[domain]
     metrics = json.loads(checkpoint_path(domain).with_name(f"{domain}_metrics.json").read_text())
     assert abs(metrics["held_out_intent_accuracy_centroid"] - accuracy) < 0.01, "metrics file is stale"
 

@@ -37,6 +37,9 @@ class Domain:
     # RL: a domain with an environment and a PPO script ("" for a corpus only)
     script: str = ""  # the PPO script, run from the repository root
     env_id: str = ""
+    # what envs/__init__.py registers with Gymnasium: register(env_id, entry_point, max_episode_steps)
+    entry_point: str = ""  # "<module>:<class>" of the environment
+    max_episode_steps: int | None = None
     total_timesteps: int = 0  # the paper preset's budget (Table 1, and the script's default)
     # what an episode is judged by besides its return (the script's episode_facts), as Table 1 shows them: the first
     # also in its wrong-message column; fact_intents: a fact over the episodes of these intents only
@@ -52,3 +55,6 @@ class Domain:
     # robustness.py's unseen scenarios: name -> env arguments on top of the training env's (the first: {}, the
     # training scenario itself)
     scenarios: dict[str, dict] = field(default_factory=dict)
+    # a tutorial domain (docs/new_domain.md), not one of the paper's: its hand-written corpus may be smaller
+    # (envs.messages.min_phrasings), its Table 1 block says what it is, and it is in no script's default --domains
+    tutorial: bool = False

@@ -86,6 +86,8 @@ LANDER = Domain(
     train_negations=("The {wrong} side is safe.", "All quiet on the {wrong}.", "Nothing to worry about on the {wrong}."),
     script="ppo_comm_lander.py",
     env_id="DangerZoneLander-v0",
+    entry_point="envs.lander:DangerZoneLander",
+    max_episode_steps=600,  # paper A.1
     total_timesteps=5_000_000,  # paper A.1
     # steps_in_zone first: the wrong-message column shows it (where the agent flies, beyond whether it enters the
     # zone at all); a zone can be entered only where there is one: both are over those episodes
