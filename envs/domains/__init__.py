@@ -19,6 +19,7 @@ REGISTERED = (
     "envs.domains.lander:LANDER",
     "envs.domains.merge:MERGE",
     "envs.domains.overcooked:OVERCOOKED",
+    "envs.domains.doors:DOORS",
 )
 
 
