@@ -1,13 +1,13 @@
 """Overcooked with an order only the partner knows: a learned cook and a scripted waiter (the paper's proposed
 multi-agent domain).
 
-``gym.make("KitchenOrders-v0")`` — registered in ``envs/__init__.py``, 400 steps per episode (Overcooked's
-standard horizon). Built on the MDP layer of the ``overcooked`` package (a maintained fork of
-HumanCompatibleAI's overcooked_ai), not its ``Overcooked`` multi-agent env, whose potential-based shaping
-crashes with random actions. The state is the package's ``OvercookedState``; it steps by
-``envs/overcooked_fast.py``'s ``KitchenDynamics``, equal to the package's ``get_state_transition`` state for
-state and a fraction of its cost (``fast_kitchen=False`` steps with the package's own, which
-``tests/test_overcooked.py`` compares it with).
+``gym.make("KitchenOrders-v0")`` — registered by ``envs/__init__.py`` from its domain (``envs/domains/overcooked.py``),
+400 steps per episode (Overcooked's standard horizon). Built on the MDP layer of the ``overcooked`` package (a
+maintained fork of HumanCompatibleAI's overcooked_ai), not its ``Overcooked`` multi-agent env, whose potential-based
+shaping crashes with random actions. The state is the package's ``OvercookedState``; it steps by
+``envs/overcooked_fast.py``'s ``KitchenDynamics``, equal to the package's ``get_state_transition`` state for state
+and a fraction of its cost (``fast_kitchen=False`` steps with the package's own, which ``tests/test_overcooked.py``
+compares it with).
 """
 
 from __future__ import annotations
