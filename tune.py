@@ -1,6 +1,6 @@
 """Hyperparameter search for a domain's PPO: Optuna's TPE sampler on Ray Tune, ASHA stopping the trials that lag.
 
-    python tune.py --domain merge                        # 32 trials, 2 at a time on a local Ray (~1.5 h here)
+    python tune.py --domain merge                        # 32 trials, 2 at a time on a local Ray
     python tune.py --domain lander --trial-budget 3000000 --num-samples 24
     python tune.py --domain merge --resume               # a killed search goes on where it stopped
     python tune.py --domain merge --ray-address auto     # trials spread over a running Ray cluster
