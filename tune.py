@@ -301,11 +301,14 @@ def write_record(results, args, out: Path, refs: dict[str, float], budget: int) 
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)  # the matplotlib plots
     trials = []
     for result in results:
+        if result.config is None:  # a trial the sampler had not proposed yet when the search stopped
+            continue
         metrics = result.metrics or {}
         history = result.metrics_dataframe
         trials.append(
             {
-                "trial_id": metrics.get("trial_id") or Path(result.path).name,
+                "trial_id": metrics.get("trial_id") or Path(result.path).name.split("_")[1],
+                "number": int(Path(result.path).name.split("_")[2]),  # Ray Tune's trial_<id>_<n>_...: the order of trials
                 "settings": {k: result.config[k] for k in SPACE_KEYS},
                 "num_minibatches": result.config.get("num_minibatches"),
                 "finished": bool(metrics.get("final")),
@@ -319,7 +322,7 @@ def write_record(results, args, out: Path, refs: dict[str, float], budget: int) 
                 "error": str(result.error).splitlines()[0] if result.error else None,
             }
         )
-    trials.sort(key=lambda t: t["trial_id"])
+    trials.sort(key=lambda t: t["number"])  # the order the sampler proposed them in
     finished = [t for t in trials if t["finished"]]
     best = max(finished, key=lambda t: t["score"], default=None)
     meta = {
@@ -353,7 +356,9 @@ def write_record(results, args, out: Path, refs: dict[str, float], budget: int) 
         for name, plot in (("history", plot_optimization_history), ("importances", plot_param_importances)):
             ax = plot(study)
             ax.figure.set_size_inches(8, 5)
-            ax.set_title(f"{args.domain}: {ax.get_title(loc='left')} ({len(finished)} finished trials)", loc="left")
+            title = ax.get_title(loc="left") or ax.get_title()  # Optuna sets one or the other
+            ax.set_title("")
+            ax.set_title(f"{args.domain}: {title} ({len(finished)} finished trials)", loc="left")
             ax.figure.tight_layout()
             ax.figure.savefig(out / f"{name}.png", dpi=100)
             plt.close(ax.figure)
@@ -362,7 +367,8 @@ def write_record(results, args, out: Path, refs: dict[str, float], budget: int) 
 
 def search_wall_s(results) -> float:
     """Seconds from the first trial's start to the last trial's last report (a resumed search: the pause too)."""
-    spans = [(m["timestamp"] - m.get("time_total_s", 0.0), m["timestamp"]) for m in (r.metrics or {} for r in results) if m]
+    ended = [m for m in (r.metrics or {} for r in results) if "timestamp" in m]
+    spans = [(m["timestamp"] - m.get("time_total_s", 0.0), m["timestamp"]) for m in ended]
     return round(max(e for _, e in spans) - min(s for s, _ in spans), 1) if spans else 0.0
 
 
