@@ -193,8 +193,7 @@ def run_command(domain: str, condition: str, config: dict, run_args) -> list[str
     argv += ["--eval-messages", "train", "--eval-seed", str(run_args["eval_seed"])]
     argv += ["--eval-episodes", str(run_args["eval_episodes"]), "--runs-dir", run_args["runs_dir"]]
     argv += ["--exp-name", run_args["exp_name"], "--save-every", "10"]
-    if domain == "merge":
-        argv.append("--no-async-envs")  # the trial's one CPU: no env worker processes
+    argv.append("--no-async-envs")  # the trial's one CPU: no env worker processes (merge's default has them)
     return argv
 
 
@@ -350,7 +349,7 @@ def write_record(results, args, out: Path, refs: dict[str, float], budget: int) 
     write_json_atomic(out / "best.json", record)
     if len(finished) >= 2:  # Optuna's own plots, from a study holding the finished trials
         study = optuna.create_study(direction="maximize", study_name=f"tune_{args.domain}")
-        distributions = distributions_of(optuna.distributions)
+        distributions = distributions_of()
         for t in finished:
             study.add_trial(optuna.trial.create_trial(params=t["settings"], distributions=distributions, value=t["score"]))
         for name, plot in (("history", plot_optimization_history), ("importances", plot_param_importances)):
@@ -372,25 +371,14 @@ def search_wall_s(results) -> float:
     return round(max(e for _, e in spans) - min(s for s, _ in spans), 1) if spans else 0.0
 
 
-def distributions_of(space) -> dict:
-    """The search space as Optuna distributions (for the record's study; the same ranges as ``search_space``)."""
-    return {
-        "learning_rate": space.FloatDistribution(5e-5, 2e-3, log=True),
-        "num_envs": space.CategoricalDistribution([4, 8, 16]),
-        "num_steps": space.CategoricalDistribution([64, 128, 256, 512, 1024]),
-        "minibatch_size": space.CategoricalDistribution([32, 64, 128, 256, 512]),
-        "update_epochs": space.IntDistribution(2, 10),
-        "gamma": space.CategoricalDistribution([0.95, 0.98, 0.99, 0.995, 0.999]),
-        "gae_lambda": space.CategoricalDistribution([0.8, 0.9, 0.95, 0.98, 1.0]),
-        "ent_coef": space.FloatDistribution(1e-4, 0.05, log=True),
-        "clip_coef": space.CategoricalDistribution([0.1, 0.2, 0.3]),
-        "clip_vloss": space.CategoricalDistribution([True, False]),
-        "vf_coef": space.FloatDistribution(0.25, 1.0),
-        "max_grad_norm": space.CategoricalDistribution([0.3, 0.5, 1.0, 5.0]),
-        "anneal_lr": space.CategoricalDistribution([True, False]),
-        "hidden_width": space.CategoricalDistribution([64, 128, 256]),
-        "norm_obs": space.CategoricalDistribution([True, False]),
-    }
+def distributions_of() -> dict:
+    """The search space as Optuna distributions (for the record's study): read off one draw of ``search_space``,
+    which has no conditional parameters, so the ranges are written in one place."""
+    import optuna
+
+    trial = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0)).ask()
+    search_space(trial)
+    return trial.distributions
 
 
 if __name__ == "__main__":

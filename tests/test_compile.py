@@ -60,50 +60,22 @@ def test_compiled_update_tracks_the_eager_one(clip_vloss):
     assert (eager_agent.critic[0].weight - initial["critic.0.weight"]).abs().max() > 1e-3  # the updates moved it
 
 
+def tiny_compiled_run(tmp_path, exp_name, env=None):
+    """A two-iteration lander run with --compile-update, no evaluation."""
+    argv = ("--compile-update", "--comm-mode", "none", "--num-envs", "2", "--num-steps", "64", "--total-timesteps", "256")
+    argv += ("--eval-episodes", "0", "--runs-dir", tmp_path / "runs", "--exp-name", exp_name)
+    return run_script("ppo_comm_lander.py", *argv, env=env)
+
+
 def test_without_a_compiler_the_script_says_so_and_trains_eagerly(tmp_path):
-    proc = run_script(
-        "ppo_comm_lander.py",
-        "--compile-update",
-        "--comm-mode",
-        "none",
-        "--num-envs",
-        "2",
-        "--num-steps",
-        "64",
-        "--total-timesteps",
-        "256",
-        "--eval-episodes",
-        "0",
-        "--runs-dir",
-        tmp_path / "runs",
-        "--exp-name",
-        "nocxx",
-        env={"CXX": "/nonexistent/g++"},
-    )
+    proc = tiny_compiled_run(tmp_path, "nocxx", env={"CXX": "/nonexistent/g++"})
     lines = [line for line in proc.stderr.splitlines() if "--compile-update" in line]
     assert lines == ["--compile-update: no C++ compiler (/nonexistent/g++ not on the PATH); the update runs eagerly"]
     assert (find_run(tmp_path, "DangerZoneLander-v0__nocxx", "none") / "agent.pt").exists()
 
 
 def test_a_compiled_run_trains_and_says_how_long_compiling_took(tmp_path):
-    proc = run_script(
-        "ppo_comm_lander.py",
-        "--compile-update",
-        "--comm-mode",
-        "none",
-        "--num-envs",
-        "2",
-        "--num-steps",
-        "64",
-        "--total-timesteps",
-        "256",
-        "--eval-episodes",
-        "0",
-        "--runs-dir",
-        tmp_path / "runs",
-        "--exp-name",
-        "cxx",
-    )
+    proc = tiny_compiled_run(tmp_path, "cxx")
     assert "--compile-update: the loss compiled in " in proc.stdout
     saved = torch.load(find_run(tmp_path, "DangerZoneLander-v0__cxx", "none") / "agent.pt", weights_only=False)
     assert saved["args"]["compile_update"] and saved["iteration"] == 2

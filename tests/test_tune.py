@@ -40,7 +40,7 @@ def test_the_first_trial_is_todays_preset(domain):
     today = {**vars(script.Args()), **preset}
     for key in ("num_minibatches", *(k for k in tune.SPACE_KEYS if k != "minibatch_size")):
         assert getattr(args, key) == today[key], key
-    distributions = tune.distributions_of(optuna.distributions)
+    distributions = tune.distributions_of()
     assert set(point) == set(distributions)
     for key, value in point.items():  # inside the space, so the sampler can place it
         assert distributions[key]._contains(distributions[key].to_internal_repr(value)), key
