@@ -5,7 +5,8 @@
 
 Sections so far: `encoder` (latency of MessageEncoder per message, cached and uncached, and batch
 throughput, on the shipped checkpoints); `envs` (env steps/s with random actions, ours against the stock
-env, measured in alternating rounds so that both see the same machine load, and the Kinematics
+env, or for the Overcooked kitchen against the overcooked package's own transition (`fast_kitchen=False`),
+measured in alternating rounds so that both see the same machine load, and the Kinematics
 observation alone, pandas against numpy, on the same states). Each figure is measured in this run, on
 this machine; `load_average` says how busy the machine was. `ppo`: training throughput (env steps/s
 including updates) of `ppo_comm_<domain>.py` in `comm` against `none` mode, two runs side by side with
@@ -128,6 +129,10 @@ def bench_envs(args: Args) -> dict:
         },
         args.env_steps,
     )
+    kitchen = _steps_per_s(
+        {"ours": ("KitchenOrders-v0", {}), "package_transition": ("KitchenOrders-v0", {"fast_kitchen": False})},
+        args.env_steps * 4,
+    )
     # the observation alone, on the same states of stock merge-v0 (its traffic and obstacle)
     env = gym.make("merge-v0").unwrapped
     env.reset(seed=0)
@@ -156,6 +161,11 @@ def bench_envs(args: Args) -> dict:
             "ours_with_highway_env_simulation_steps_per_s": round(merge["ours_highway_env_sim"]),
             "stock_merge-v0_steps_per_s": round(merge["stock"]),
             "ratio": round(merge["ours"] / merge["stock"], 2),
+        },
+        "overcooked": {
+            "ours_steps_per_s": round(kitchen["ours"]),
+            "with_the_overcooked_package_transition_steps_per_s": round(kitchen["package_transition"]),
+            "ratio": round(kitchen["ours"] / kitchen["package_transition"], 2),
         },
         "kinematics_observation": {
             "pandas_us": round(1e6 * pandas_s / n),
