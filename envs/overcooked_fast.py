@@ -4,8 +4,8 @@
 and logs a dozen event types for reward shaping. At every step it deep-copies the state through the
 constructors, whose order lists are rebuilt and sorted (each ``Recipe`` comparison counts its ingredients
 twice: ``Recipe.__int__``), validates the whole state, looks up pot states and judges every potting by a
-search over recipes, for events and rewards ``envs/overcooked.py`` never reads (it computes its own). That
-was ~230 us of a kitchen step. ``KitchenDynamics.step`` does what the transition does to the state and
+search over recipes, for events and rewards ``envs/overcooked.py`` never reads (it computes its own): 149 us
+a step here, against 22 us for ``KitchenDynamics.step``, which does what the transition does to the state and
 nothing else: copy it (into the package's own ``PlayerState``, ``ObjectState``, ``SoupState`` and
 ``OvercookedState``, so everything that reads ``env.state`` reads it as before), resolve the interactions
 (player 0 first), the moves and their collisions, then the cooking (``old_dynamics``: a full pot starts
@@ -13,8 +13,8 @@ by itself).
 
 It is equal to the package's, state for state: the same positions, orientations, held objects, pots and
 counters (in the same dict order), cooking ticks, orders and timestep. What it leaves out is what does not
-touch the state: the event log and the rewards it returns (the env ignores them), and the checks of the
-actions and the state (an illegal action is still refused). ``KitchenOrdersEnv(fast_kitchen=False)`` steps
+touch the state: the event log and the rewards it returns (the env ignores them), and the check that the state
+is valid (an illegal action is still refused). ``KitchenOrdersEnv(fast_kitchen=False)`` steps
 with the package's own transition; ``tests/test_overcooked.py`` runs whole episodes both ways and compares
 them at every step.
 """
