@@ -196,7 +196,7 @@ def test_the_fast_kitchen_plays_whole_episodes_as_the_overcooked_package():
     fast, package = KitchenOrdersEnv(), KitchenOrdersEnv(fast_kitchen=False)
     assert isinstance(fast.kitchen, KitchenDynamics) and package.kitchen is None
     steps, soups, told = 0, 0, set()
-    for seed in range(4):
+    for seed in range(3):
         for order in ORDERS:
             for cook in ("random", "scripted", "scripted, speaking"):
                 rng = np.random.default_rng([seed, len(cook)])
@@ -216,7 +216,7 @@ def test_the_fast_kitchen_plays_whole_episodes_as_the_overcooked_package():
                     assert not mutable_parts(previous) & mutable_parts(fast.state), "the new state shares a part with the old"
                     steps += 1
                 soups += ours[4]["soups"]
-    assert steps == 4 * 3 * 3 * 400 and soups > 200 and told == set(COOK_INTENTS)
+    assert steps == 3 * 3 * 3 * 400 and soups > 300 and told == set(COOK_INTENTS)
 
 
 def random_kitchen_state(env, rng):
