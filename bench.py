@@ -323,7 +323,7 @@ def bench_budget(args: Args) -> dict:
                 commands[condition] = [
                     script,
                     *spec_flags,
-                    *preset_flags(preset),
+                    *preset_flags(preset, domain),
                     "--total-timesteps",
                     str(steps),
                     "--exp-name",

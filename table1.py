@@ -34,7 +34,8 @@ class Args:
     """which domains to tabulate"""
     presets: tuple[Preset, ...] = ("paper", "rlzoo")
     """training hyperparameter sets (envs.experiments.PRESETS), each in the domains it has a budget for: paper (the
-    scripts' CleanRL defaults; agents in <agents_dir>/<domain>/) and rlzoo (lander only; <agents_dir>/<domain>/rlzoo/)"""
+    scripts' CleanRL defaults; agents in <agents_dir>/<domain>/), rlzoo (lander only; <agents_dir>/<domain>/rlzoo/)
+    and tuned (each domain's hyperparameter search, tune.py, where one has run; <agents_dir>/<domain>/tuned/)"""
     conditions: tuple[Condition, ...] = ("none", "comm_plain", "comm", "oracle")
     """which conditions (rows); missing agents are reported, not invented"""
     messages: tuple[str, ...] = ("test",)

@@ -38,7 +38,7 @@ import tyro
 
 from envs.cli import InputError, bad_input_exits, check_at_least, check_ray_address
 from envs.domains import DOMAINS, DomainName
-from envs.experiments import PRESETS, script_of
+from envs.experiments import PRESETS, hyperparameters, script_of
 from envs.files import git_commit, write_json_atomic
 from envs.references import scripted_references
 
@@ -113,7 +113,7 @@ def baseline_point(domain: str) -> dict:
     """Today's settings of the domain (BASELINE_PRESET over the script's defaults) in the space's terms: the
     search's first trial, so the record says what the search gained over them."""
     script = script_of(domain)
-    settings = {**vars(script.Args()), **PRESETS[BASELINE_PRESET[domain]]["hyperparameters"]}
+    settings = {**vars(script.Args()), **hyperparameters(BASELINE_PRESET[domain], domain)}
     point = {key: settings[key] for key in SPACE_KEYS if key != "minibatch_size"}
     point["minibatch_size"] = settings["num_envs"] * settings["num_steps"] // settings["num_minibatches"]
     return point

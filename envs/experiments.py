@@ -17,35 +17,66 @@ from envs.domains import DOMAINS
 from envs.evaluation import pool_seeds
 from envs.partners import WrongIntentPartner
 
-# Training hyperparameters on top of the scripts' defaults (CleanRL's PPO, which the paper used) and budgets.
+# Training hyperparameters on top of the scripts' defaults (CleanRL's PPO, which the paper used) and budgets, per
+# domain: a preset exists in the domains it has a budget for.
 # rlzoo: RL Baselines3 Zoo's tuned PPO for LunarLander (hyperparams/ppo.yml: 16 envs x 1024 steps, minibatch 64,
 # 4 epochs, gamma 0.999, GAE lambda 0.98, entropy 0.01; SB3's constant learning rate 3e-4, no value clipping),
 # lander only: with the paper's settings `none` seldom learned to land in the per-step design
 # (results/lander_pilot/). Its budget, 6M, is six times RL Zoo's 1M for the zone-free lander: in the pilot of
 # the design that ends the episode in the zone (results/lander_ends_pilot/), comm at 3M barely led none.
+# tuned: the best trial of each domain's hyperparameter search (tune.py; its record under "search"), at the
+# search's trial budget, the domain's own budget.
+RLZOO_LANDER = {
+    "num_envs": 16,
+    "num_steps": 1024,
+    "num_minibatches": 256,
+    "update_epochs": 4,
+    "gamma": 0.999,
+    "gae_lambda": 0.98,
+    "ent_coef": 0.01,
+    "learning_rate": 3e-4,
+    "anneal_lr": False,
+    "clip_vloss": False,
+}
 PRESETS = {
     "paper": {
         "title": "the paper's PPO settings (CleanRL's defaults)",
         # a domain the paper has no runs of: the same settings, titled truthfully
         "titles": {"overcooked": "CleanRL's default PPO settings (the paper has no Overcooked runs)"},
-        "hyperparameters": {},
+        "hyperparameters": {d: {} for d in DOMAINS},
         "total_timesteps": {d: spec.total_timesteps for d, spec in DOMAINS.items()},
     },
     "rlzoo": {
         "title": "RL Zoo's tuned LunarLander PPO",
-        "hyperparameters": {
-            "num_envs": 16,
-            "num_steps": 1024,
-            "num_minibatches": 256,
-            "update_epochs": 4,
-            "gamma": 0.999,
-            "gae_lambda": 0.98,
-            "ent_coef": 0.01,
-            "learning_rate": 3e-4,
-            "anneal_lr": False,
-            "clip_vloss": False,
-        },
+        "hyperparameters": {"lander": RLZOO_LANDER},
         "total_timesteps": {"lander": 6_000_000},
+    },
+    "tuned": {
+        "title": "tuned by a hyperparameter search of this task (tune.py)",
+        "hyperparameters": {
+            # trial 09e6bf31 of 8 (the search was cut short at 8 of 32), its values to 3 significant digits: mean
+            # ceiling ratio 1.105 against the paper settings' 0.675. Its training return was still rising at
+            # 200k, but the budget is kept: the search tried none longer
+            "merge": {
+                "learning_rate": 8.2e-4,
+                "num_envs": 16,
+                "num_steps": 256,
+                "num_minibatches": 64,
+                "update_epochs": 8,
+                "gamma": 0.99,
+                "gae_lambda": 1.0,
+                "ent_coef": 0.0215,
+                "clip_coef": 0.2,
+                "clip_vloss": True,
+                "vf_coef": 0.674,
+                "max_grad_norm": 1.0,
+                "anneal_lr": True,
+                "hidden_width": 128,
+                "norm_obs": False,
+            },
+        },
+        "search": {"merge": "results/tune/merge/best.json"},
+        "total_timesteps": {"merge": 200_000},
     },
 }
 PLAIN_LATENT_SIZES = (2, 8, 32)  # the latent-size ablation of the plain VAE (robustness.py)
@@ -147,20 +178,28 @@ def missing_agents(found: dict, blocks, conditions) -> list[str]:
 
 def preset_of(run_args: dict) -> str:
     """The preset a run was trained with, from its Args (a field they lack has its default): the one whose
-    hyperparameters it has; paper if it has the scripts' defaults for all of them; other if neither."""
+    hyperparameters (of any domain) it has, all of them; paper if it has the scripts' defaults for all of them;
+    other if neither."""
     fields = script_of("lander").Args.__dataclass_fields__  # the other scripts' PPO defaults are the same
-    keys = {k for preset in PRESETS.values() for k in preset["hyperparameters"]}
+    settings = [(name, h) for name, preset in PRESETS.items() for h in preset["hyperparameters"].values()]
+    keys = {k for _, h in settings for k in h}
     values = {k: run_args.get(k, fields[k].default) for k in keys}
-    for name, preset in PRESETS.items():
-        if preset["hyperparameters"] and all(values[k] == v for k, v in preset["hyperparameters"].items()):
+    for name, ours in settings:
+        others = keys - set(ours)  # at the scripts' defaults
+        if ours and all(values[k] == v for k, v in ours.items()) and all(values[k] == fields[k].default for k in others):
             return name
     return "paper" if all(values[k] == fields[k].default for k in keys) else "other"
 
 
-def preset_flags(preset: str) -> list[str]:
-    """A preset's hyperparameters as the scripts' command-line flags."""
+def hyperparameters(preset: str, domain: str) -> dict:
+    """A preset's hyperparameters in a domain (over the script's defaults)."""
+    return PRESETS[preset]["hyperparameters"][domain]
+
+
+def preset_flags(preset: str, domain: str) -> list[str]:
+    """A preset's hyperparameters in a domain as the scripts' command-line flags."""
     flags = []
-    for key, value in PRESETS[preset]["hyperparameters"].items():
+    for key, value in hyperparameters(preset, domain).items():
         flag = key.replace("_", "-")
         flags += [f"--{flag}" if value else f"--no-{flag}"] if isinstance(value, bool) else [f"--{flag}", str(value)]
     return flags

@@ -21,6 +21,7 @@ from envs.experiments import (
     agents_path,
     condition_of,
     condition_spec,
+    hyperparameters,
     preset_flags,
     preset_of,
     script_of,
@@ -146,7 +147,7 @@ def training_commands(args):
                     str(steps),
                     "--exp-name",
                     f"{prefix}_{condition}",
-                    *preset_flags(preset),
+                    *preset_flags(preset, domain),
                 ]
                 for key, value in spec.items():  # the condition's other options (--message-dim, --partner-deception, ...)
                     if key not in ("comm_mode", "vae_checkpoint"):
@@ -166,7 +167,7 @@ def check_budget(args) -> None:
     if not args.total_timesteps:
         return
     for name, domain, preset in sections(args):
-        options = {**vars(script_of(domain).Args()), **PRESETS[preset]["hyperparameters"]}
+        options = {**vars(script_of(domain).Args()), **hyperparameters(preset, domain)}
         batch = options["num_envs"] * options["num_steps"]
         if args.total_timesteps < batch:
             raise InputError(

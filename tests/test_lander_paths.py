@@ -15,7 +15,7 @@ def test_flight_paths_are_table1s_episodes(tmp_path):
     folder = tmp_path / "lander" / "rlzoo"
     folder.mkdir(parents=True)
     for condition, mode in (("none", "none"), ("comm", "comm")):
-        make_agent("lander", mode, 1, folder / f"{condition}_seed1.pt", **experiments.PRESETS["rlzoo"]["hyperparameters"])
+        make_agent("lander", mode, 1, folder / f"{condition}_seed1.pt", **experiments.hyperparameters("rlzoo", "lander"))
     # each episode's path starts where the lander does and ends where the episode did: in the zone if it entered
     flights = paths.flights(folder / "comm_seed1.pt", 8, wrong=True)
     recorded = experiments.evaluate_agent(

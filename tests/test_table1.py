@@ -2,6 +2,7 @@
 
 import importlib
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -30,7 +31,7 @@ def fixture_agents(tmp_path_factory):
             mode,
             1,
             root / "lander" / "rlzoo" / f"{condition}_seed1.pt",
-            **experiments.PRESETS["rlzoo"]["hyperparameters"],
+            **experiments.hyperparameters("rlzoo", "lander"),
             total_timesteps=3_000_000,
         )
     return root
@@ -423,6 +424,29 @@ def test_rlzoo_commands_parse_back_to_the_preset(tmp_path):
         assert run_args.num_envs * run_args.num_steps // run_args.num_minibatches == 64  # RL Zoo's batch_size
     assert experiments.preset_of(vars(ppo_comm_lander.Args())) == "paper"
     assert experiments.preset_of(vars(ppo_comm_lander.Args(gamma=0.999))) == "other"
+    rlzoo_wider = {**experiments.hyperparameters("rlzoo", "lander"), "hidden_width": 128}  # none of the presets
+    assert experiments.preset_of(vars(ppo_comm_lander.Args(**rlzoo_wider))) == "other"
+
+
+def test_a_tuned_preset_trains_each_domain_with_its_own_settings(tmp_path):
+    import tyro
+
+    import ppo_comm_merge
+    import table1
+
+    args = table1.Args(
+        domains=("lander", "merge"), presets=("tuned",), seeds=1, runs_dir=str(tmp_path), agents_dir=str(tmp_path / "x")
+    )
+    todo = training.training_commands(args)
+    tuned = experiments.PRESETS["tuned"]
+    assert {domain for _, domain, *_ in todo} == set(tuned["total_timesteps"])  # a domain without a search: no block
+    for name, domain, _, _, steps, argv in todo:
+        assert (name, steps) == (f"{domain}_tuned", tuned["total_timesteps"][domain])
+        assert Path(tuned["search"][domain]).name == "best.json" and (REPO / tuned["search"][domain]).exists()
+        run_args = vars(tyro.cli(importlib.import_module(f"ppo_comm_{domain}").Args, args=argv[2:]))
+        assert {k: run_args[k] for k in experiments.hyperparameters("tuned", domain)} == experiments.hyperparameters("tuned", domain)
+        assert experiments.preset_of(run_args) == "tuned"
+    assert experiments.preset_of(vars(ppo_comm_merge.Args())) == "paper"
 
 
 def test_a_partial_table_never_replaces_the_shipped_one(tmp_path):

@@ -36,7 +36,7 @@ def test_the_first_trial_is_todays_preset(domain):
     script = __import__(tune.DOMAINS[domain].script.removesuffix(".py"))
     point = tune.baseline_point(domain)
     args = tyro.cli(script.Args, args=tune.script_flags(point))
-    preset = tune.PRESETS[tune.BASELINE_PRESET[domain]]["hyperparameters"]
+    preset = tune.hyperparameters(tune.BASELINE_PRESET[domain], domain)
     today = {**vars(script.Args()), **preset}
     for key in ("num_minibatches", *(k for k in tune.SPACE_KEYS if k != "minibatch_size")):
         assert getattr(args, key) == today[key], key
