@@ -18,7 +18,9 @@ has no SB3 row (SB3 has no speaking head). `budget`: the training SPS of every c
 headline block of Table 1 (lander `rlzoo`, merge and overcooked `paper`, overcooked with `two_way`), two runs
 side by side as a 2-CPU sweep runs them, each a whole run (start-up, training, the 100-episode evaluation), and
 from them the wall time of retraining every block (`--budget-seeds` seeds x its conditions at its budget,
-`--budget-cpus` runs at a time).
+`--budget-cpus` runs at a time). `phases`: where one `comm` run's time goes (alone, in-process envs,
+`--ppo-steps` steps per domain), in CPU microseconds per env step: the env, the rollout's forward, the update's
+loss, backward and Adam, and the loop's own bookkeeping (`envs/profiling.py`).
 """
 
 from __future__ import annotations
@@ -41,7 +43,13 @@ from envs.messages import INTENTS, load_corpus
 
 @dataclass
 class Args:
-    sections: tuple[Literal["encoder", "envs", "ppo", "budget"], ...] = ("encoder", "envs", "ppo", "budget")
+    sections: tuple[Literal["encoder", "envs", "ppo", "budget", "phases"], ...] = (
+        "encoder",
+        "envs",
+        "ppo",
+        "budget",
+        "phases",
+    )
     """which benchmarks to run"""
     repeats: int = 200
     """timed calls per latency figure"""
@@ -204,9 +212,10 @@ print(f"SPS {{int(steps / (time.time() - start))}}")
 """
 
 
-def _side_by_side(commands: dict, cwd, walls: dict | None = None) -> dict:
+def _side_by_side(commands: dict, cwd, walls: dict | None = None, phases: dict | None = None) -> dict:
     """Start every command at once (one thread each) and read the last "SPS N" each prints; ``walls`` (if
-    given) receives each command's wall time in seconds."""
+    given) receives each command's wall time in seconds, ``phases`` (if given) each command's last
+    ``phases {...}`` line (``python -m envs.profiling``)."""
     import re
     import subprocess
     import sys
@@ -241,6 +250,11 @@ def _side_by_side(commands: dict, cwd, walls: dict | None = None) -> dict:
         if process.returncode != 0 or not found:
             raise RuntimeError(f"{name} failed:\n{out[-2000:]}")
         sps[name] = int(found[-1])
+        if phases is not None:
+            timed = re.findall(r"^phases (\{.*\})$", out, flags=re.M)
+            if not timed or not json.loads(timed[-1]):
+                raise RuntimeError(f"{name} printed no phases:\n{out[-2000:]}")
+            phases[name] = json.loads(timed[-1])
     if walls is not None:
         walls.update(ended)
     return sps
@@ -292,6 +306,24 @@ def bench_ppo(args: Args) -> dict:
                 ours_none_sps=versus["ours"], sb3_none_sps=versus["sb3"], ours_vs_sb3=round(versus["ours"] / versus["sb3"], 2)
             )
         results[domain] = row
+    results["load_average"] = {"1min": round(os.getloadavg()[0], 2)}
+    return results
+
+
+def bench_phases(args: Args) -> dict:
+    """One comm run per domain alone (envs in-process), under envs.profiling's phase timers."""
+    import tempfile
+
+    here = os.path.dirname(os.path.abspath(__file__))
+    results = {}
+    for domain, steps in zip(("lander", "merge", "overcooked"), args.ppo_steps):
+        script = os.path.join(here, DOMAINS[domain].script)
+        command = ["-m", "envs.profiling", script, "--comm-mode", "comm", "--total-timesteps", str(steps)]
+        command += ["--eval-episodes", "0", "--exp-name", "bench", "--no-async-envs"]
+        phases = {}
+        with tempfile.TemporaryDirectory() as tmp:
+            sps = _side_by_side({domain: command}, tmp, phases=phases)[domain]
+        results[domain] = {"steps": steps, "sps": sps, **phases[domain]["us_per_env_step"]}
     results["load_average"] = {"1min": round(os.getloadavg()[0], 2)}
     return results
 
@@ -362,7 +394,7 @@ def bench_budget(args: Args) -> dict:
 
 if __name__ == "__main__":
     args = tyro.cli(Args, description=__doc__)
-    sections = {"encoder": bench_encoder, "envs": bench_envs, "ppo": bench_ppo, "budget": bench_budget}
+    sections = {"encoder": bench_encoder, "envs": bench_envs, "ppo": bench_ppo, "budget": bench_budget, "phases": bench_phases}
     report = json.load(open(args.out)) if os.path.exists(args.out) else {}
     report["machine"] = {
         "cpu": platform.processor() or platform.machine(),
