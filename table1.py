@@ -63,7 +63,7 @@ class Args:
     print_commands: bool = False
     """print one training command per line (finished runs skipped) and exit"""
     seeds: int = 5
-    """seeds per domain and condition for --train / --print-commands"""
+    """seeds per domain and condition for --train / --print-commands; --ship ships seeds 1 to this many"""
     skip_shipped: bool = True
     """--train / --print-commands leave out the seeds that already have an agent in --agents-dir"""
     jobs: int = os.cpu_count() or 1

@@ -213,12 +213,15 @@ def read_curve(run: Path):
 
 
 def ship(args):
-    """Finished runs -> <agents_dir>/<domain>[/<preset>]/<condition>_seed<k>.pt (no optimizer) + _curve.json +
-    _eval.json."""
+    """Finished runs of seeds 1 to ``args.seeds`` -> <agents_dir>/<domain>[/<preset>]/<condition>_seed<k>.pt (no
+    optimizer) + _curve.json + _eval.json; a later seed waits, so a block ships whole seeds."""
     shipped = 0
     for _, domain, preset in sections(args):
         for condition in args.conditions:
             for seed, run in finished_runs(args, domain, condition, preset).items():
+                if seed > args.seeds:
+                    print(f"not shipping {run.name}: seed {seed} is above --seeds {args.seeds}")
+                    continue
                 saved = torch.load(run / "agent.pt", map_location="cpu", weights_only=True)
                 commit = saved.get("commit") or args.ship_commit
                 if not commit:

@@ -95,3 +95,38 @@ def test_a_sweep_has_table1s_defaults():
 
     for field in dataclasses.fields(training.Sweep):
         assert getattr(training.Sweep(), field.name) == getattr(table1.Args(), field.name), field.name
+
+
+def test_ship_takes_whole_seeds_into_the_presets_folder(tmp_path, capsys):
+    import torch
+    from conftest import make_agent
+    from torch.utils.tensorboard import SummaryWriter
+
+    import table1
+    from envs.checkpoint import read_agent
+
+    runs, agents = tmp_path / "runs", tmp_path / "agents"
+    steps = experiments.PRESETS["tuned"]["total_timesteps"]["merge"]
+    for seed in (1, 2):  # two finished runs of the tuned preset: checkpoint, evaluation, learning curve
+        run = runs / f"SideMerge-v0__table1-tuned_none__none__{seed}__{100 + seed}"
+        run.mkdir(parents=True)
+        options = {**experiments.hyperparameters("tuned", "merge"), "exp_name": "table1-tuned_none", "total_timesteps": steps}
+        make_agent("merge", "none", seed, run / "agent.pt", **options)
+        run_args = read_agent(run / "agent.pt", "merge", for_resume=True)["args"]
+        (run / "eval.json").write_text(json.dumps({"args": run_args, "summary": {"mean_return": float(seed)}}))
+        with SummaryWriter(str(run)) as writer:
+            for step in (512, 1024):
+                writer.add_scalar("charts/episodic_return", step / 100, step)
+    args = table1.Args(domains=("merge",), presets=("tuned",), conditions=("none",), seeds=1)
+    args.runs_dir, args.agents_dir = str(runs), str(agents)
+    training.ship(args)
+
+    shipped = sorted(p.name for p in (agents / "merge" / "tuned").iterdir())
+    assert shipped == ["none_seed1.pt", "none_seed1_curve.json", "none_seed1_eval.json"]  # seed 2 waits
+    assert "not shipping SideMerge-v0__table1-tuned_none__none__2__102: seed 2 is above --seeds 1" in capsys.readouterr().out
+    saved = torch.load(agents / "merge" / "tuned" / "none_seed1.pt", weights_only=True)
+    trained = torch.load(runs / "SideMerge-v0__table1-tuned_none__none__1__101" / "agent.pt", weights_only=True)
+    assert "optimizer" not in saved and saved["commit"] == trained["commit"] and saved["model"].keys() == trained["model"].keys()
+    assert experiments.preset_of(saved["args"]) == "tuned"
+    curve = json.loads((agents / "merge" / "tuned" / "none_seed1_curve.json").read_text())
+    assert curve["steps"] == [512, 1024] and curve["episodic_return"] == [5.12, 10.24]
