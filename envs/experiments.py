@@ -55,8 +55,8 @@ PRESETS = {
         "title": "tuned by a hyperparameter search of this task (tune.py)",
         "hyperparameters": {
             # trial 09e6bf31 of 8 (the search was cut short at 8 of 32), its values to 3 significant digits: mean
-            # ceiling ratio 1.105 against the paper settings' 0.675. Its training return was still rising at
-            # 200k, but the budget is kept: the search tried none longer
+            # ceiling ratio 1.105 against the paper settings' 0.675. Its training score peaked at 123k steps
+            # (1.097) and ended at 1.074: the search's 200k budget stays
             "merge": {
                 "learning_rate": 8.2e-4,
                 "num_envs": 16,
@@ -79,6 +79,26 @@ PRESETS = {
         "total_timesteps": {"merge": 200_000},
     },
 }
+# the PPO settings a preset may set (the scripts' Args); a run that differs from every preset in any of them is "other"
+PPO_FIELDS = (
+    "learning_rate",
+    "num_envs",
+    "num_steps",
+    "anneal_lr",
+    "gamma",
+    "gae_lambda",
+    "num_minibatches",
+    "update_epochs",
+    "norm_adv",
+    "clip_coef",
+    "clip_vloss",
+    "ent_coef",
+    "vf_coef",
+    "max_grad_norm",
+    "target_kl",
+    "hidden_width",
+    "norm_obs",
+)
 PLAIN_LATENT_SIZES = (2, 8, 32)  # the latent-size ablation of the plain VAE (robustness.py)
 # condition -> how the agent's messages are encoded; {domain} is filled in
 CONDITIONS = {
@@ -178,11 +198,11 @@ def missing_agents(found: dict, blocks, conditions) -> list[str]:
 
 def preset_of(run_args: dict) -> str:
     """The preset a run was trained with, from its Args (a field they lack has its default): the one whose
-    hyperparameters (of any domain) it has, all of them; paper if it has the scripts' defaults for all of them;
-    other if neither."""
+    hyperparameters (of any domain) it has, with the scripts' defaults for every other PPO_FIELDS setting; paper
+    if it has the defaults for all of them; other if neither."""
     fields = script_of("lander").Args.__dataclass_fields__  # the other scripts' PPO defaults are the same
     settings = [(name, h) for name, preset in PRESETS.items() for h in preset["hyperparameters"].values()]
-    keys = {k for _, h in settings for k in h}
+    keys = set(PPO_FIELDS).union(*(h for _, h in settings))
     values = {k: run_args.get(k, fields[k].default) for k in keys}
     for name, ours in settings:
         others = keys - set(ours)  # at the scripts' defaults

@@ -109,7 +109,7 @@ class KitchenOrdersEnv(gym.Env):
     - `orders=tuple(ORDERS)`: the orders sampled at reset (uniformly); `reset(options={"order": "onion"})`
       fixes one for that episode.
     - `fast_kitchen=True`: step the kitchen with `envs.overcooked_fast.KitchenDynamics`; `False`: with the
-      overcooked package's `get_state_transition` (the same states; the env steps ~4.5x slower).
+      overcooked package's `get_state_transition` (the same states; the env steps 2.7-4.5x slower, docs/bench.md).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 8}

@@ -1,6 +1,6 @@
 """Where a PPO run's time goes, phase by phase, without a profiler's overhead on every call:
 
-    python -m envs.profiling ppo_comm_lander.py --comm-mode none --total-timesteps 61440 --no-async-envs
+    python -m envs.profiling ppo_comm_lander.py --comm-mode none --total-timesteps 61440 --eval-episodes 0 --no-async-envs
 
 runs the script unchanged (as ``__main__``) with timers around a few calls, and at exit prints one line,
 ``phases {...}``, to stderr: the main thread's CPU time (``time.thread_time``: robust to a busy machine) per env
@@ -8,7 +8,8 @@ step, in microseconds, from the first env step on (start-up excluded), of
 
 - ``env_step``: the vector env's ``step`` (the envs, their wrappers, the autoreset; in-process envs only,
   ``--no-async-envs``),
-- ``rollout_forward``: the networks' forward while acting (under inference mode),
+- ``rollout_forward``: the networks' forward outside the update (without autograd): the actor while acting,
+  the critic's values of the rollout (and, without ``--eval-episodes 0``, the final evaluation),
 - ``update_loss``: the minibatch loss (``envs.compile.CompiledLoss``: the update's forward and the loss terms),
 - ``backward`` and ``adam_step``,
 - ``rest``: everything else, the loop's own bookkeeping (sampling, tensors from numpy, storage, GAE, logging);
@@ -61,8 +62,8 @@ class PhaseTimer:
 
     def install(self):
         self.wrap(gym.vector.SyncVectorEnv, "step", "env_step", counts_steps=True)
-        # the actor's and critic's nn.Sequential: only the rollout's calls (the update's are in its loss)
-        self.wrap(torch.nn.Sequential, "__call__", lambda _: "rollout_forward" if torch.is_inference_mode_enabled() else None)
+        # the actor's and critic's nn.Sequential outside autograd (the update's calls are in its loss)
+        self.wrap(torch.nn.Sequential, "__call__", lambda _: None if torch.is_grad_enabled() else "rollout_forward")
         self.wrap(CompiledLoss, "__call__", "update_loss")
         self.wrap(torch.Tensor, "backward", "backward")
         self.wrap(torch.optim.Adam, "step", "adam_step")

@@ -214,13 +214,18 @@ def read_curve(run: Path):
 
 def ship(args):
     """Finished runs of seeds 1 to ``args.seeds`` -> <agents_dir>/<domain>[/<preset>]/<condition>_seed<k>.pt (no
-    optimizer) + _curve.json + _eval.json; a later seed waits, so a block ships whole seeds."""
+    optimizer) + _curve.json + _eval.json. A seed ships once every condition of its block (those that exist in
+    the domain) has finished it, so a block ships whole seeds while its sweep goes on."""
     shipped = 0
     for _, domain, preset in sections(args):
-        for condition in args.conditions:
-            for seed, run in finished_runs(args, domain, condition, preset).items():
-                if seed > args.seeds:
-                    print(f"not shipping {run.name}: seed {seed} is above --seeds {args.seeds}")
+        conditions = [c for c in args.conditions if condition_spec(c, domain) is not None]
+        finished = {c: finished_runs(args, domain, c, preset) for c in conditions}
+        whole = set.intersection(*(set(runs) for runs in finished.values())) if finished else set()
+        for condition in conditions:
+            for seed, run in finished[condition].items():
+                if seed > args.seeds or seed not in whole:
+                    why = f"seed {seed} is above --seeds {args.seeds}" if seed > args.seeds else f"seed {seed} is not finished in every condition"
+                    print(f"not shipping {run.name}: {why}")
                     continue
                 saved = torch.load(run / "agent.pt", map_location="cpu", weights_only=True)
                 commit = saved.get("commit") or args.ship_commit

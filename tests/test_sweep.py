@@ -107,23 +107,26 @@ def test_ship_takes_whole_seeds_into_the_presets_folder(tmp_path, capsys):
 
     runs, agents = tmp_path / "runs", tmp_path / "agents"
     steps = experiments.PRESETS["tuned"]["total_timesteps"]["merge"]
-    for seed in (1, 2):  # two finished runs of the tuned preset: checkpoint, evaluation, learning curve
-        run = runs / f"SideMerge-v0__table1-tuned_none__none__{seed}__{100 + seed}"
+    # finished runs of the tuned preset (checkpoint, evaluation, learning curve): none seeds 1-3, oracle 1 and 3
+    for mode, seed in [("none", 1), ("none", 2), ("none", 3), ("oracle", 1), ("oracle", 3)]:
+        run = runs / f"SideMerge-v0__table1-tuned_{mode}__{mode}__{seed}__{100 + seed}"
         run.mkdir(parents=True)
-        options = {**experiments.hyperparameters("tuned", "merge"), "exp_name": "table1-tuned_none", "total_timesteps": steps}
-        make_agent("merge", "none", seed, run / "agent.pt", **options)
+        options = {**experiments.hyperparameters("tuned", "merge"), "exp_name": f"table1-tuned_{mode}", "total_timesteps": steps}
+        make_agent("merge", mode, seed, run / "agent.pt", **options)
         run_args = read_agent(run / "agent.pt", "merge", for_resume=True)["args"]
         (run / "eval.json").write_text(json.dumps({"args": run_args, "summary": {"mean_return": float(seed)}}))
         with SummaryWriter(str(run)) as writer:
             for step in (512, 1024):
                 writer.add_scalar("charts/episodic_return", step / 100, step)
-    args = table1.Args(domains=("merge",), presets=("tuned",), conditions=("none",), seeds=1)
+    args = table1.Args(domains=("merge",), presets=("tuned",), conditions=("none", "oracle"), seeds=2)
     args.runs_dir, args.agents_dir = str(runs), str(agents)
     training.ship(args)
 
     shipped = sorted(p.name for p in (agents / "merge" / "tuned").iterdir())
-    assert shipped == ["none_seed1.pt", "none_seed1_curve.json", "none_seed1_eval.json"]  # seed 2 waits
-    assert "not shipping SideMerge-v0__table1-tuned_none__none__2__102: seed 2 is above --seeds 1" in capsys.readouterr().out
+    assert shipped == [f"{mode}_seed1{end}" for mode in ("none", "oracle") for end in (".pt", "_curve.json", "_eval.json")]
+    out = capsys.readouterr().out
+    assert "not shipping SideMerge-v0__table1-tuned_none__none__2__102: seed 2 is not finished in every condition" in out
+    assert "not shipping SideMerge-v0__table1-tuned_none__none__3__103: seed 3 is above --seeds 2" in out
     saved = torch.load(agents / "merge" / "tuned" / "none_seed1.pt", weights_only=True)
     trained = torch.load(runs / "SideMerge-v0__table1-tuned_none__none__1__101" / "agent.pt", weights_only=True)
     assert "optimizer" not in saved and saved["commit"] == trained["commit"] and saved["model"].keys() == trained["model"].keys()
