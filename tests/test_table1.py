@@ -426,6 +426,7 @@ def test_rlzoo_commands_parse_back_to_the_preset(tmp_path):
     assert experiments.preset_of(vars(ppo_comm_lander.Args(gamma=0.999))) == "other"
     rlzoo_wider = {**experiments.hyperparameters("rlzoo", "lander"), "hidden_width": 128}  # none of the presets
     assert experiments.preset_of(vars(ppo_comm_lander.Args(**rlzoo_wider))) == "other"
+    assert experiments.preset_of(vars(ppo_comm_lander.Args(target_kl=0.01))) == "other"  # a setting no preset sets
 
 
 def test_a_tuned_preset_trains_each_domain_with_its_own_settings(tmp_path):
