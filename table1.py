@@ -32,7 +32,7 @@ class Args:
     """the trained agents: <agents_dir>/<domain>/<condition>_seed<k>.pt"""
     domains: tuple[DomainName, ...] = ("lander", "merge")
     """which domains to tabulate"""
-    presets: tuple[Preset, ...] = ("paper", "rlzoo")
+    presets: tuple[Preset, ...] = ("paper", "rlzoo", "tuned")
     """training hyperparameter sets (envs.experiments.PRESETS), each in the domains it has a budget for: paper (the
     scripts' CleanRL defaults; agents in <agents_dir>/<domain>/), rlzoo (lander only; <agents_dir>/<domain>/rlzoo/)
     and tuned (each domain's hyperparameter search, tune.py, where one has run; <agents_dir>/<domain>/tuned/)"""

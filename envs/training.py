@@ -37,7 +37,7 @@ class Sweep:
     ``seeds``. The defaults are table1.py's (tests/test_sweep.py checks)."""
 
     domains: tuple[str, ...] = ("lander", "merge")
-    presets: tuple[str, ...] = ("paper", "rlzoo")
+    presets: tuple[str, ...] = ("paper", "rlzoo", "tuned")
     conditions: tuple[str, ...] = ("none", "comm_plain", "comm", "oracle")
     seeds: int = 5
     agents_dir: str = "data/agents"  # the shipped agents: <agents_dir>/<domain>[/<preset>]/<condition>_seed<k>.pt
