@@ -223,9 +223,11 @@ def ship(args):
         whole = set.intersection(*(set(runs) for runs in finished.values())) if finished else set()
         for condition in conditions:
             for seed, run in finished[condition].items():
-                if seed > args.seeds or seed not in whole:
-                    why = f"seed {seed} is above --seeds {args.seeds}" if seed > args.seeds else f"seed {seed} is not finished in every condition"
-                    print(f"not shipping {run.name}: {why}")
+                if seed > args.seeds:
+                    print(f"not shipping {run.name}: seed {seed} is above --seeds {args.seeds}")
+                    continue
+                if seed not in whole:
+                    print(f"not shipping {run.name}: seed {seed} is not finished in every condition")
                     continue
                 saved = torch.load(run / "agent.pt", map_location="cpu", weights_only=True)
                 commit = saved.get("commit") or args.ship_commit

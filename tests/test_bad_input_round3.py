@@ -65,7 +65,9 @@ def test_a_table1_aggregation_names_a_run_without_agent_pt(tmp_path, capsys):
     folder.mkdir(parents=True)
     run_args = {**vars(__import__("ppo_comm_merge").Args()), "exp_name": "table1_none", "comm_mode": "none"}
     (folder / "eval.json").write_text(json.dumps({"args": run_args}))
-    args = table1.Args(domains=("merge",), conditions=("none",), runs_dir=str(tmp_path / "runs"), from_runs=True)
+    args = table1.Args(
+        domains=("merge",), presets=("paper",), conditions=("none",), runs_dir=str(tmp_path / "runs"), from_runs=True
+    )
     assert table1.collect(args, {"merge": "test"}) == {"merge": {}}, "left out, not a CheckpointError traceback"
     assert f"warning: {folder} has an eval.json but no agent.pt" in capsys.readouterr().err
 

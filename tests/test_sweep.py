@@ -78,7 +78,9 @@ def test_table1_train_resumes_a_run_that_was_cut_short(tmp_path):
     checkpoint(2, 101, total_timesteps=steps // 2)  # another sweep's run: not this one's to resume
     damaged = checkpoint(3, 102)
     damaged.write_bytes(damaged.read_bytes()[:500])
-    args = table1.Args(domains=("merge",), conditions=("none",), seeds=3, runs_dir=str(runs), skip_shipped=False)
+    args = table1.Args(
+        domains=("merge",), presets=("paper",), conditions=("none",), seeds=3, runs_dir=str(runs), skip_shipped=False
+    )
     argv = {seed: argv for _, _, _, seed, _, argv in training.training_commands(args)}
     assert argv[1][1:] == ["ppo_comm_merge.py", "--resume", str(cut_short)]
     assert "--resume" not in argv[2] and "--resume" not in argv[3]  # trained from the start
@@ -111,7 +113,8 @@ def test_ship_takes_whole_seeds_into_the_presets_folder(tmp_path, capsys):
     for mode, seed in [("none", 1), ("none", 2), ("none", 3), ("oracle", 1), ("oracle", 3)]:
         run = runs / f"SideMerge-v0__table1-tuned_{mode}__{mode}__{seed}__{100 + seed}"
         run.mkdir(parents=True)
-        options = {**experiments.hyperparameters("tuned", "merge"), "exp_name": f"table1-tuned_{mode}", "total_timesteps": steps}
+        options = {**experiments.hyperparameters("tuned", "merge"), "total_timesteps": steps}
+        options["exp_name"] = f"table1-tuned_{mode}"
         make_agent("merge", mode, seed, run / "agent.pt", **options)
         run_args = read_agent(run / "agent.pt", "merge", for_resume=True)["args"]
         (run / "eval.json").write_text(json.dumps({"args": run_args, "summary": {"mean_return": float(seed)}}))
@@ -129,7 +132,8 @@ def test_ship_takes_whole_seeds_into_the_presets_folder(tmp_path, capsys):
     assert "not shipping SideMerge-v0__table1-tuned_none__none__3__103: seed 3 is above --seeds 2" in out
     saved = torch.load(agents / "merge" / "tuned" / "none_seed1.pt", weights_only=True)
     trained = torch.load(runs / "SideMerge-v0__table1-tuned_none__none__1__101" / "agent.pt", weights_only=True)
-    assert "optimizer" not in saved and saved["commit"] == trained["commit"] and saved["model"].keys() == trained["model"].keys()
+    assert "optimizer" not in saved and saved["commit"] == trained["commit"]
+    assert saved["model"].keys() == trained["model"].keys()
     assert experiments.preset_of(saved["args"]) == "tuned"
     curve = json.loads((agents / "merge" / "tuned" / "none_seed1_curve.json").read_text())
     assert curve["steps"] == [512, 1024] and curve["episodic_return"] == [5.12, 10.24]

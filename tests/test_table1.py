@@ -273,6 +273,8 @@ def test_print_commands_skips_finished_runs(tmp_path):
         "2",
         "--domains",
         "merge",
+        "--presets",
+        "paper",
         "--agents-dir",
         tmp_path / "no_agents",
     )
@@ -295,6 +297,8 @@ def test_print_commands_skips_finished_runs(tmp_path):
         "2",
         "--domains",
         "merge",
+        "--presets",
+        "paper",
         "--agents-dir",
         agents.parent,
     )
@@ -445,7 +449,8 @@ def test_a_tuned_preset_trains_each_domain_with_its_own_settings(tmp_path):
         assert (name, steps) == (f"{domain}_tuned", tuned["total_timesteps"][domain])
         assert Path(tuned["search"][domain]).name == "best.json" and (REPO / tuned["search"][domain]).exists()
         run_args = vars(tyro.cli(importlib.import_module(f"ppo_comm_{domain}").Args, args=argv[2:]))
-        assert {k: run_args[k] for k in experiments.hyperparameters("tuned", domain)} == experiments.hyperparameters("tuned", domain)
+        settings = experiments.hyperparameters("tuned", domain)
+        assert {k: run_args[k] for k in settings} == settings
         assert experiments.preset_of(run_args) == "tuned"
     assert experiments.preset_of(vars(ppo_comm_merge.Args())) == "paper"
 
@@ -473,7 +478,8 @@ def test_a_partial_table_never_replaces_the_shipped_one(tmp_path):
             tmp_path / "table1__test__domains_merge__conditions_none__eval_actions_greedy__episodes_1" / "table1.json"
         ).read_text()
     )
-    assert list(made["domains"]) == ["merge"] and made["domains"]["merge"]["rows"]["none"]["seeds"] == 5
+    assert list(made["domains"]) == ["merge", "merge_tuned"]  # every default preset with a budget for merge
+    assert made["domains"]["merge"]["rows"]["none"]["seeds"] == made["domains"]["merge_tuned"]["rows"]["none"]["seeds"] == 5
     assert (REPO / "results" / "table1.md").stat().st_mtime_ns == shipped
 
 
