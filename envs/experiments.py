@@ -198,17 +198,17 @@ def missing_agents(found: dict, blocks, conditions) -> list[str]:
 
 def preset_of(run_args: dict) -> str:
     """The preset a run was trained with, from its Args (a field they lack has its default): the one whose
-    hyperparameters (of any domain) it has, with the scripts' defaults for every other PPO_FIELDS setting; paper
-    if it has the defaults for all of them; other if neither."""
+    hyperparameters (of any domain) it has, with the scripts' defaults for every other PPO_FIELDS setting (paper:
+    the defaults for all of them); other if none is."""
     fields = script_of("lander").Args.__dataclass_fields__  # the other scripts' PPO defaults are the same
     settings = [(name, h) for name, preset in PRESETS.items() for h in preset["hyperparameters"].values()]
     keys = set(PPO_FIELDS).union(*(h for _, h in settings))
     values = {k: run_args.get(k, fields[k].default) for k in keys}
     for name, ours in settings:
         others = keys - set(ours)  # at the scripts' defaults
-        if ours and all(values[k] == v for k, v in ours.items()) and all(values[k] == fields[k].default for k in others):
+        if all(values[k] == v for k, v in ours.items()) and all(values[k] == fields[k].default for k in others):
             return name
-    return "paper" if all(values[k] == fields[k].default for k in keys) else "other"
+    return "other"
 
 
 def hyperparameters(preset: str, domain: str) -> dict:
