@@ -181,8 +181,17 @@ def agents_path(args, domain: str, preset: str) -> Path:
 
 def shipped_files(args, domain: str, preset: str = "paper", condition: str = "*", suffix: str = ".pt") -> list[Path]:
     """The shipped files of a condition's agents (``<condition>_seed<k><suffix>``, every condition for ``*``),
-    sorted; ``args`` is any Args with an ``agents_dir`` (table1.py's, robustness.py's)."""
-    return sorted(agents_path(args, domain, preset).glob(f"{condition}_seed*{suffix}"))
+    by condition, then by seed as a number (seed10 after seed9); ``args`` is any Args with an ``agents_dir``
+    (table1.py's, robustness.py's)."""
+    paths = agents_path(args, domain, preset).glob(f"{condition}_seed*{suffix}")
+    return sorted(paths, key=_condition_and_seed)
+
+
+def _condition_and_seed(path: Path) -> tuple[str, int, str]:
+    """``<condition>_seed<k><suffix>`` -> (condition, k, name): the order of ``shipped_files``."""
+    condition, _, rest = path.name.rpartition("_seed")
+    digits = re.match(r"\d+", rest)
+    return condition, int(digits.group()) if digits else -1, path.name
 
 
 def missing_agents(found: dict, blocks, conditions) -> list[str]:

@@ -1,5 +1,6 @@
 """table1.py on a tiny fixture of agents (random weights, saved by the scripts' own save_agent)."""
 
+import argparse
 import importlib
 import json
 from pathlib import Path
@@ -306,6 +307,23 @@ def test_print_commands_skips_finished_runs(tmp_path):
     assert len(lines) == 4 * 2 - 3, lines
     assert not any("--comm-mode none" in line for line in lines)
     assert sum("--vae-checkpoint merge_plain " in line for line in lines) == 2
+
+
+def test_shipped_files_come_in_seed_order_past_nine(tmp_path):
+    # Table 1's per-seed column lists the seeds in this order: seed10 after seed9, not after seed1
+    folder = tmp_path / "merge" / "tuned"
+    folder.mkdir(parents=True)
+    names = ["comm_seed2.pt", "none_seed10.pt", "none_seed1.pt", "none_seed9.pt", "comm_seed11.pt", "none_seed2.pt"]
+    for name in names:
+        (folder / name).write_bytes(b"")
+    args = argparse.Namespace(agents_dir=str(tmp_path))
+    assert [p.name for p in experiments.shipped_files(args, "merge", "tuned", "none")] == [
+        "none_seed1.pt",
+        "none_seed2.pt",
+        "none_seed9.pt",
+        "none_seed10.pt",
+    ]
+    assert [p.name for p in experiments.shipped_files(args, "merge", "tuned")][:2] == ["comm_seed2.pt", "comm_seed11.pt"]
 
 
 def test_shipped_agents_reproduce_their_evaluation(tmp_path):
