@@ -497,7 +497,9 @@ def test_a_partial_table_never_replaces_the_shipped_one(tmp_path):
         ).read_text()
     )
     assert list(made["domains"]) == ["merge", "merge_tuned"]  # every default preset with a budget for merge
-    assert made["domains"]["merge"]["rows"]["none"]["seeds"] == made["domains"]["merge_tuned"]["rows"]["none"]["seeds"] == 5
+    for block, folder in (("merge", "merge"), ("merge_tuned", "merge/tuned")):  # every shipped seed of the block
+        seeds = len(list((REPO / "data" / "agents" / folder).glob("none_seed*.pt")))
+        assert made["domains"][block]["rows"]["none"]["seeds"] == seeds >= 5
     assert (REPO / "results" / "table1.md").stat().st_mtime_ns == shipped
 
 
