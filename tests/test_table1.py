@@ -474,6 +474,8 @@ def test_a_tuned_preset_trains_each_domain_with_its_own_settings(tmp_path):
 
 
 def test_a_partial_table_never_replaces_the_shipped_one(tmp_path):
+    import table1
+
     shipped = (REPO / "results" / "table1.md").stat().st_mtime_ns
     run_script(
         REPO / "table1.py",
@@ -497,8 +499,8 @@ def test_a_partial_table_never_replaces_the_shipped_one(tmp_path):
         ).read_text()
     )
     assert list(made["domains"]) == ["merge", "merge_tuned"]  # every default preset with a budget for merge
-    for block, folder in (("merge", "merge"), ("merge_tuned", "merge/tuned")):  # every shipped seed of the block
-        seeds = len(list((REPO / "data" / "agents" / folder).glob("none_seed*.pt")))
+    for block, domain, preset in experiments.sections(table1.Args(domains=("merge",))):  # every shipped seed of each
+        seeds = len(experiments.shipped_files(table1.Args(), domain, preset, "none"))
         assert made["domains"][block]["rows"]["none"]["seeds"] == seeds >= 5
     assert (REPO / "results" / "table1.md").stat().st_mtime_ns == shipped
 
