@@ -5,6 +5,7 @@
     python tune.py --domain merge --resume               # a killed search goes on where it stopped
     python tune.py --domain merge --ray-address auto     # trials spread over a running Ray cluster
     python tune.py --domain merge --record-only          # the record and plots of the search so far, no training
+    python tune.py --domain lander --trial-budget 3000000 --num-samples 24 --continue-from results/tune/lander/trials.json
 
 Modelled on CleanRL's ``cleanrl_utils/tuner.py``: each trial runs the domain's PPO script unchanged, with the
 sampled settings as its flags, and its score is normalised by two reference scores. Here a trial trains the
@@ -19,8 +20,10 @@ from --eval-seed, the train split's phrasings; Table 1 evaluates seeds 100000 on
 The search lives in <storage>/<domain> (Ray Tune's experiment: --resume restores it, with the sampler's
 history; a trial cut off mid-run continues its PPO runs from their last checkpoint with the scripts' --resume).
 The record goes to <out_dir> (default results/tune/<domain>/): trials.json (every trial's settings, score, env
-steps, wall time), best.json (the best finished trial and its command line) and history.png / importances.png
-(Optuna's optimisation history and fANOVA parameter importances).
+steps, wall time, status), best.json (the best finished trial and its command line) and history.png /
+importances.png (Optuna's optimisation history and fANOVA parameter importances). When the experiment itself is
+lost (it lives in ignored runs/, so a new machine has none), --continue-from goes on from the record: its ended
+trials are told to the sampler and to ASHA's rungs as they ended, and only the trials cut off run again.
 """
 
 import json
@@ -78,6 +81,10 @@ class Args:
     """where the search (Ray Tune's experiment <storage>/<domain>) and its trials' PPO runs are kept"""
     resume: bool = False
     """continue the search in <storage>/<domain> (after a kill): finished trials are kept, unfinished ones go on"""
+    continue_from: str = ""
+    """a search's record (its trials.json) to go on from when its experiment is gone: its ended trials are told to
+    the sampler and to ASHA's rungs as they ended, trials cut off mid-run start again, and the search runs to
+    --num-samples trials in all, in a new experiment at <storage>/<domain>"""
     record_only: bool = False
     """write the record and plots of the search in <storage>/<domain> as it stands, and exit"""
     out_dir: str = ""
@@ -251,19 +258,20 @@ def trial(config: dict, domain: str, run_args: dict, refs: dict[str, float]):
                 proc.kill()
 
 
-def progress_printer(budget: int, num_samples: int):
-    """A Ray Tune callback printing one line when a trial starts, passes each tenth of the budget, and ends."""
+def progress_printer(budget: int, num_samples: int, earlier: int = 0):
+    """A Ray Tune callback printing one line when a trial starts, passes each tenth of the budget, and ends;
+    ``earlier``: the trials that ended in the parts this search continues, counted in."""
     from ray.tune import Callback
 
     class Progress(Callback):
         def __init__(self):
-            self.tenths, self.start, self.ended = {}, time.time(), 0
+            self.tenths, self.start, self.ended = {}, time.time(), earlier
 
         def line(self, text):
             print(f"[{(time.time() - self.start) / 60:5.1f} min] {text}", flush=True)
 
         def on_trial_start(self, iteration, trials, trial, **info):
-            self.line(f"trial {trial.trial_id} started ({len(trials)} of {num_samples})")
+            self.line(f"trial {trial.trial_id} started ({earlier + len(trials)} of {num_samples})")
 
         def on_trial_result(self, iteration, trials, trial, result, **info):
             tenth = int(10 * result["env_steps"] / budget)
@@ -287,8 +295,84 @@ def progress_printer(budget: int, num_samples: int):
     return Progress()
 
 
-def write_record(results, args, out: Path, refs: dict[str, float], budget: int) -> dict:
-    """trials.json, best.json, history.png and importances.png from Ray Tune's ``ResultGrid``; returns best.json."""
+RECORD_MUST_MATCH = ("domain", "trial_budget", "references", "train_seed", "eval")
+
+
+def record_meta(args, refs: dict[str, float], budget: int) -> dict:
+    """What a search is, in its record: two searches with the same RECORD_MUST_MATCH keys score alike."""
+    return {
+        "domain": args.domain,
+        "trial_budget": budget,
+        "train_seed": args.train_seed,
+        "eval": {"episodes": args.eval_episodes, "first_seed": args.eval_seed, "messages": "train"},
+        "references": refs,
+        "score": "mean over none and oracle of their evaluation return / the scripted reference (best blind, informed)",
+        "baseline_preset": BASELINE_PRESET[args.domain],
+    }
+
+
+def ended_trials(record_path: Path, meta: dict) -> tuple[list[dict], list[dict]]:
+    """(the trials of an earlier search's record that ended: finished, stopped early or failed; its parts), after
+    checking the record is a search of the same kind (RECORD_MUST_MATCH). Trials still running when the record
+    was written were cut off: they are left out, and the sampler proposes anew in their place."""
+    try:
+        record = json.loads(record_path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise InputError(f"--continue-from {record_path}: not a search record ({exc})") from None
+    if not isinstance(record, dict) or "trials" not in record:
+        raise InputError(f"--continue-from {record_path}: not a search record (no trials); give its trials.json")
+    for key in RECORD_MUST_MATCH:
+        if record.get(key) != meta[key]:
+            raise InputError(
+                f"--continue-from {record_path}: a search with {key} {record.get(key)!r}, not this one's {meta[key]!r}; "
+                "give the same --domain, --trial-budget, --train-seed and --eval-* as that search"
+            )
+    for t in record["trials"]:  # a record of an older tune.py has no status: it was written when its search ended
+        t.setdefault("status", "failed" if t["error"] else "finished" if t["finished"] else "stopped early")
+        t.setdefault("part", 0)
+    parts = record.get("parts") or [{"commit": record["commit"], "command": record["command"]}]
+    return [t for t in record["trials"] if t["status"] in ENDED], parts
+
+
+ENDED = ("finished", "stopped early", "failed")
+
+
+def sampler_study(domain: str, ended: list[dict]):
+    """An in-memory Optuna study holding the ended trials as Ray's OptunaSearch told them: a finished or stopped
+    trial complete with its last score (reports numbered from 1, as Ray numbers them), a failed one failed."""
+    import optuna
+
+    storage, distributions = optuna.storages.InMemoryStorage(), distributions_of()
+    study = optuna.create_study(storage=storage, study_name=f"tune_{domain}", direction="maximize")
+    for t in ended:
+        failed = t["status"] == "failed"
+        frozen = optuna.trial.create_trial(
+            state=optuna.trial.TrialState.FAIL if failed else optuna.trial.TrialState.COMPLETE,
+            value=None if failed else t["score"],
+            params=t["settings"],
+            distributions=distributions,
+            intermediate_values={i + 1: score for i, (_, score) in enumerate(t["reports"])},
+        )
+        study.add_trial(frozen)
+    return storage, study.study_name
+
+
+def prime_rungs(scheduler, ended: list[dict]) -> None:
+    """Give ASHA's rungs the ended trials' reports, in order, as if they had run under it: a new trial is then
+    stopped against the whole search's rung scores, not only the continuation's. Ray's AsyncHyperBandScheduler
+    keeps its rungs in its brackets (``_brackets``, one bracket by default): there is no public way in."""
+    from types import SimpleNamespace
+
+    (bracket,) = scheduler._brackets
+    for t in ended:
+        earlier = SimpleNamespace(trial_id=f"earlier_{t['trial_id']}")
+        for steps, score in t["reports"]:
+            bracket.on_result(earlier, steps, scheduler._metric_op * score)
+
+
+def write_record(results, args, out: Path, refs: dict[str, float], budget: int, search: dict) -> dict:
+    """trials.json, best.json, history.png and importances.png from Ray Tune's ``ResultGrid`` and ``search`` (the
+    experiment's search.json: the parts it continues and their ended trials); returns best.json."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -298,19 +382,30 @@ def write_record(results, args, out: Path, refs: dict[str, float], budget: int) 
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)  # the matplotlib plots
-    trials = []
+    from ray.tune import ExperimentAnalysis
+
+    running = {t.trial_id for t in ExperimentAnalysis(results.experiment_path).trials if t.status in UNENDED}
+    trials, earlier = [], search["earlier"]
+    first = 1 + max((t["number"] for t in earlier), default=0)
     for result in results:
         if result.config is None:  # a trial the sampler had not proposed yet when the search stopped
             continue
         metrics = result.metrics or {}
         history = result.metrics_dataframe
+        trial_id = metrics.get("trial_id") or Path(result.path).name.split("_")[1]
+        finished = bool(metrics.get("final"))
+        status = "finished" if finished else "running" if trial_id in running else "stopped early"
+        status = "failed" if result.error else status
         trials.append(
             {
-                "trial_id": metrics.get("trial_id") or Path(result.path).name.split("_")[1],
-                "number": int(Path(result.path).name.split("_")[2]),  # Ray Tune's trial_<id>_<n>_...: the order of trials
+                "trial_id": trial_id,
+                # Ray Tune's trial_<id>_<n>_...: the order of trials, after those of the parts it continues
+                "number": first - 1 + int(Path(result.path).name.split("_")[2]),
+                "part": len(search["parts"]) - 1,  # the parts count from 0
+                "status": status,
                 "settings": {k: result.config[k] for k in SPACE_KEYS},
                 "num_minibatches": result.config.get("num_minibatches"),
-                "finished": bool(metrics.get("final")),
+                "finished": finished,
                 "score": metrics.get("score"),
                 "returns": {c: metrics.get(f"{c}_return") for c in refs},
                 "env_steps": metrics.get("env_steps", 0),
@@ -321,28 +416,22 @@ def write_record(results, args, out: Path, refs: dict[str, float], budget: int) 
                 "error": str(result.error).splitlines()[0] if result.error else None,
             }
         )
-    trials.sort(key=lambda t: t["number"])  # the order the sampler proposed them in
+    trials = earlier + sorted(trials, key=lambda t: t["number"])  # the order the sampler proposed them in
     finished = [t for t in trials if t["finished"]]
     best = max(finished, key=lambda t: t["score"], default=None)
-    meta = {
-        "domain": args.domain,
-        "commit": git_commit(),
-        "command": "python " + " ".join(sys.argv),
-        "trial_budget": budget,
-        "train_seed": args.train_seed,
-        "eval": {"episodes": args.eval_episodes, "first_seed": args.eval_seed, "messages": "train"},
-        "references": refs,
-        "score": "mean over none and oracle of their evaluation return / the scripted reference (best blind, informed)",
-        "baseline_preset": BASELINE_PRESET[args.domain],
-    }
-    write_json_atomic(out / "trials.json", {**meta, "trials": trials})
+    parts = [*search["parts"][:-1], {**search["parts"][-1], "search_wall_s": search_wall_s(results)}]
+    # commit and command: the search's own (search.json), not those of a --record-only call
+    meta = {**record_meta(args, refs, budget), "commit": parts[-1]["commit"], "command": parts[-1]["command"]}
+    write_json_atomic(out / "trials.json", {**meta, "parts": parts, "trials": trials})
     record = {
         **meta,
+        "parts": parts,
         "trials": len(trials),
         "finished": len(finished),
-        "stopped_early": sum(1 for t in trials if not t["finished"] and not t["error"]),
-        "failed": sum(1 for t in trials if t["error"]),
-        "search_wall_s": search_wall_s(results),
+        "stopped_early": sum(1 for t in trials if t["status"] == "stopped early"),
+        "running": sum(1 for t in trials if t["status"] == "running"),
+        "failed": sum(1 for t in trials if t["status"] == "failed"),
+        "search_wall_s": round(sum(p["search_wall_s"] for p in parts), 1),
         "best": best,
         "best_flags": script_flags({**best["settings"], "num_minibatches": best["num_minibatches"]}) if best else None,
     }
@@ -362,6 +451,9 @@ def write_record(results, args, out: Path, refs: dict[str, float], budget: int) 
             ax.figure.savefig(out / f"{name}.png", dpi=100)
             plt.close(ax.figure)
     return record
+
+
+UNENDED = ("RUNNING", "PENDING", "PAUSED")  # Ray Tune's statuses of a trial that has not ended
 
 
 def search_wall_s(results) -> float:
@@ -397,6 +489,22 @@ if __name__ == "__main__":
             raise InputError(f"{experiment}: no search to continue there (start one without --resume)")
         if not (args.resume or args.record_only) and experiment.exists():
             raise InputError(f"{experiment} holds a search already: --resume continues it, another --storage starts anew")
+        if args.continue_from and (args.resume or args.record_only):
+            raise InputError("--continue-from starts a new experiment from a record: not with --resume or --record-only")
+        part = {"commit": git_commit(), "command": "python " + " ".join(sys.argv)}
+        if args.resume or args.record_only:  # the experiment's own account of what it is (none before search.json)
+            search = json.loads((experiment / "search.json").read_text()) if (experiment / "search.json").exists() else {}
+            search = {"earlier": search.get("earlier", []), "parts": search.get("parts", [part])}
+        elif args.continue_from:
+            ended, parts = ended_trials(Path(args.continue_from), record_meta(args, refs, budget))
+            if len(ended) >= args.num_samples:
+                raise InputError(
+                    f"--continue-from {args.continue_from}: {len(ended)} trials ended there already, "
+                    f"--num-samples {args.num_samples}: give more trials in all"
+                )
+            search = {"earlier": ended, "parts": [*parts, part]}
+        else:
+            search = {"earlier": [], "parts": [part]}
 
     import ray
     from ray import tune
@@ -423,49 +531,61 @@ if __name__ == "__main__":
     if args.resume or args.record_only:
         tuner = tune.Tuner.restore(str(experiment), trainable, resume_unfinished=True, restart_errored=True)
     else:
-        search = OptunaSearch(
+        earlier = search["earlier"]
+        baseline = baseline_point(args.domain)
+        storage, study_name = sampler_study(args.domain, earlier) if earlier else (None, None)
+        sampler = OptunaSearch(
             search_space,
             metric="score",
             mode="max",
-            points_to_evaluate=[baseline_point(args.domain)],
+            points_to_evaluate=[] if any(t["settings"] == baseline for t in earlier) else [baseline],
             seed=args.search_seed,
+            storage=storage,
+            study_name=study_name,
         )
         scheduler = ASHAScheduler(
             time_attr="env_steps",
+            metric="score",
+            mode="max",
             max_t=budget,
             grace_period=int(budget * args.grace_fraction),
             reduction_factor=args.reduction_factor,
         )
+        prime_rungs(scheduler, earlier)
+        experiment.mkdir(parents=True)
+        write_json_atomic(experiment / "search.json", search)
         tuner = tune.Tuner(
             trainable,
             tune_config=tune.TuneConfig(
-                metric="score",
-                mode="max",
-                search_alg=search,
+                search_alg=sampler,
                 scheduler=scheduler,
-                num_samples=args.num_samples,
+                num_samples=args.num_samples - len(earlier),
                 max_concurrent_trials=args.jobs,
             ),
             run_config=tune.RunConfig(
                 name=args.domain,
                 storage_path=str(experiment.parent),
                 verbose=0,
-                callbacks=[progress_printer(budget, args.num_samples)],
+                callbacks=[progress_printer(budget, args.num_samples, len(search["earlier"]))],
             ),
         )
-    print(
-        f"tuning {args.domain}: {args.num_samples} trials of {budget:,} steps (none + oracle), {args.jobs} at once; "
-        f"references: best blind {refs['none']:.2f}, informed {refs['oracle']:.2f}; search in {experiment}",
-        flush=True,
-    )
+    if args.record_only:
+        print(f"recording the search in {experiment} as it stands", flush=True)
+    else:
+        print(
+            f"tuning {args.domain}: {args.num_samples} trials of {budget:,} steps (none + oracle), {args.jobs} at once"
+            + (f" ({len(search['earlier'])} ended before: {args.continue_from})" if search["earlier"] else "")
+            + f"; references: best blind {refs['none']:.2f}, informed {refs['oracle']:.2f}; search in {experiment}",
+            flush=True,
+        )
     start = time.time()
     results = tuner.get_results() if args.record_only else tuner.fit()
-    record = write_record(results, args, out, refs, budget)
+    record = write_record(results, args, out, refs, budget, search)
     ray.shutdown()
     best = record["best"]
     print(
         f"{record['trials']} trials ({record['finished']} finished, {record['stopped_early']} stopped early, "
-        f"{record['failed']} failed) in {(time.time() - start) / 60:.1f} min; "
+        f"{record['failed']} failed, {record['running']} running) in {(time.time() - start) / 60:.1f} min; "
         + (
             f"best score {best['score']:.3f} ({best['trial_id']}): {' '.join(record['best_flags'])}"
             if best

@@ -87,7 +87,7 @@ def test_a_tiny_search_records_its_trials_and_resumes(tmp_path):
     common = ["--domain", "lander", "--trial-budget", "16384", "--eval-episodes", "4", "--report-every", "1"]
     common += ["--storage", storage, "--out-dir", out, "--num-samples", "2", "--jobs", "2"]
     first = run_script("tune.py", *common, subprocess_=True, timeout=400)
-    assert "2 trials (2 finished, 0 stopped early, 0 failed)" in first.stdout, first.stdout[-3000:]
+    assert "2 trials (2 finished, 0 stopped early, 0 failed, 0 running)" in first.stdout, first.stdout[-3000:]
     record = json.loads((out / "trials.json").read_text())
     assert len(record["trials"]) == 2 and record["eval"] == {"episodes": 4, "first_seed": 500_000, "messages": "train"}
     baseline = tune.baseline_point("lander")
@@ -112,3 +112,62 @@ def test_a_tiny_search_records_its_trials_and_resumes(tmp_path):
     }
     refused = run_script("tune.py", *common, check=False)
     assert refused.returncode == 2 and "holds a search already: --resume continues it" in refused.stderr
+
+    # the experiment lost (a new machine): a new one goes on from the record, running only the third trial
+    common[common.index(storage)] = tmp_path / "elsewhere"
+    common[common.index("--num-samples") + 1] = "3"
+    go_on = run_script("tune.py", *common, "--continue-from", out / "trials.json", subprocess_=True, timeout=400)
+    assert "3 trials (3 finished" in go_on.stdout, go_on.stdout[-3000:]
+    continued = json.loads((out / "trials.json").read_text())
+    assert continued["trials"][:2] == record["trials"]  # kept as they were, not trained again
+    third = continued["trials"][2]
+    assert third["number"] == 3 and third["part"] == 1 and third["settings"] != baseline  # the baseline ran already
+    assert len(list((tmp_path / "elsewhere" / "lander" / "trials").iterdir())) == 1
+    assert [p["commit"] for p in continued["parts"]] == [record["parts"][0]["commit"]] * 2
+    assert json.loads((out / "best.json").read_text())["finished"] == 3
+
+
+def record_of(*trials, **meta):
+    base = {"domain": "lander", "trial_budget": 1000, "train_seed": 1000, "references": {"none": 1.0, "oracle": 2.0}}
+    base |= {"eval": {"episodes": 4, "first_seed": 500_000, "messages": "train"}, "commit": "abc", "command": "python tune.py"}
+    return {**base, **meta, "trials": list(trials)}
+
+
+def a_trial(trial_id, status, score=0.5, reports=((250, 0.4),)):
+    trial = {"trial_id": trial_id, "number": 1, "status": status, "finished": status == "finished", "score": score}
+    error = "boom" if status == "failed" else None
+    return trial | {"settings": tune.baseline_point("lander"), "reports": [list(r) for r in reports], "error": error}
+
+
+def test_a_continued_search_keeps_the_ended_trials_and_checks_it_is_the_same_search(tmp_path):
+    meta = tune.record_meta(tune.Args(domain="lander", eval_episodes=4), {"none": 1.0, "oracle": 2.0}, 1000)
+    path = tmp_path / "trials.json"
+    trials = [a_trial("a", "finished"), a_trial("b", "stopped early"), a_trial("c", "running"), a_trial("d", "failed")]
+    path.write_text(json.dumps(record_of(*trials)))
+    ended, parts = tune.ended_trials(path, meta)
+    assert [t["trial_id"] for t in ended] == ["a", "b", "d"]  # c was cut off: the sampler proposes anew
+    assert parts == [{"commit": "abc", "command": "python tune.py"}]
+    storage, name = tune.sampler_study("lander", ended)
+    study = optuna.load_study(study_name=name, storage=storage)
+    states = [(t.state.name, t.value, t.intermediate_values) for t in study.trials]
+    assert states == [("COMPLETE", 0.5, {1: 0.4}), ("COMPLETE", 0.5, {1: 0.4}), ("FAIL", None, {1: 0.4})]
+    path.write_text(json.dumps(record_of(*trials, trial_budget=2000)))
+    with pytest.raises(tune.InputError, match="a search with trial_budget 2000, not this one's 1000"):
+        tune.ended_trials(path, meta)
+
+
+def test_asha_stops_a_continued_trial_against_the_earlier_trials_rung_scores():
+    from types import SimpleNamespace
+
+    from ray.tune.schedulers import ASHAScheduler, TrialScheduler
+
+    def scheduler():
+        return ASHAScheduler(time_attr="env_steps", metric="score", mode="max", max_t=900, grace_period=100)
+
+    new = SimpleNamespace(trial_id="new")
+    fresh = scheduler()
+    assert fresh._brackets[0].on_result(new, 120, 0.1) == TrialScheduler.CONTINUE  # the first at its rung goes on
+    primed = scheduler()
+    tune.prime_rungs(primed, [a_trial("a", "finished", reports=[(110, 0.9), (310, 1.0)]), a_trial("b", "stopped early")])
+    assert primed._brackets[0].on_result(new, 120, 0.1) == TrialScheduler.STOP
+    assert primed._brackets[0].on_result(SimpleNamespace(trial_id="good"), 120, 0.95) == TrialScheduler.CONTINUE
