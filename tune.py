@@ -371,12 +371,12 @@ def prime_rungs(scheduler, ended: list[dict]) -> None:
 
 
 def write_record(results, args, out: Path, refs: dict[str, float], budget: int, search: dict) -> dict:
-    """trials.json, best.json, history.png and importances.png from Ray Tune's ``ResultGrid`` and ``search`` (the
-    experiment's search.json: the parts it continues and their ended trials); returns best.json."""
+    """trials.json, best.json, history.png, importances.png and importances_first_rung.png from Ray Tune's
+    ``ResultGrid`` and ``search`` (the experiment's search.json: the parts it continues and their ended trials);
+    returns best.json."""
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import optuna
     from optuna.visualization.matplotlib import plot_optimization_history, plot_param_importances
 
@@ -437,20 +437,45 @@ def write_record(results, args, out: Path, refs: dict[str, float], budget: int, 
     }
     write_json_atomic(out / "best.json", record)
     if len(finished) >= 2:  # Optuna's own plots, from a study holding the finished trials
-        study = optuna.create_study(direction="maximize", study_name=f"tune_{args.domain}")
-        distributions = distributions_of()
-        for t in finished:
-            study.add_trial(optuna.trial.create_trial(params=t["settings"], distributions=distributions, value=t["score"]))
-        for name, plot in (("history", plot_optimization_history), ("importances", plot_param_importances)):
-            ax = plot(study)
-            ax.figure.set_size_inches(8, 5)
-            title = ax.get_title(loc="left") or ax.get_title()  # Optuna sets one or the other
-            ax.set_title("")
-            ax.set_title(f"{args.domain}: {title} ({len(finished)} finished trials)", loc="left")
-            ax.figure.tight_layout()
-            ax.figure.savefig(out / f"{name}.png", dpi=100)
-            plt.close(ax.figure)
+        study = study_of([(t["settings"], t["score"]) for t in finished])
+        draw(plot_optimization_history, study, out / "history.png", f"{args.domain}: {{}} ({len(finished)} finished trials)")
+        draw(plot_param_importances, study, out / "importances.png", f"{args.domain}: {{}} ({len(finished)} finished trials)")
+    # every trial reports at ASHA's first rung: fANOVA over all of them there, not only the few that finished
+    grace = int(budget * args.grace_fraction)
+    at_rung = [(t["settings"], v) for t in trials if (v := score_at(t["reports"], grace)) is not None]
+    if len(at_rung) >= 2:
+        title = f"{args.domain}: importances at the first rung ({len(at_rung)} trials, training score at {grace:,} steps)"
+        draw(plot_param_importances, study_of(at_rung), out / "importances_first_rung.png", title)
     return record
+
+
+def score_at(reports: list[list], step: int) -> float | None:
+    """The score of the first report at or after ``step`` (ASHA judges a trial there), None if it never got there."""
+    return next((score for at, score in reports if at >= step), None)
+
+
+def study_of(points: list[tuple[dict, float]]):
+    """An Optuna study of (settings, score) points, for Optuna's plots."""
+    import optuna
+
+    study, distributions = optuna.create_study(direction="maximize"), distributions_of()
+    for settings, value in points:
+        study.add_trial(optuna.trial.create_trial(params=settings, distributions=distributions, value=value))
+    return study
+
+
+def draw(plot, study, path: Path, title: str) -> None:
+    """One of Optuna's matplotlib plots of ``study`` to ``path``, titled ``title`` with Optuna's title in its {}."""
+    import matplotlib.pyplot as plt
+
+    ax = plot(study)
+    ax.figure.set_size_inches(8, 5)
+    optuna_title = ax.get_title(loc="left") or ax.get_title()  # Optuna sets one or the other
+    ax.set_title("")
+    ax.set_title(title.format(optuna_title), loc="left")
+    ax.figure.tight_layout()
+    ax.figure.savefig(path, dpi=100)
+    plt.close(ax.figure)
 
 
 UNENDED = ("RUNNING", "PENDING", "PAUSED")  # Ray Tune's statuses of a trial that has not ended

@@ -103,7 +103,8 @@ def test_a_tiny_search_records_its_trials_and_resumes(tmp_path):
         assert {e["episodes"][0]["seed"] for e in evals.values()} == {500_000}
     best = json.loads((out / "best.json").read_text())
     assert best["best"]["score"] == max(t["score"] for t in record["trials"])
-    assert (out / "history.png").stat().st_size > 10_000 and (out / "importances.png").stat().st_size > 10_000
+    for plot in ("history", "importances", "importances_first_rung"):
+        assert (out / f"{plot}.png").stat().st_size > 10_000, plot
 
     again = run_script("tune.py", *common, "--resume", subprocess_=True, timeout=400)
     assert "2 trials (2 finished" in again.stdout
