@@ -187,11 +187,16 @@ def shipped_files(args, domain: str, preset: str = "paper", condition: str = "*"
     return sorted(paths, key=_condition_and_seed)
 
 
+def seed_of(path: Path) -> int | None:
+    """The seed k of a shipped file ``<condition>_seed<k><suffix>``; None for a name with no number there."""
+    digits = re.match(r"\d+", path.name.rpartition("_seed")[2])
+    return int(digits.group()) if digits else None
+
+
 def _condition_and_seed(path: Path) -> tuple[str, int, str]:
-    """``<condition>_seed<k><suffix>`` -> (condition, k, name): the order of ``shipped_files``."""
-    condition, _, rest = path.name.rpartition("_seed")
-    digits = re.match(r"\d+", rest)
-    return condition, int(digits.group()) if digits else -1, path.name
+    """``<condition>_seed<k><suffix>`` -> (condition, k, name): the order of ``shipped_files`` (no k: first)."""
+    seed = seed_of(path)
+    return path.name.rpartition("_seed")[0], -1 if seed is None else seed, path.name
 
 
 def missing_agents(found: dict, blocks, conditions) -> list[str]:

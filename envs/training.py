@@ -26,6 +26,7 @@ from envs.experiments import (
     preset_of,
     script_of,
     sections,
+    seed_of,
     shipped_files,
 )
 from envs.files import write_json_atomic
@@ -122,9 +123,8 @@ def training_commands(args):
             done[condition] = set(finished_runs(args, domain, condition, preset))
             cut_short[condition] = interrupted_runs(args, domain, condition, preset, steps)
             if args.skip_shipped:
-                done[condition] |= {
-                    int(path.stem.rsplit("_seed", 1)[1]) for path in shipped_files(args, domain, preset, condition)
-                }
+                shipped = {seed_of(path) for path in shipped_files(args, domain, preset, condition)}
+                done[condition] |= shipped - {None}
         prefix = args.exp_prefix[0] if preset == "paper" else f"{args.exp_prefix[0]}-{preset}"
         for seed in range(1, args.seeds + 1):
             for condition, spec in specs.items():

@@ -324,6 +324,11 @@ def test_shipped_files_come_in_seed_order_past_nine(tmp_path):
         "none_seed10.pt",
     ]
     assert [p.name for p in experiments.shipped_files(args, "merge", "tuned")][:2] == ["comm_seed2.pt", "comm_seed11.pt"]
+    assert [experiments.seed_of(folder / n) for n in ("none_seed10.pt", "none_seed10_eval.json", "none_seedX.pt")] == [
+        10,
+        10,
+        None,
+    ]
 
 
 def test_shipped_agents_reproduce_their_evaluation(tmp_path):
