@@ -296,6 +296,8 @@ def progress_printer(budget: int, num_samples: int, earlier: int = 0):
 
 
 RECORD_MUST_MATCH = ("domain", "trial_budget", "references", "train_seed", "eval")
+ENDED = ("finished", "stopped early", "failed")  # a record's statuses of the trials a continued search keeps
+UNENDED = ("RUNNING", "PENDING", "PAUSED")  # Ray Tune's statuses of a trial that has not ended
 
 
 def record_meta(args, refs: dict[str, float], budget: int) -> dict:
@@ -332,9 +334,6 @@ def ended_trials(record_path: Path, meta: dict) -> tuple[list[dict], list[dict]]
         t.setdefault("part", 0)
     parts = record.get("parts") or [{"commit": record["commit"], "command": record["command"]}]
     return [t for t in record["trials"] if t["status"] in ENDED], parts
-
-
-ENDED = ("finished", "stopped early", "failed")
 
 
 def sampler_study(domain: str, ended: list[dict]):
@@ -476,9 +475,6 @@ def draw(plot, study, path: Path, title: str) -> None:
     ax.figure.tight_layout()
     ax.figure.savefig(path, dpi=100)
     plt.close(ax.figure)
-
-
-UNENDED = ("RUNNING", "PENDING", "PAUSED")  # Ray Tune's statuses of a trial that has not ended
 
 
 def search_wall_s(results) -> float:
