@@ -300,6 +300,11 @@ ENDED = ("finished", "stopped early", "failed")  # a record's statuses of the tr
 UNENDED = ("RUNNING", "PENDING", "PAUSED")  # Ray Tune's statuses of a trial that has not ended
 
 
+def trial_status(finished: bool, error, running: bool = False) -> str:
+    """A trial's status in the record: failed, finished, running (when the record was written) or stopped early."""
+    return "failed" if error else "finished" if finished else "running" if running else "stopped early"
+
+
 def record_meta(args, refs: dict[str, float], budget: int) -> dict:
     """What a search is, in its record: two searches with the same RECORD_MUST_MATCH keys score alike."""
     return {
@@ -330,7 +335,7 @@ def ended_trials(record_path: Path, meta: dict) -> tuple[list[dict], list[dict]]
                 "give the same --domain, --trial-budget, --train-seed and --eval-* as that search"
             )
     for t in record["trials"]:  # a record of an older tune.py has no status: it was written when its search ended
-        t.setdefault("status", "failed" if t["error"] else "finished" if t["finished"] else "stopped early")
+        t.setdefault("status", trial_status(t["finished"], t["error"]))
         t.setdefault("part", 0)
     parts = record.get("parts") or [{"commit": record["commit"], "command": record["command"]}]
     return [t for t in record["trials"] if t["status"] in ENDED], parts
@@ -393,15 +398,13 @@ def write_record(results, args, out: Path, refs: dict[str, float], budget: int, 
         history = result.metrics_dataframe
         trial_id = metrics.get("trial_id") or Path(result.path).name.split("_")[1]
         finished = bool(metrics.get("final"))
-        status = "finished" if finished else "running" if trial_id in running else "stopped early"
-        status = "failed" if result.error else status
         trials.append(
             {
                 "trial_id": trial_id,
                 # Ray Tune's trial_<id>_<n>_...: the order of trials, after those of the parts it continues
                 "number": first - 1 + int(Path(result.path).name.split("_")[2]),
                 "part": len(search["parts"]) - 1,  # the parts count from 0
-                "status": status,
+                "status": trial_status(finished, result.error, trial_id in running),
                 "settings": {k: result.config[k] for k in SPACE_KEYS},
                 "num_minibatches": result.config.get("num_minibatches"),
                 "finished": finished,
