@@ -25,7 +25,7 @@ from envs.partners import WrongIntentPartner
 # (results/lander_pilot/). Its budget, 6M, is six times RL Zoo's 1M for the zone-free lander: in the pilot of
 # the design that ends the episode in the zone (results/lander_ends_pilot/), comm at 3M barely led none.
 # tuned: the best trial of each domain's hyperparameter search (tune.py; its record under "search"), at the
-# search's trial budget, the domain's own budget.
+# search's trial budget, or twice that where the trial's learning curve was still rising (stated beside it).
 RLZOO_LANDER = {
     "num_envs": 16,
     "num_steps": 1024,
@@ -54,6 +54,26 @@ PRESETS = {
     "tuned": {
         "title": "tuned by a hyperparameter search of this task (tune.py)",
         "hyperparameters": {
+            # trial 6738e8c4 (45 of 48), its values to 3 significant digits: mean ceiling ratio 0.696 against the
+            # rlzoo preset's 0.426 (at the same 3M). Its training score was still rising at the trial's 3M (0.30 at
+            # 2M, 0.58 at 3M): trained for 2x that, the domain's 6M
+            "lander": {
+                "learning_rate": 2.72e-4,
+                "num_envs": 16,
+                "num_steps": 512,
+                "num_minibatches": 256,
+                "update_epochs": 9,
+                "gamma": 0.995,
+                "gae_lambda": 0.98,
+                "ent_coef": 0.0098,
+                "clip_coef": 0.2,
+                "clip_vloss": False,
+                "vf_coef": 0.326,
+                "max_grad_norm": 0.5,
+                "anneal_lr": False,
+                "hidden_width": 64,
+                "norm_obs": False,
+            },
             # trial 09e6bf31 of 8 (the search was cut short at 8 of 32), its values to 3 significant digits: mean
             # ceiling ratio 1.105 against the paper settings' 0.675. Its training score peaked at 123k steps
             # (1.097) and ended at 1.074: the search's 200k budget stays
@@ -75,8 +95,8 @@ PRESETS = {
                 "norm_obs": False,
             },
         },
-        "search": {"merge": "results/tune/merge/best.json"},
-        "total_timesteps": {"merge": 200_000},
+        "search": {"lander": "results/tune/lander/best.json", "merge": "results/tune/merge/best.json"},
+        "total_timesteps": {"lander": 6_000_000, "merge": 200_000},
     },
 }
 # the PPO settings a preset may set (the scripts' Args); a run that differs from every preset in any of them is "other"
