@@ -9,7 +9,7 @@ import numpy as np
 from envs.domains import DOMAINS
 from envs.experiments import LABELS, PRESETS, hears_message, sections, shipped_files
 from envs.messages import INTENTS
-from envs.training import finished_runs, read_curve
+from envs.training import drop_replayed, finished_runs, read_curve
 
 
 def estimate(interval, digits=2) -> str:
@@ -288,7 +288,7 @@ def collect_curves(args):
                 runs = []
                 for path in shipped_files(args, domain, preset, condition, "_curve.json"):
                     curve = json.loads(path.read_text())
-                    runs.append((curve["steps"], curve["episodic_return"]))
+                    runs.append(drop_replayed(curve["steps"], curve["episodic_return"]))
             if runs:
                 curves[section][condition] = runs
     return curves

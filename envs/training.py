@@ -203,13 +203,29 @@ def train(args, *more, report_every: float = 30.0):
         raise SystemExit(f"{len(failed)} of {len(runs)} runs failed: {failed}")
 
 
+def drop_replayed(steps, values):
+    """The training curve of the agent that was kept. A run resumed from its checkpoint logs again from the
+    checkpoint's step, so where the steps go back to s, the records at s and after it are the killed process's
+    (a trajectory the resumed run discarded) and are dropped. Its records between the checkpoint and s, at most
+    one iteration's episodes, cannot be told apart and stay."""
+    kept_steps, kept_values = [], []
+    for step, value in zip(steps, values):
+        if kept_steps and step < kept_steps[-1]:
+            while kept_steps and kept_steps[-1] >= step:
+                kept_steps.pop()
+                kept_values.pop()
+        kept_steps.append(step)
+        kept_values.append(value)
+    return kept_steps, kept_values
+
+
 def read_curve(run: Path):
-    """(steps, episodic returns) from a run's TensorBoard log."""
+    """(steps, episodic returns) from a run's TensorBoard log (every event file, in the order written)."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    events = EventAccumulator(str(run), size_guidance={"scalars": 0}).Reload()
+    events = EventAccumulator(str(run), size_guidance={"scalars": 0}, purge_orphaned_data=False).Reload()
     scalars = events.Scalars("charts/episodic_return")
-    return [e.step for e in scalars], [e.value for e in scalars]
+    return drop_replayed([e.step for e in scalars], [e.value for e in scalars])
 
 
 def ship(args):

@@ -137,3 +137,22 @@ def test_ship_takes_whole_seeds_into_the_presets_folder(tmp_path, capsys):
     assert experiments.preset_of(saved["args"]) == "tuned"
     curve = json.loads((agents / "merge" / "tuned" / "none_seed1_curve.json").read_text())
     assert curve["steps"] == [512, 1024] and curve["episodic_return"] == [5.12, 10.24]
+
+
+def test_a_resumed_runs_curve_keeps_the_trajectory_of_the_agent_it_ships(tmp_path):
+    from torch.utils.tensorboard import SummaryWriter
+
+    # the first process checkpointed at step 1024 and was killed after logging 1536 and 2048; the resumed one
+    # logs again from 1024's next episode on, so its 1536 and 2048 replace the killed process's
+    run = tmp_path / "run"
+    for order, points in enumerate([[(512, 1.0), (1024, 2.0), (1536, -50.0), (2048, -60.0)], [(1536, 3.0), (2048, 4.0)]]):
+        with SummaryWriter(str(tmp_path / f"part{order}")) as writer:
+            for step, value in points:
+                writer.add_scalar("charts/episodic_return", value, step)
+        run.mkdir(exist_ok=True)
+        (written,) = (tmp_path / f"part{order}").iterdir()
+        written.rename(run / f"events.out.tfevents.{order + 1:010d}.host")  # the order the files were written in
+    assert training.read_curve(run) == ([512, 1024, 1536, 2048], [1.0, 2.0, 3.0, 4.0])
+    # curves shipped before this rule (data/agents/*_curve.json) are read through it too
+    assert training.drop_replayed([1, 2, 3, 2, 3, 4], "abcdef") == ([1, 2, 3, 4], list("adef"))
+    assert training.drop_replayed([1, 2, 2, 3], "abcd") == ([1, 2, 2, 3], list("abcd"))  # two episodes ending at 2
