@@ -6,13 +6,16 @@
     python tune.py --domain merge --ray-address auto     # trials spread over a running Ray cluster
     python tune.py --domain merge --record-only          # the record and plots of the search so far, no training
     python tune.py --domain lander --trial-budget 3000000 --num-samples 24 --continue-from results/tune/lander/trials.json
+    python tune.py --domain overcooked --trial-budget 1500000 --seeds-per-trial 2   # score each setting on 2 seeds
 
 Modelled on CleanRL's ``cleanrl_utils/tuner.py``: each trial runs the domain's PPO script unchanged, with the
 sampled settings as its flags, and its score is normalised by two reference scores. Here a trial trains the
 script twice, ``--comm-mode none`` and ``--comm-mode oracle`` (two processes sharing the trial's one CPU, one
 torch thread each), and its score is the mean of their shares of the scripted references
 (results/scripted_<domain>.json): ``none`` / the best blind plan and ``oracle`` / the informed plan, so neither
-end of Table 1 is tuned at the other's expense. While they train, the trial reports the same mean on the runs'
+end of Table 1 is tuned at the other's expense. With --seeds-per-trial N (CleanRL's tuner's num_seeds) it trains
+both N times, seeds --train-seed on, and scores the mean over the seeds, so that a setting is not chosen for one
+lucky seed. While they train, the trial reports the same mean on the runs'
 recent training returns (their progress lines) and ASHA stops the trials below the rung's best; a trial that
 finishes is scored on its runs' own greedy evaluation, on evaluation seeds and wording Table 1 never uses (seeds
 from --eval-seed, the train split's phrasings; Table 1 evaluates seeds 100000 on, on the test split).
@@ -66,6 +69,9 @@ class Args:
     """ASHA keeps the best 1/N of the trials at each rung (rungs at grace x N^k)"""
     train_seed: int = 1000
     """the training seed of every trial's runs (none of Table 1's seeds 1-10): trials differ only in settings"""
+    seeds_per_trial: int = 1
+    """training seeds of each trial, --train-seed on: both conditions train with each (all on the trial's one
+    CPU) and the trial's score is the mean over them"""
     eval_episodes: int = 60
     """greedy evaluation episodes of each finished run, balanced over intents"""
     eval_seed: int = 500_000
@@ -192,11 +198,16 @@ def progress(log: Path) -> tuple[int, float | None]:
     return 0, None
 
 
-def run_command(domain: str, condition: str, config: dict, run_args) -> list[str]:
-    """The PPO command line of one of a trial's runs; ``run_args``: budget, seeds, episodes, runs_dir, exp_name."""
+def train_seeds(run_args: dict) -> list[int]:
+    """The training seeds of each trial's runs."""
+    return [run_args["train_seed"] + k for k in range(run_args.get("seeds_per_trial", 1))]
+
+
+def run_command(domain: str, condition: str, config: dict, run_args, seed: int) -> list[str]:
+    """The PPO command line of one of a trial's runs; ``run_args``: budget, episodes, runs_dir, exp_name."""
     script = REPO / DOMAINS[domain].script
     argv = [sys.executable, str(script), "--comm-mode", condition, *script_flags(config)]
-    argv += ["--total-timesteps", str(run_args["budget"]), "--seed", str(run_args["train_seed"])]
+    argv += ["--total-timesteps", str(run_args["budget"]), "--seed", str(seed)]
     argv += ["--eval-messages", "train", "--eval-seed", str(run_args["eval_seed"])]
     argv += ["--eval-episodes", str(run_args["eval_episodes"]), "--runs-dir", run_args["runs_dir"]]
     argv += ["--exp-name", run_args["exp_name"], "--save-every", "10"]
@@ -210,46 +221,61 @@ def _die_with_parent():
     ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG: a stopped trial's runs stop
 
 
+def mean(values) -> float:
+    values = list(values)
+    return sum(values) / len(values)
+
+
 def trial(config: dict, domain: str, run_args: dict, refs: dict[str, float]):
-    """One trial, in a Ray worker: the two runs in subprocesses, progress reported every report_every seconds,
-    the final score from their eval.json. A trial restarted after a kill resumes its runs' checkpoints."""
+    """One trial, in a Ray worker: its runs (each condition with each training seed) in subprocesses, progress
+    reported every report_every seconds, the final score from their eval.json. A trial restarted after a kill
+    resumes its runs' checkpoints."""
     from ray import tune
 
     runs_dir, budget = Path(run_args["runs_dir"]) / tune.get_context().get_trial_id(), run_args["budget"]
     runs_dir.mkdir(parents=True, exist_ok=True)
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
+    seeds = train_seeds(run_args)
+    runs = [(condition, seed) for condition in refs for seed in seeds]
     procs, logs = {}, {}
     try:
-        for condition in refs:
-            logs[condition] = runs_dir / f"{condition}.log"
-            argv = run_command(domain, condition, config, {**run_args, "runs_dir": str(runs_dir)})
-            earlier = sorted(runs_dir.glob(f"*__{condition}__*/agent.pt"))
+        for condition, seed in runs:
+            logs[condition, seed] = runs_dir / (f"{condition}.log" if len(seeds) == 1 else f"{condition}_seed{seed}.log")
+            argv = run_command(domain, condition, config, {**run_args, "runs_dir": str(runs_dir)}, seed)
+            earlier = sorted(runs_dir.glob(f"*__{condition}__{seed}__*/agent.pt"))
             if earlier:  # the script continues the run with its own Args (or says it has nothing to do)
                 argv = [sys.executable, argv[1], "--resume", str(earlier[-1])]
-            with open(logs[condition], "a") as log:
-                procs[condition] = subprocess.Popen(
+            with open(logs[condition, seed], "a") as log:
+                procs[condition, seed] = subprocess.Popen(
                     argv, cwd=REPO, stdout=log, stderr=subprocess.STDOUT, env=env, preexec_fn=_die_with_parent
                 )
         while any(proc.poll() is None for proc in procs.values()):
             time.sleep(run_args["report_every"])
-            seen = {c: progress(logs[c]) for c in refs}
+            seen = {run: progress(logs[run]) for run in runs}
             # a report at the full budget would end the trial (ASHA's max_t) before its evaluation: the final one does
             if all(ret is not None for _, ret in seen.values()) and max(step for step, _ in seen.values()) < budget:
-                returns = {c: ret for c, (_, ret) in seen.items()}
+                returns = {c: mean(seen[c, seed][1] for seed in seeds) for c in refs}
                 steps = min(step for step, _ in seen.values())
                 tune.report({"score": score(returns, refs), "env_steps": steps, "final": False})
-        for condition, proc in procs.items():
+        for run, proc in procs.items():
             if proc.returncode != 0:
-                tail = "\n".join(logs[condition].read_text().splitlines()[-5:])
-                raise RuntimeError(f"{condition} run exited {proc.returncode}; {logs[condition]} ends:\n{tail}")
-        evals = {c: json.loads(sorted(runs_dir.glob(f"*__{c}__*/eval.json"))[-1].read_text()) for c in refs}
-        returns = {c: evals[c]["summary"]["mean_return"] for c in refs}
+                tail = "\n".join(logs[run].read_text().splitlines()[-5:])
+                raise RuntimeError(f"{run[0]} run (seed {run[1]}) exited {proc.returncode}; {logs[run]} ends:\n{tail}")
+        by_seed = {
+            c: [
+                json.loads(sorted(runs_dir.glob(f"*__{c}__{seed}__*/eval.json"))[-1].read_text())["summary"]["mean_return"]
+                for seed in seeds
+            ]
+            for c in refs
+        }
+        returns = {c: mean(by_seed[c]) for c in refs}
         tune.report(
             {
-                "score": score(returns, refs),
+                "score": score(returns, refs),  # the mean of the seeds' scores: the score is linear in the returns
                 "env_steps": budget,
                 "final": True,
                 **{f"{c}_return": r for c, r in returns.items()},
+                **{f"{c}_returns_by_seed": by_seed[c] for c in refs},
             }
         )
     finally:
@@ -295,7 +321,8 @@ def progress_printer(budget: int, num_samples: int, earlier: int = 0):
     return Progress()
 
 
-RECORD_MUST_MATCH = ("domain", "trial_budget", "references", "train_seed", "eval")
+RECORD_MUST_MATCH = ("domain", "trial_budget", "references", "train_seed", "seeds_per_trial", "eval")
+RECORD_DEFAULTS = {"seeds_per_trial": 1}  # what a record of an older tune.py, without the key, did
 ENDED = ("finished", "stopped early", "failed")  # a record's statuses of the trials a continued search keeps
 UNENDED = ("RUNNING", "PENDING", "PAUSED")  # Ray Tune's statuses of a trial that has not ended
 
@@ -311,6 +338,7 @@ def record_meta(args, refs: dict[str, float], budget: int) -> dict:
         "domain": args.domain,
         "trial_budget": budget,
         "train_seed": args.train_seed,
+        "seeds_per_trial": args.seeds_per_trial,
         "eval": {"episodes": args.eval_episodes, "first_seed": args.eval_seed, "messages": "train"},
         "references": refs,
         "score": "mean over none and oracle of their evaluation return / the scripted reference (best blind, informed)",
@@ -329,10 +357,11 @@ def ended_trials(record_path: Path, meta: dict) -> tuple[list[dict], list[dict]]
     if not isinstance(record, dict) or "trials" not in record:
         raise InputError(f"--continue-from {record_path}: not a search record (no trials); give its trials.json")
     for key in RECORD_MUST_MATCH:
-        if record.get(key) != meta[key]:
+        if record.get(key, RECORD_DEFAULTS.get(key)) != meta[key]:
             raise InputError(
-                f"--continue-from {record_path}: a search with {key} {record.get(key)!r}, not this one's {meta[key]!r}; "
-                "give the same --domain, --trial-budget, --train-seed and --eval-* as that search"
+                f"--continue-from {record_path}: a search with {key} {record.get(key, RECORD_DEFAULTS.get(key))!r}, "
+                f"not this one's {meta[key]!r}; give the same --domain, --trial-budget, --train-seed, --seeds-per-trial "
+                "and --eval-* as that search"
             )
     for t in record["trials"]:  # a record of an older tune.py has no status: it was written when its search ended
         t.setdefault("status", trial_status(t["finished"], t["error"]))
@@ -410,6 +439,7 @@ def write_record(results, args, out: Path, refs: dict[str, float], budget: int, 
                 "finished": finished,
                 "score": metrics.get("score"),
                 "returns": {c: metrics.get(f"{c}_return") for c in refs},
+                "returns_by_seed": {c: metrics.get(f"{c}_returns_by_seed") for c in refs},
                 "env_steps": metrics.get("env_steps", 0),
                 "wall_s": round(metrics.get("time_total_s", 0.0), 1),
                 "reports": []
@@ -500,7 +530,9 @@ def distributions_of() -> dict:
 if __name__ == "__main__":
     args = tyro.cli(Args, description=__doc__)
     with bad_input_exits(args.debug):
-        check_at_least(args, {"num_samples": 1, "trial_budget": 0, "eval_episodes": 1, "eval_seed": 0, "jobs": 1})
+        check_at_least(
+            args, {"num_samples": 1, "trial_budget": 0, "seeds_per_trial": 1, "eval_episodes": 1, "eval_seed": 0, "jobs": 1}
+        )
         check_at_least(args, {"reduction_factor": 2})
         if not 0 < args.grace_fraction <= 1:
             raise InputError(f"--grace-fraction {args.grace_fraction}: a share of the budget, above 0 and at most 1")
@@ -516,19 +548,26 @@ if __name__ == "__main__":
         if args.continue_from and (args.resume or args.record_only):
             raise InputError("--continue-from starts a new experiment from a record: not with --resume or --record-only")
         part = {"commit": git_commit(), "command": "python " + " ".join(sys.argv)}
+        meta = record_meta(args, refs, budget)
         if args.resume or args.record_only:  # the experiment's own account of what it is (none before search.json)
             search = json.loads((experiment / "search.json").read_text()) if (experiment / "search.json").exists() else {}
-            search = {"earlier": search.get("earlier", []), "parts": search.get("parts", [part])}
+            for key in RECORD_MUST_MATCH if "meta" in search else ():
+                if search["meta"][key] != meta[key]:
+                    raise InputError(
+                        f"{experiment}: a search with {key} {search['meta'][key]!r}, not {meta[key]!r}; give the same "
+                        "--domain, --trial-budget, --train-seed, --seeds-per-trial and --eval-* as when it started"
+                    )
+            search = {"earlier": search.get("earlier", []), "parts": search.get("parts", [part]), "meta": meta}
         elif args.continue_from:
-            ended, parts = ended_trials(Path(args.continue_from), record_meta(args, refs, budget))
+            ended, parts = ended_trials(Path(args.continue_from), meta)
             if len(ended) >= args.num_samples:
                 raise InputError(
                     f"--continue-from {args.continue_from}: {len(ended)} trials ended there already, "
                     f"--num-samples {args.num_samples}: give more trials in all"
                 )
-            search = {"earlier": ended, "parts": [*parts, part]}
+            search = {"earlier": ended, "parts": [*parts, part], "meta": meta}
         else:
-            search = {"earlier": [], "parts": [part]}
+            search = {"earlier": [], "parts": [part], "meta": meta}
 
     import ray
     from ray import tune
@@ -545,6 +584,7 @@ if __name__ == "__main__":
     run_args = {
         "budget": budget,
         "train_seed": args.train_seed,
+        "seeds_per_trial": args.seeds_per_trial,
         "eval_seed": args.eval_seed,
         "eval_episodes": args.eval_episodes,
         "runs_dir": str(experiment / "trials"),
@@ -597,7 +637,9 @@ if __name__ == "__main__":
         print(f"recording the search in {experiment} as it stands", flush=True)
     else:
         print(
-            f"tuning {args.domain}: {args.num_samples} trials of {budget:,} steps (none + oracle), {args.jobs} at once"
+            f"tuning {args.domain}: {args.num_samples} trials of {budget:,} steps (none + oracle"
+            + (f", {args.seeds_per_trial} seeds each" if args.seeds_per_trial > 1 else "")
+            + f"), {args.jobs} at once"
             + (f" ({len(search['earlier'])} ended before: {args.continue_from})" if search["earlier"] else "")
             + f"; references: best blind {refs['none']:.2f}, informed {refs['oracle']:.2f}; search in {experiment}",
             flush=True,

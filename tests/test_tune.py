@@ -63,8 +63,8 @@ def test_trials_never_evaluate_on_table1s_episodes():
     first, last = args.eval_seed, args.eval_seed + args.eval_episodes
     assert last <= 100_000 or first >= 100_000 + 10_000  # Table 1: 100 000 on, at most a few thousand episodes
     command = tune.run_command("merge", "none", tune.baseline_point("merge"), {
-        "budget": 1000, "train_seed": 1000, "eval_seed": first, "eval_episodes": 60, "runs_dir": "r", "exp_name": "t"
-    })  # fmt: skip
+        "budget": 1000, "eval_seed": first, "eval_episodes": 60, "runs_dir": "r", "exp_name": "t"
+    }, seed=args.train_seed)  # fmt: skip
     assert command[command.index("--eval-messages") + 1] == "train"  # never the test split
     assert command[command.index("--seed") + 1] not in {str(s) for s in range(1, 11)}  # nor Table 1's seeds
 
@@ -81,10 +81,11 @@ def test_progress_reads_the_last_progress_line(tmp_path):
 
 def test_a_tiny_search_records_its_trials_and_resumes(tmp_path):
     """Two lander trials of one batch of the rlzoo preset (16 x 1024 steps), both at once on a local Ray: each
-    trains none and oracle, is scored on its runs' evaluations, and the record holds both; --resume of the
-    finished search runs nothing new, and a new search over it is refused."""
+    trains none and oracle with two seeds, is scored on its runs' evaluations, and the record holds both; --resume
+    of the finished search runs nothing new, and a new search over it is refused."""
     storage, out = tmp_path / "search", tmp_path / "record"
     common = ["--domain", "lander", "--trial-budget", "16384", "--eval-episodes", "4", "--report-every", "1"]
+    common += ["--seeds-per-trial", "2"]
     common += ["--storage", storage, "--out-dir", out, "--num-samples", "2", "--jobs", "2"]
     first = run_script("tune.py", *common, subprocess_=True, timeout=400)
     assert "2 trials (2 finished, 0 stopped early, 0 failed, 0 running)" in first.stdout, first.stdout[-3000:]
@@ -97,10 +98,13 @@ def test_a_tiny_search_records_its_trials_and_resumes(tmp_path):
         assert t["finished"] and t["env_steps"] == 16384
         assert t["score"] == pytest.approx(tune.score(t["returns"], refs))
         runs = sorted((storage / "lander" / "trials" / t["trial_id"]).glob("*/eval.json"))
-        assert len(runs) == 2
-        evals = {json.loads(p.read_text())["args"]["comm_mode"]: json.loads(p.read_text()) for p in runs}
-        assert {c: e["summary"]["mean_return"] for c, e in evals.items()} == t["returns"]
-        assert {e["episodes"][0]["seed"] for e in evals.values()} == {500_000}
+        assert len(runs) == 4
+        evals = [json.loads(p.read_text()) for p in runs]
+        by_seed = {(e["args"]["comm_mode"], e["args"]["seed"]): e["summary"]["mean_return"] for e in evals}
+        assert sorted(by_seed) == [(c, seed) for c in ("none", "oracle") for seed in (1000, 1001)]
+        assert t["returns_by_seed"] == {c: [by_seed[c, 1000], by_seed[c, 1001]] for c in ("none", "oracle")}
+        assert t["returns"] == {c: pytest.approx((by_seed[c, 1000] + by_seed[c, 1001]) / 2) for c in ("none", "oracle")}
+        assert {e["episodes"][0]["seed"] for e in evals} == {500_000}
     best = json.loads((out / "best.json").read_text())
     assert best["best"]["score"] == max(t["score"] for t in record["trials"])
     for plot in ("history", "importances", "importances_first_rung"):
@@ -113,6 +117,10 @@ def test_a_tiny_search_records_its_trials_and_resumes(tmp_path):
     }
     refused = run_script("tune.py", *common, check=False)
     assert refused.returncode == 2 and "holds a search already: --resume continues it" in refused.stderr
+    at = common.index("--seeds-per-trial")
+    one_seed = common[:at] + common[at + 2 :]
+    refused = run_script("tune.py", *one_seed, "--record-only", check=False)
+    assert refused.returncode == 2 and "a search with seeds_per_trial 2, not 1; give the same" in refused.stderr
 
     # the experiment lost (a new machine): a new one goes on from the record, running only the third trial
     common[common.index(storage)] = tmp_path / "elsewhere"
@@ -155,6 +163,10 @@ def test_a_continued_search_keeps_the_ended_trials_and_checks_it_is_the_same_sea
     path.write_text(json.dumps(record_of(*trials, trial_budget=2000)))
     with pytest.raises(tune.InputError, match="a search with trial_budget 2000, not this one's 1000"):
         tune.ended_trials(path, meta)
+    path.write_text(json.dumps(record_of(*trials)))  # an older record, without seeds_per_trial: one seed per trial
+    two_seeds = tune.record_meta(tune.Args(domain="lander", eval_episodes=4, seeds_per_trial=2), meta["references"], 1000)
+    with pytest.raises(tune.InputError, match="a search with seeds_per_trial 1, not this one's 2"):
+        tune.ended_trials(path, two_seeds)
 
 
 def test_asha_stops_a_continued_trial_against_the_earlier_trials_rung_scores():
