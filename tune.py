@@ -200,7 +200,7 @@ def progress(log: Path) -> tuple[int, float | None]:
 
 def train_seeds(run_args: dict) -> list[int]:
     """The training seeds of each trial's runs."""
-    return [run_args["train_seed"] + k for k in range(run_args.get("seeds_per_trial", 1))]
+    return [run_args["train_seed"] + k for k in range(run_args["seeds_per_trial"])]
 
 
 def run_command(domain: str, condition: str, config: dict, run_args, seed: int) -> list[str]:
@@ -240,7 +240,7 @@ def trial(config: dict, domain: str, run_args: dict, refs: dict[str, float]):
     procs, logs = {}, {}
     try:
         for condition, seed in runs:
-            logs[condition, seed] = runs_dir / (f"{condition}.log" if len(seeds) == 1 else f"{condition}_seed{seed}.log")
+            logs[condition, seed] = runs_dir / f"{condition}_seed{seed}.log"
             argv = run_command(domain, condition, config, {**run_args, "runs_dir": str(runs_dir)}, seed)
             earlier = sorted(runs_dir.glob(f"*__{condition}__{seed}__*/agent.pt"))
             if earlier:  # the script continues the run with its own Args (or says it has nothing to do)
@@ -346,6 +346,19 @@ def record_meta(args, refs: dict[str, float], budget: int) -> dict:
     }
 
 
+def check_same_search(earlier: dict, meta: dict, where: str, when: str) -> None:
+    """Refuse, in one line, to go on from a search (``earlier``: a record, or an experiment's search.json meta) of
+    another kind than this call's ``meta``: RECORD_MUST_MATCH keys, those an older tune.py did not write at their
+    RECORD_DEFAULTS."""
+    for key in RECORD_MUST_MATCH:
+        theirs = earlier.get(key, RECORD_DEFAULTS.get(key))
+        if theirs != meta[key]:
+            raise InputError(
+                f"{where}: a search with {key} {theirs!r}, not this one's {meta[key]!r}; give the same --domain, "
+                f"--trial-budget, --train-seed, --seeds-per-trial and --eval-* as {when}"
+            )
+
+
 def ended_trials(record_path: Path, meta: dict) -> tuple[list[dict], list[dict]]:
     """(the trials of an earlier search's record that ended: finished, stopped early or failed; its parts), after
     checking the record is a search of the same kind (RECORD_MUST_MATCH). Trials still running when the record
@@ -356,13 +369,7 @@ def ended_trials(record_path: Path, meta: dict) -> tuple[list[dict], list[dict]]
         raise InputError(f"--continue-from {record_path}: not a search record ({exc})") from None
     if not isinstance(record, dict) or "trials" not in record:
         raise InputError(f"--continue-from {record_path}: not a search record (no trials); give its trials.json")
-    for key in RECORD_MUST_MATCH:
-        if record.get(key, RECORD_DEFAULTS.get(key)) != meta[key]:
-            raise InputError(
-                f"--continue-from {record_path}: a search with {key} {record.get(key, RECORD_DEFAULTS.get(key))!r}, "
-                f"not this one's {meta[key]!r}; give the same --domain, --trial-budget, --train-seed, --seeds-per-trial "
-                "and --eval-* as that search"
-            )
+    check_same_search(record, meta, f"--continue-from {record_path}", "that search")
     for t in record["trials"]:  # a record of an older tune.py has no status: it was written when its search ended
         t.setdefault("status", trial_status(t["finished"], t["error"]))
         t.setdefault("part", 0)
@@ -551,12 +558,8 @@ if __name__ == "__main__":
         meta = record_meta(args, refs, budget)
         if args.resume or args.record_only:  # the experiment's own account of what it is (none before search.json)
             search = json.loads((experiment / "search.json").read_text()) if (experiment / "search.json").exists() else {}
-            for key in RECORD_MUST_MATCH if "meta" in search else ():
-                if search["meta"][key] != meta[key]:
-                    raise InputError(
-                        f"{experiment}: a search with {key} {search['meta'][key]!r}, not {meta[key]!r}; give the same "
-                        "--domain, --trial-budget, --train-seed, --seeds-per-trial and --eval-* as when it started"
-                    )
+            if "meta" in search:  # an experiment of an older tune.py did not keep it
+                check_same_search(search["meta"], meta, str(experiment), "when it started")
             search = {"earlier": search.get("earlier", []), "parts": search.get("parts", [part]), "meta": meta}
         elif args.continue_from:
             ended, parts = ended_trials(Path(args.continue_from), meta)

@@ -120,7 +120,7 @@ def test_a_tiny_search_records_its_trials_and_resumes(tmp_path):
     at = common.index("--seeds-per-trial")
     one_seed = common[:at] + common[at + 2 :]
     refused = run_script("tune.py", *one_seed, "--record-only", check=False)
-    assert refused.returncode == 2 and "a search with seeds_per_trial 2, not 1; give the same" in refused.stderr
+    assert refused.returncode == 2 and "a search with seeds_per_trial 2, not this one's 1; give the same" in refused.stderr
 
     # the experiment lost (a new machine): a new one goes on from the record, running only the third trial
     common[common.index(storage)] = tmp_path / "elsewhere"
