@@ -16,7 +16,18 @@ from envs.cli import InputError, bad_input_exits, check_at_least, check_ray_addr
 from envs.comm import MessageSource, check_source
 from envs.domains import DOMAINS, DomainName
 from envs.evaluation import compare, compare_with_baseline, pool_seeds, returns_by_intent
-from envs.experiments import Condition, Preset, evaluate_agent, hears_message, missing_agents, pool, sections, shipped_files
+from envs.experiments import (
+    DEFAULT_CONDITIONS,
+    Condition,
+    Preset,
+    block_conditions,
+    evaluate_agent,
+    hears_message,
+    missing_agents,
+    pool,
+    sections,
+    shipped_files,
+)
 from envs.files import git_commit, write_json_atomic
 from envs.messages import INTENTS, SPLITS
 from envs.partners import derangement
@@ -36,8 +47,9 @@ class Args:
     """training hyperparameter sets (envs.experiments.PRESETS), each in the domains it has a budget for: paper (the
     scripts' CleanRL defaults; agents in <agents_dir>/<domain>/), rlzoo (lander only; <agents_dir>/<domain>/rlzoo/)
     and tuned (each domain's hyperparameter search, tune.py, where one has run; <agents_dir>/<domain>/tuned/)"""
-    conditions: tuple[Condition, ...] = ("none", "comm_plain", "comm", "oracle")
-    """which conditions (rows); missing agents are reported, not invented"""
+    conditions: tuple[Condition, ...] = DEFAULT_CONDITIONS
+    """which conditions (rows); missing agents are reported, not invented. Left at its default, a preset may add
+    rows to its block (envs.experiments.PRESETS[preset]["rows"]: the lander's tuned block has comm_plain_z32)"""
     messages: tuple[str, ...] = ("test",)
     """phrasings the partner uses: test (unseen wording: Table 1) or train; or your own, a JSON file {intent: [...]}
     per domain (lander=a.json merge=b.json; a bare file serves the one domain of --domains), or one file with a
@@ -138,7 +150,7 @@ def collect(args, messages=None):
     messages = messages or messages_of(args)
     for section, domain, preset in sections(args):
         evals[section] = {}
-        for condition in args.conditions:
+        for condition in block_conditions(args, domain, preset):
             if args.from_runs:
                 runs = finished_runs(args, domain, condition, preset)
                 agents = {f"{section}_{condition}_seed{s}": run / "agent.pt" for s, run in runs.items()}
@@ -343,7 +355,11 @@ if __name__ == "__main__":
     with bad_input_exits(args.debug):  # a run's damaged agent.pt is named in one line
         evals = collect(args, messages)
     blocks = sections(args)
-    missing = missing_agents(evals, [(name, domain) for name, domain, _ in blocks], args.conditions)
+    missing = [
+        m
+        for name, domain, preset in blocks
+        for m in missing_agents(evals, [(name, domain)], block_conditions(args, domain, preset))
+    ]
     if not any(evals.values()):
         source = args.runs_dir if args.from_runs else args.agents_dir
         raise SystemExit(f"no agents found in {source} for {args.domains} x {args.conditions}")

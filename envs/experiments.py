@@ -53,6 +53,9 @@ PRESETS = {
     },
     "tuned": {
         "title": "tuned by a hyperparameter search of this task (tune.py)",
+        # Table 1's rows of this preset's block where they differ from DEFAULT_CONDITIONS (table1.py with its
+        # default --conditions): the plain VAE the sweep of docs/plain_vae.md chose (32-d) beside the paper's 2-d
+        "rows": {"lander": ("none", "comm_plain", "comm_plain_z32", "comm", "oracle")},
         "hyperparameters": {
             # trial 6738e8c4 (45 of 48), its values to 3 significant digits: mean ceiling ratio 0.696 against the
             # rlzoo preset's 0.426 (at the same 3M). Its training score was still rising at the trial's 3M (0.30 at
@@ -148,6 +151,7 @@ CONDITIONS = {
         for k in PLAIN_LATENT_SIZES
     },
 }
+DEFAULT_CONDITIONS = ("none", "comm_plain", "comm", "oracle")  # Table 1's rows (a preset may add some: "rows")
 # the choices of --domains, --presets, --conditions: tyro refuses any other
 Preset, Condition = Literal[tuple(PRESETS)], Literal[tuple(CONDITIONS)]
 LABELS = {
@@ -181,6 +185,14 @@ def condition_spec(condition: str, domain: str) -> dict | None:
     if any(key not in script_of(domain).Args.__dataclass_fields__ for key in CONDITIONS[condition]):
         return None
     return {k: v.format(domain=domain, n_intents=len(DOMAINS[domain].intents)) for k, v in CONDITIONS[condition].items()}
+
+
+def block_conditions(args, domain: str, preset: str) -> tuple[str, ...]:
+    """The conditions (rows) of a block: --conditions as given, or, left at Table 1's DEFAULT_CONDITIONS, the
+    preset's own rows for the domain where it names them (PRESETS[preset]["rows"])."""
+    if tuple(args.conditions) != DEFAULT_CONDITIONS:
+        return tuple(args.conditions)
+    return PRESETS[preset].get("rows", {}).get(domain, DEFAULT_CONDITIONS)
 
 
 def sections(args) -> list[tuple[str, str, str]]:

@@ -7,7 +7,7 @@ import json
 import numpy as np
 
 from envs.domains import DOMAINS
-from envs.experiments import LABELS, PRESETS, hears_message, sections, shipped_files
+from envs.experiments import LABELS, PRESETS, block_conditions, hears_message, sections, shipped_files
 from envs.messages import INTENTS
 from envs.training import drop_replayed, finished_runs, read_curve
 
@@ -281,7 +281,7 @@ def collect_curves(args):
     curves = {}
     for section, domain, preset in sections(args):
         curves[section] = {}
-        for condition in args.conditions:
+        for condition in block_conditions(args, domain, preset):
             if args.from_runs:
                 runs = [read_curve(run) for run in finished_runs(args, domain, condition, preset).values()]
             else:

@@ -19,6 +19,7 @@ from envs.domains import DOMAINS
 from envs.experiments import (
     PRESETS,
     agents_path,
+    block_conditions,
     condition_of,
     condition_spec,
     hyperparameters,
@@ -114,7 +115,7 @@ def training_commands(args):
     for name, domain, preset in sections(args):
         steps = args.total_timesteps or PRESETS[preset]["total_timesteps"][domain]
         done, specs, cut_short = {}, {}, {}
-        for condition in args.conditions:
+        for condition in block_conditions(args, domain, preset):
             specs[condition] = condition_spec(condition, domain)
             if specs[condition] is None and condition.startswith("comm_plain_z"):
                 print(
@@ -234,7 +235,7 @@ def ship(args):
     the domain) has finished it, so a block ships whole seeds while its sweep goes on."""
     shipped = 0
     for _, domain, preset in sections(args):
-        conditions = [c for c in args.conditions if condition_spec(c, domain) is not None]
+        conditions = [c for c in block_conditions(args, domain, preset) if condition_spec(c, domain) is not None]
         finished = {c: finished_runs(args, domain, c, preset) for c in conditions}
         whole = set.intersection(*(set(runs) for runs in finished.values())) if finished else set()
         for condition in conditions:

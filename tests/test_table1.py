@@ -1,6 +1,7 @@
 """table1.py on a tiny fixture of agents (random weights, saved by the scripts' own save_agent)."""
 
 import argparse
+import dataclasses
 import importlib
 import json
 from pathlib import Path
@@ -344,13 +345,10 @@ def test_shipped_agents_reproduce_their_evaluation(tmp_path):
     shipped = sorted(p for p in agents.rglob("*_seed*.pt") if p.relative_to(agents).parts[0] in DOMAINS)
     assert shipped, "no agents in data/agents (python table1.py --ship)"
     defaults = table1.Args()
-    table1_rows = ("none", "comm_plain", "comm", "oracle")  # every one in Table 1's domains (overcooked has no comm_plain)
-    found = {
-        block: {c: True for c in table1_rows if experiments.shipped_files(defaults, domain, preset, c)}
-        for block, domain, preset in experiments.sections(defaults)
-    }
-    blocks = [(block, domain) for block, domain, _ in experiments.sections(defaults)]
-    assert not experiments.missing_agents(found, blocks, table1_rows), found
+    for block, domain, preset in experiments.sections(defaults):  # every row of every block (a preset's own rows too)
+        rows = experiments.block_conditions(defaults, domain, preset)
+        found = {block: {c: True for c in rows if experiments.shipped_files(defaults, domain, preset, c)}}
+        assert not experiments.missing_agents(found, [(block, domain)], rows), found
     for path in shipped:
         domain, *preset = path.relative_to(agents).parts[:-1]  # <domain>/ (paper) or <domain>/<preset>/
         preset = preset[0] if preset else "paper"
@@ -385,6 +383,23 @@ def test_shipped_agents_reproduce_their_evaluation(tmp_path):
         section = domain if not preset else f"{domain}_{preset[0]}"
         again = json.loads((tmp_path / "out" / "evals" / f"{section}_{path.stem}.json").read_text())["episodes"]
         assert [e["return"] for e in again] == pytest.approx([e["return"] for e in recorded], rel=1e-5), path.name
+
+
+def test_a_preset_adds_its_own_rows_only_to_the_default_table():
+    import table1
+
+    defaults = table1.Args()
+    assert experiments.block_conditions(defaults, "lander", "tuned") == (
+        "none",
+        "comm_plain",
+        "comm_plain_z32",
+        "comm",
+        "oracle",
+    )
+    for domain, preset in (("lander", "rlzoo"), ("lander", "paper"), ("merge", "tuned")):
+        assert experiments.block_conditions(defaults, domain, preset) == experiments.DEFAULT_CONDITIONS
+    chosen = dataclasses.replace(defaults, conditions=("none", "comm"))  # asked for: exactly those, in every block
+    assert experiments.block_conditions(chosen, "lander", "tuned") == ("none", "comm")
 
 
 def test_presets_are_sections_of_their_own(fixture_table):
