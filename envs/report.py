@@ -7,7 +7,16 @@ import json
 import numpy as np
 
 from envs.domains import DOMAINS
-from envs.experiments import LABELS, PRESETS, block_conditions, hears_message, sections, shipped_files
+from envs.experiments import (
+    CONDITIONS,
+    DEFAULT_CONDITIONS,
+    LABELS,
+    PRESETS,
+    block_conditions,
+    hears_message,
+    sections,
+    shipped_files,
+)
 from envs.messages import INTENTS
 from envs.training import drop_replayed, finished_runs, read_curve
 
@@ -246,6 +255,15 @@ def binned(steps, values, edges):
     return np.array([values[index == i].mean() if (index == i).any() else np.nan for i in range(len(edges) - 1)])
 
 
+def condition_style(condition: str) -> tuple[str, str]:
+    """A condition's colour and line style, the same in every panel: Table 1's rows first (none blue, comm_plain
+    orange, comm green, oracle red), then the plain VAE's latent sizes, then the rest (dashed past ten)."""
+    plain = [c for c in CONDITIONS if c.startswith("comm_plain_z")]
+    order = [*DEFAULT_CONDITIONS, *plain, *(c for c in CONDITIONS if c not in DEFAULT_CONDITIONS and c not in plain)]
+    i = order.index(condition)
+    return f"C{i % 10}", "-" if i < 10 else "--"
+
+
 def plot_curves(args, curves, out):
     """Mean and SE band over seeds of the binned training return, per section (domain and preset) and condition."""
     import matplotlib
@@ -265,8 +283,9 @@ def plot_curves(args, curves, out):
             mean = np.nanmean(per_seed, axis=0)
             se = np.nanstd(per_seed, axis=0, ddof=1) / np.sqrt(len(runs)) if len(runs) > 1 else 0 * mean
             centres = (edges[:-1] + edges[1:]) / 2
-            ax.plot(centres, mean, label=f"{condition} ({len(runs)} seeds)")
-            ax.fill_between(centres, mean - se, mean + se, alpha=0.25)
+            color, style = condition_style(condition)
+            ax.plot(centres, mean, color=color, linestyle=style, label=f"{condition} ({len(runs)} seeds)")
+            ax.fill_between(centres, mean - se, mean + se, color=color, alpha=0.25)
         ax.set_title(name)
         ax.set_xlabel("environment steps")
         ax.set_ylabel("training episodic return")

@@ -664,3 +664,11 @@ def test_choices_are_checked_by_the_command_line():
         with pytest.raises(SystemExit) as exit_:
             tyro.cli(script, args=argv)
         assert exit_.value.code == 2, argv
+
+
+def test_each_condition_has_its_own_line_in_every_panel():
+    from envs.report import condition_style
+
+    styles = {c: condition_style(c) for c in experiments.CONDITIONS}
+    assert len(set(styles.values())) == len(styles), styles  # no two conditions alike
+    assert [styles[c] for c in experiments.DEFAULT_CONDITIONS] == [("C0", "-"), ("C1", "-"), ("C2", "-"), ("C3", "-")]
