@@ -34,7 +34,8 @@ def evaluate_policy(
     actions: Literal["greedy", "sampled"] = "greedy",
 ):
     """Run ``n_episodes`` episodes, balanced over ``intents`` (episode k has intent k mod n and seed
-    ``seed + k``), on one (Comm-wrapped) env. ``actions``: ``greedy`` takes the actor's argmax; ``sampled``
+    ``seed + k``), on one (Comm-wrapped) env. ``actions``: ``greedy`` takes the actor's argmax (on the observation as
+    the agent's ``obs_norm`` normalises it, as in training); ``sampled``
     draws from its softmax (as CleanRL's ``ppo_eval.py``) with a ``torch.Generator`` seeded with the
     episode's seed, so an agent's episode k is the same whatever else is evaluated before it or how many
     episodes there are. An agent with several action heads (``agent.nvec``: the actor's logits split per head,
@@ -54,7 +55,8 @@ def evaluate_policy(
             if record_first and k == 0:
                 said = f"\ncook: {info['cook_message']}" if info.get("cook_message") else ""
                 frames.append((env.render(), info.get("message", "") + said))
-            logits = agent.actor(torch.as_tensor(obs, dtype=torch.float32, device=device)[None])
+            x = torch.as_tensor(obs, dtype=torch.float32, device=device)[None]
+            logits = agent.actor(agent.obs_norm(x))  # as in training: normalised with its statistics (--norm-obs)
             chosen = []
             for part in torch.split(logits, heads, dim=1) if heads else (logits,):
                 if generator is None:

@@ -93,6 +93,29 @@ def test_sampled_actions_follow_the_policy(lander_test):
     assert run(env, agent, "sampled", n=2) == run(env, agent, "greedy", n=2)
 
 
+def test_an_agent_with_observation_normalisation_is_evaluated_on_normalised_observations(lander_test):
+    # the same policy twice: once normalising its input (--norm-obs, statistics as training leaves them), once
+    # with the normalisation folded into its first layers; both must fly the same episodes
+    torch.manual_seed(1)
+    normed = Agent(8 + 4, 4, norm_obs=True)
+    # scales that are powers of two (and mean 0), so that folding them into the weights is exact in floating point
+    std = torch.tensor([0.5, 2.0, 4.0, 0.5, 2.0, 4.0, 0.5, 2.0, 4.0, 0.5, 2.0, 4.0], dtype=torch.float64)
+    with torch.no_grad():
+        normed.obs_norm.var.copy_(std**2 - normed.obs_norm.eps)
+        normed.actor[-1].weight.mul_(300.0)  # a decisive policy, so that its input matters to its actions
+    folded = Agent(8 + 4, 4)
+    folded.load_state_dict({k: v for k, v in normed.state_dict().items() if not k.startswith("obs_norm")})
+    with torch.no_grad():
+        for net in (folded.actor, folded.critic):
+            net[0].weight.div_(std.float())
+    env = oracle_lander(lander_test)
+    for actions in ("greedy", "sampled"):
+        assert run(env, normed, actions) == run(env, folded, actions), actions
+    raw = Agent(8 + 4, 4)  # the normalising agent's network fed raw observations: another policy
+    raw.load_state_dict({k: v for k, v in normed.state_dict().items() if not k.startswith("obs_norm")})
+    assert [e["return"] for e in run(env, raw, "greedy")] != [e["return"] for e in run(env, normed, "greedy")]
+
+
 def test_returns_by_intent():
     seeds = [
         [{"intent": "left", "return": 1.0}, {"intent": "right", "return": 2.0}, {"intent": "left", "return": 3.0}],

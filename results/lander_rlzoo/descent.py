@@ -39,7 +39,7 @@ def descent(path, episodes=100):
         band, done = [], False
         while not done:
             with torch.no_grad():
-                action = int(agent.actor(torch.as_tensor(obs, dtype=torch.float32)[None]).argmax(1))
+                action = int(agent.actor(agent.obs_norm(torch.as_tensor(obs, dtype=torch.float32)[None])).argmax(1))
             obs, _, terminated, truncated, _ = env.step(action)
             if 0.3 <= obs[1] <= 1.0:
                 band.append(obs[0])
