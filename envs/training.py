@@ -17,6 +17,7 @@ from envs.checkpoint import read_agent
 from envs.cli import InputError
 from envs.domains import DOMAINS
 from envs.experiments import (
+    DEFAULT_CONDITIONS,
     PRESETS,
     agents_path,
     block_conditions,
@@ -40,7 +41,7 @@ class Sweep:
 
     domains: tuple[str, ...] = ("lander", "merge")
     presets: tuple[str, ...] = ("paper", "rlzoo", "tuned")
-    conditions: tuple[str, ...] = ("none", "comm_plain", "comm", "oracle")
+    conditions: tuple[str, ...] = DEFAULT_CONDITIONS  # with it, a preset adds its own rows (block_conditions)
     seeds: int = 5
     agents_dir: str = "data/agents"  # the shipped agents: <agents_dir>/<domain>[/<preset>]/<condition>_seed<k>.pt
     runs_dir: str = "runs"  # the run directories the runs write, and the sweep reads back
