@@ -291,21 +291,29 @@ def progress_printer(budget: int, num_samples: int, earlier: int = 0):
 
     class Progress(Callback):
         def __init__(self):
-            self.tenths, self.start, self.ended = {}, time.time(), earlier
+            self.tenths, self.start, self.ended = {}, time.time(), None
 
         def line(self, text):
             print(f"[{(time.time() - self.start) / 60:5.1f} min] {text}", flush=True)
 
+        def count_ended(self, trials):
+            # a resumed search starts with the trials that ended before it was killed: counted in, once
+            if self.ended is None:
+                self.ended = earlier + sum(t.status in ("TERMINATED", "ERROR") for t in trials)
+
         def on_trial_start(self, iteration, trials, trial, **info):
+            self.count_ended(trials)
             self.line(f"trial {trial.trial_id} started ({earlier + len(trials)} of {num_samples})")
 
         def on_trial_result(self, iteration, trials, trial, result, **info):
+            self.count_ended(trials)
             tenth = int(10 * result["env_steps"] / budget)
             if not result["final"] and tenth > self.tenths.get(trial.trial_id, 0):
                 self.tenths[trial.trial_id] = tenth
                 self.line(f"trial {trial.trial_id}: step {result['env_steps']:,}, training score {result['score']:.3f}")
 
         def on_trial_complete(self, iteration, trials, trial, **info):
+            self.count_ended([t for t in trials if t is not trial])
             last, self.ended = trial.last_result or {}, self.ended + 1
             if last.get("final"):
                 returns = ", ".join(f"{k.removesuffix('_return')} {v:.2f}" for k, v in last.items() if k.endswith("_return"))
@@ -315,6 +323,7 @@ def progress_printer(budget: int, num_samples: int, earlier: int = 0):
             self.line(f"trial {trial.trial_id} {ended}; {self.ended} of {num_samples} trials ended")
 
         def on_trial_error(self, iteration, trials, trial, **info):
+            self.count_ended([t for t in trials if t is not trial])
             self.ended += 1
             self.line(f"trial {trial.trial_id} FAILED; see {trial.path}/error.txt; {self.ended} of {num_samples} trials ended")
 

@@ -79,6 +79,20 @@ def test_progress_reads_the_last_progress_line(tmp_path):
     assert tune.progress(log) == (81920, 7.5)
 
 
+def test_a_resumed_search_counts_the_trials_that_ended_before_it(capsys):
+    from types import SimpleNamespace
+
+    ended = [SimpleNamespace(trial_id=f"t{k}", status="TERMINATED", last_result={}) for k in range(3)]
+    running = SimpleNamespace(trial_id="r", status="RUNNING", last_result={"final": False, "env_steps": 10})
+    trials = [*ended, running]
+    progress = tune.progress_printer(budget=100, num_samples=6, earlier=1)  # 1 trial in a part it continues
+    progress.on_trial_start(0, trials, running)
+    progress.on_trial_complete(0, trials, running)
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].endswith("trial r started (5 of 6)")
+    assert lines[1].endswith("trial r stopped early at step 10; 5 of 6 trials ended")
+
+
 def test_a_tiny_search_records_its_trials_and_resumes(tmp_path):
     """Two lander trials of one batch of the rlzoo preset (16 x 1024 steps), both at once on a local Ray: each
     trains none and oracle with two seeds, is scored on its runs' evaluations, and the record holds both; --resume
