@@ -25,7 +25,7 @@ from envs.partners import WrongIntentPartner
 # (results/lander_pilot/). Its budget, 6M, is six times RL Zoo's 1M for the zone-free lander: in the pilot of
 # the design that ends the episode in the zone (results/lander_ends_pilot/), comm at 3M barely led none.
 # tuned: the best trial of each domain's hyperparameter search (tune.py; its record under "search"), at the
-# search's trial budget, or twice that where the trial's learning curve was still rising (stated beside it).
+# search's trial budget, or up to twice that where the learning curves were still rising (why: beside each).
 RLZOO_LANDER = {
     "num_envs": 16,
     "num_steps": 1024,
@@ -43,6 +43,8 @@ PRESETS = {
         "title": "the paper's PPO settings (CleanRL's defaults)",
         # a domain the paper has no runs of: the same settings, titled truthfully
         "titles": {"overcooked": "CleanRL's default PPO settings (the paper has no Overcooked runs)"},
+        # Overcooked's block was trained without the plain VAE's agents, and with the cook that speaks too
+        "rows": {"overcooked": ("none", "comm", "two_way", "oracle")},
         "hyperparameters": {d: {} for d in DOMAINS},
         "total_timesteps": {d: spec.total_timesteps for d, spec in DOMAINS.items()},
     },
@@ -54,8 +56,12 @@ PRESETS = {
     "tuned": {
         "title": "tuned by a hyperparameter search of this task (tune.py)",
         # Table 1's rows of this preset's block where they differ from DEFAULT_CONDITIONS (table1.py with its
-        # default --conditions): the plain VAE the sweep of docs/plain_vae.md chose (32-d) beside the paper's 2-d
-        "rows": {"lander": ("none", "comm_plain", "comm_plain_z32", "comm", "oracle")},
+        # default --conditions): lander, the plain VAE the sweep of docs/plain_vae.md chose (32-d) beside the
+        # paper's 2-d; Overcooked, the cook that speaks too (two_way)
+        "rows": {
+            "lander": ("none", "comm_plain", "comm_plain_z32", "comm", "oracle"),
+            "overcooked": ("none", "comm_plain", "comm", "two_way", "oracle"),
+        },
         "hyperparameters": {
             # trial 6738e8c4 (45 of 48), its values to 3 significant digits: mean ceiling ratio 0.696 against the
             # rlzoo preset's 0.426 (at the same 3M). Its training score was still rising at the trial's 3M (0.30 at
@@ -97,9 +103,34 @@ PRESETS = {
                 "hidden_width": 128,
                 "norm_obs": False,
             },
+            # trial 39ff9183 (21 of 24), its values to 3 significant digits: mean ceiling ratio 0.759 against the
+            # paper settings' 0.429-0.434 (at the same 1.5M). Its training score was level from ~0.5M (0.68 to
+            # 0.80 from then on), but under the paper settings two_way and oracle still rose from 1.5M to 3M:
+            # trained for the domain's 3M, the paper-settings block's budget
+            "overcooked": {
+                "learning_rate": 1.13e-3,
+                "num_envs": 8,
+                "num_steps": 128,
+                "num_minibatches": 4,
+                "update_epochs": 8,
+                "gamma": 0.95,
+                "gae_lambda": 0.9,
+                "ent_coef": 0.000199,
+                "clip_coef": 0.1,
+                "clip_vloss": True,
+                "vf_coef": 0.487,
+                "max_grad_norm": 1.0,
+                "anneal_lr": False,
+                "hidden_width": 64,
+                "norm_obs": True,
+            },
         },
-        "search": {"lander": "results/tune/lander/best.json", "merge": "results/tune/merge/best.json"},
-        "total_timesteps": {"lander": 6_000_000, "merge": 200_000},
+        "search": {
+            "lander": "results/tune/lander/best.json",
+            "merge": "results/tune/merge/best.json",
+            "overcooked": "results/tune/overcooked/best.json",
+        },
+        "total_timesteps": {"lander": 6_000_000, "merge": 200_000, "overcooked": 3_000_000},
     },
 }
 # the PPO settings a preset may set (the scripts' Args); a run that differs from every preset in any of them is "other"

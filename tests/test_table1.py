@@ -396,7 +396,10 @@ def test_a_preset_adds_its_own_rows_only_to_the_default_table():
         "comm",
         "oracle",
     )
-    for domain, preset in (("lander", "rlzoo"), ("lander", "paper"), ("merge", "tuned")):
+    # Overcooked: the cook that speaks in both blocks; the paper-settings block was trained without comm_plain
+    assert experiments.block_conditions(defaults, "overcooked", "tuned") == ("none", "comm_plain", "comm", "two_way", "oracle")
+    assert experiments.block_conditions(defaults, "overcooked", "paper") == ("none", "comm", "two_way", "oracle")
+    for domain, preset in (("lander", "rlzoo"), ("lander", "paper"), ("merge", "tuned"), ("merge", "paper")):
         assert experiments.block_conditions(defaults, domain, preset) == experiments.DEFAULT_CONDITIONS
     chosen = dataclasses.replace(defaults, conditions=("none", "comm"))  # asked for: exactly those, in every block
     assert experiments.block_conditions(chosen, "lander", "tuned") == ("none", "comm")
@@ -478,7 +481,11 @@ def test_a_tuned_preset_trains_each_domain_with_its_own_settings(tmp_path):
     import table1
 
     args = table1.Args(
-        domains=("lander", "merge"), presets=("tuned",), seeds=1, runs_dir=str(tmp_path), agents_dir=str(tmp_path / "x")
+        domains=("lander", "merge", "overcooked", "doors"),
+        presets=("tuned",),
+        seeds=1,
+        runs_dir=str(tmp_path),
+        agents_dir=str(tmp_path / "x"),
     )
     todo = training.training_commands(args)
     tuned = experiments.PRESETS["tuned"]
@@ -601,7 +608,8 @@ def test_two_way_condition_in_table1(tmp_path):
     assert experiments.condition_of({**spec, "waiter_encoder": "data/vae/overcooked_cook.pt"}) == "two_way"
     for other in ({"speak_every": 5}, {"waiter_encoder": "overcooked_cook_plain"}, {"partner_deception": [0.0, 0.5]}):
         assert experiments.condition_of({**spec, **other}) == "other_speaker", other
-    argv = ("--print-commands", "--domains", "overcooked", "--conditions", "comm", "two_way", "--seeds", "1")
+    argv = ("--print-commands", "--domains", "overcooked", "--presets", "paper", "--conditions", "comm", "two_way")
+    argv = (*argv, "--seeds", "1")
     proc = run_script(REPO / "table1.py", *argv, "--runs-dir", tmp_path, "--agents-dir", tmp_path / "none")
     commands = proc.stdout.splitlines()
     assert len(commands) == 2 and all("ppo_comm_overcooked.py" in c and "--total-timesteps 3000000" in c for c in commands)
