@@ -492,7 +492,7 @@ def write_record(results, args, out: Path, refs: dict[str, float], budget: int, 
     grace = int(budget * args.grace_fraction)
     at_rung = [(t["settings"], v) for t in trials if (v := score_at(t["reports"], grace)) is not None]
     if len(at_rung) >= 2:
-        title = f"{args.domain}: importances at the first rung ({len(at_rung)} trials, training score at {grace:,} steps)"
+        title = f"{args.domain}: importances at the first rung\n({len(at_rung)} trials, training score at {grace:,} steps)"
         draw(plot_param_importances, study_of(at_rung), out / "importances_first_rung.png", title)
     return record
 
