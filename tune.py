@@ -303,7 +303,8 @@ def progress_printer(budget: int, num_samples: int, earlier: int = 0):
 
         def on_trial_start(self, iteration, trials, trial, **info):
             self.count_ended(trials)
-            self.line(f"trial {trial.trial_id} started ({earlier + len(trials)} of {num_samples})")
+            number = earlier + trials.index(trial) + 1  # a trial restored by --resume keeps its place
+            self.line(f"trial {trial.trial_id} started ({number} of {num_samples})")
 
         def on_trial_result(self, iteration, trials, trial, result, **info):
             self.count_ended(trials)

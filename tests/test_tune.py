@@ -84,13 +84,15 @@ def test_a_resumed_search_counts_the_trials_that_ended_before_it(capsys):
 
     ended = [SimpleNamespace(trial_id=f"t{k}", status="TERMINATED", last_result={}) for k in range(3)]
     running = SimpleNamespace(trial_id="r", status="RUNNING", last_result={"final": False, "env_steps": 10})
-    trials = [*ended, running]
+    restored = SimpleNamespace(trial_id="q", status="RUNNING", last_result={})
+    trials = [*ended, running, restored]  # both cut off by the kill, restarted together
     progress = tune.progress_printer(budget=100, num_samples=6, earlier=1)  # 1 trial in a part it continues
     progress.on_trial_start(0, trials, running)
+    progress.on_trial_start(0, trials, restored)
     progress.on_trial_complete(0, trials, running)
     lines = capsys.readouterr().out.splitlines()
-    assert lines[0].endswith("trial r started (5 of 6)")
-    assert lines[1].endswith("trial r stopped early at step 10; 5 of 6 trials ended")
+    assert lines[0].endswith("trial r started (5 of 6)") and lines[1].endswith("trial q started (6 of 6)")
+    assert lines[2].endswith("trial r stopped early at step 10; 5 of 6 trials ended")
 
 
 def test_a_tiny_search_records_its_trials_and_resumes(tmp_path):
