@@ -291,42 +291,37 @@ def progress_printer(budget: int, num_samples: int, earlier: int = 0):
 
     class Progress(Callback):
         def __init__(self):
-            self.tenths, self.start, self.ended = {}, time.time(), None
+            self.tenths, self.start = {}, time.time()
 
         def line(self, text):
             print(f"[{(time.time() - self.start) / 60:5.1f} min] {text}", flush=True)
 
-        def count_ended(self, trials):
-            # a resumed search starts with the trials that ended before it was killed: counted in, once
-            if self.ended is None:
-                self.ended = earlier + sum(t.status in ("TERMINATED", "ERROR") for t in trials)
+        def ended_count(self, trials, trial) -> int:
+            # read off the trials' states, so those that ended before a --resume are counted in
+            return earlier + 1 + sum(t.status in ("TERMINATED", "ERROR") for t in trials if t is not trial)
 
         def on_trial_start(self, iteration, trials, trial, **info):
-            self.count_ended(trials)
             number = earlier + trials.index(trial) + 1  # a trial restored by --resume keeps its place
             self.line(f"trial {trial.trial_id} started ({number} of {num_samples})")
 
         def on_trial_result(self, iteration, trials, trial, result, **info):
-            self.count_ended(trials)
             tenth = int(10 * result["env_steps"] / budget)
             if not result["final"] and tenth > self.tenths.get(trial.trial_id, 0):
                 self.tenths[trial.trial_id] = tenth
                 self.line(f"trial {trial.trial_id}: step {result['env_steps']:,}, training score {result['score']:.3f}")
 
         def on_trial_complete(self, iteration, trials, trial, **info):
-            self.count_ended([t for t in trials if t is not trial])
-            last, self.ended = trial.last_result or {}, self.ended + 1
+            last = trial.last_result or {}
             if last.get("final"):
                 returns = ", ".join(f"{k.removesuffix('_return')} {v:.2f}" for k, v in last.items() if k.endswith("_return"))
                 ended = f"finished: score {last['score']:.3f} ({returns})"
             else:
                 ended = f"stopped early at step {last.get('env_steps', 0):,}"
-            self.line(f"trial {trial.trial_id} {ended}; {self.ended} of {num_samples} trials ended")
+            self.line(f"trial {trial.trial_id} {ended}; {self.ended_count(trials, trial)} of {num_samples} trials ended")
 
         def on_trial_error(self, iteration, trials, trial, **info):
-            self.count_ended([t for t in trials if t is not trial])
-            self.ended += 1
-            self.line(f"trial {trial.trial_id} FAILED; see {trial.path}/error.txt; {self.ended} of {num_samples} trials ended")
+            ended = self.ended_count(trials, trial)
+            self.line(f"trial {trial.trial_id} FAILED; see {trial.path}/error.txt; {ended} of {num_samples} trials ended")
 
     return Progress()
 
