@@ -5,6 +5,7 @@
     python tune.py --domain merge --resume               # a killed search goes on where it stopped
     python tune.py --domain merge --ray-address auto     # trials spread over a running Ray cluster
     python tune.py --domain merge --record-only          # the record and plots of the search so far, no training
+    python tune.py --domain merge --redraw               # the record's plots again, from its trials.json alone
     python tune.py --domain lander --trial-budget 3000000 --num-samples 24 --continue-from results/tune/lander/trials.json
     python tune.py --domain overcooked --trial-budget 1500000 --seeds-per-trial 2   # score each setting on 2 seeds
 
@@ -24,7 +25,8 @@ The search lives in <storage>/<domain> (Ray Tune's experiment: --resume restores
 history; a trial cut off mid-run continues its PPO runs from their last checkpoint with the scripts' --resume).
 The record goes to <out_dir> (default results/tune/<domain>/): trials.json (every trial's settings, score, env
 steps, wall time, status), best.json (the best finished trial and its command line) and history.png /
-importances.png (Optuna's optimisation history and fANOVA parameter importances). When the experiment itself is
+importances.png (Optuna's optimisation history and fANOVA parameter importances; --redraw remakes them from
+trials.json). When the experiment itself is
 lost (it lives in ignored runs/, so a new machine has none), --continue-from goes on from the record: its ended
 trials are told to the sampler and to ASHA's rungs as they ended, and only the trials cut off run again.
 """
@@ -52,6 +54,7 @@ REPO = Path(__file__).resolve().parent
 # the settings each search starts from (its first trial): the preset of today's headline block per domain
 BASELINE_PRESET = {"lander": "rlzoo", "merge": "paper", "overcooked": "paper"}
 LANDER_DESIGN = {(100.0, True)}  # the lander agents' design (zone penalty 100, entering it ends the episode)
+IMPORTANCE_TREES = 1024  # fANOVA's forest in the record's importances (importance_evaluator)
 
 
 @dataclass
@@ -93,6 +96,9 @@ class Args:
     --num-samples trials in all, in a new experiment at <storage>/<domain>"""
     record_only: bool = False
     """write the record and plots of the search in <storage>/<domain> as it stands, and exit"""
+    redraw: bool = False
+    """redraw the plots and importances of the record in --out-dir from its trials.json, and exit (no experiment
+    needed: a record whose search ran elsewhere)"""
     out_dir: str = ""
     """where the record goes; default results/tune/<domain>"""
     report_every: float = 20.0
@@ -419,14 +425,6 @@ def write_record(results, args, out: Path, refs: dict[str, float], budget: int, 
     """trials.json, best.json, history.png, importances.png and importances_first_rung.png from Ray Tune's
     ``ResultGrid`` and ``search`` (the experiment's search.json: the parts it continues and their ended trials);
     returns best.json."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import optuna
-    from optuna.visualization.matplotlib import plot_optimization_history, plot_param_importances
-
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
-    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)  # the matplotlib plots
     from ray.tune import ExperimentAnalysis
 
     running = {t.trial_id for t in ExperimentAnalysis(results.experiment_path).trials if t.status in UNENDED}
@@ -479,18 +477,80 @@ def write_record(results, args, out: Path, refs: dict[str, float], budget: int, 
         "best": best,
         "best_flags": script_flags({**best["settings"], "num_minibatches": best["num_minibatches"]}) if best else None,
     }
+    record["importances"] = draw_record(trials, args.domain, int(budget * args.grace_fraction), out)
     write_json_atomic(out / "best.json", record)
-    if len(finished) >= 2:  # Optuna's own plots, from a study holding the finished trials
-        study = study_of([(t["settings"], t["score"]) for t in finished])
-        draw(plot_optimization_history, study, out / "history.png", f"{args.domain}: {{}} ({len(finished)} finished trials)")
-        draw(plot_param_importances, study, out / "importances.png", f"{args.domain}: {{}} ({len(finished)} finished trials)")
-    # every trial reports at ASHA's first rung: fANOVA over all of them there, not only the few that finished
-    grace = int(budget * args.grace_fraction)
-    at_rung = [(t["settings"], v) for t in trials if (v := score_at(t["reports"], grace)) is not None]
-    if len(at_rung) >= 2:
-        title = f"{args.domain}: importances at the first rung\n({len(at_rung)} trials, training score at {grace:,} steps)"
-        draw(plot_param_importances, study_of(at_rung), out / "importances_first_rung.png", title)
     return record
+
+
+def draw_record(trials: list[dict], domain: str, grace: int, out: Path) -> dict:
+    """history.png, importances.png and importances_first_rung.png of a record's ``trials`` in ``out``; returns
+    the two importances drawn (``finished``, ``first_rung``: {setting: share}, None with fewer than 2 trials)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import optuna
+    from optuna.visualization.matplotlib import plot_optimization_history
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)  # the matplotlib plots
+    finished = [(t["settings"], t["score"]) for t in trials if t["finished"]]
+    # every trial reports at ASHA's first rung: importances over all of them there, not only the few that finished
+    at_rung = [(t["settings"], v) for t in trials if (v := score_at(t["reports"], grace)) is not None]
+    drawn = {"evaluator": f"fANOVA, {IMPORTANCE_TREES} trees, seed 0", "finished": None, "first_rung": None}
+    if len(finished) >= 2:
+        study = study_of(finished)
+        draw(plot_optimization_history, study, out / "history.png", f"{domain}: {{}} ({len(finished)} finished trials)")
+        title = f"{domain}: fANOVA importances\n({len(finished)} finished trials, scored on their evaluation)"
+        drawn["finished"] = draw_importances(study, out / "importances.png", title)
+    if len(at_rung) >= 2:
+        title = f"{domain}: fANOVA importances at the first rung\n({len(at_rung)} trials, training score at {grace:,} steps)"
+        drawn["first_rung"] = draw_importances(study_of(at_rung), out / "importances_first_rung.png", title)
+    return drawn
+
+
+def redraw(out: Path, domain: str, grace_fraction: float) -> None:
+    """--redraw: the pictures and importances of the record in ``out`` from its trials.json, best.json updated."""
+    paths = out / "trials.json", out / "best.json"
+    try:
+        record, best = (json.loads(path.read_text()) for path in paths)
+    except (OSError, json.JSONDecodeError) as exc:
+        raise InputError(f"--redraw: {out} holds no search record ({exc}); give its folder with --out-dir") from None
+    if record.get("domain") != domain:
+        raise InputError(f"--redraw: {out} is the record of a {record.get('domain')} search, not --domain {domain}")
+    best["importances"] = draw_record(record["trials"], domain, int(record["trial_budget"] * grace_fraction), out)
+    write_json_atomic(paths[1], best)
+    tops = {
+        k: ", ".join(f"{name} {share:.2f}" for name, share in list(v.items())[:3])
+        for k, v in best["importances"].items()
+        if isinstance(v, dict)
+    }
+    print(f"redrew the plots of {len(record['trials'])} trials in {out}/; importances (top 3): {tops}", flush=True)
+
+
+def importance_evaluator():
+    """fANOVA (the share of the score's variance each setting explains), with a fixed seed and many trees. Not the
+    pinned Optuna's default, PED-ANOVA, which ranks what sets the best tenth of the trials apart: 1-5 trials in
+    these searches, under the 5 its docs ask for. With fANOVA's default 64 trees an importance moved by up to 0.21
+    between ten forest seeds on the shipped records (5-48 trials); with 1024 by up to 0.05."""
+    from optuna.importance import FanovaImportanceEvaluator
+
+    return FanovaImportanceEvaluator(n_trees=IMPORTANCE_TREES, seed=0)
+
+
+def draw_importances(study, path: Path, title: str) -> dict[str, float]:
+    """Optuna's importances plot of ``study`` to ``path``; returns the importances drawn, largest first."""
+    import optuna
+    from optuna.importance import BaseImportanceEvaluator
+    from optuna.visualization.matplotlib import plot_param_importances
+
+    shares = optuna.importance.get_param_importances(study, evaluator=importance_evaluator())
+
+    class Computed(BaseImportanceEvaluator):  # the plot shows these shares: the forest is grown once (seconds)
+        def evaluate(self, study, params=None, *, target=None):
+            return shares
+
+    draw(lambda s: plot_param_importances(s, evaluator=Computed()), study, path, title)
+    return {name: round(float(share), 3) for name, share in shares.items()}
 
 
 def score_at(reports: list[list], step: int) -> float | None:
@@ -553,6 +613,9 @@ if __name__ == "__main__":
         budget = args.trial_budget or PRESETS[BASELINE_PRESET[args.domain]]["total_timesteps"][args.domain]
         experiment = (REPO / args.storage / args.domain).resolve()
         out = Path(args.out_dir or REPO / "results" / "tune" / args.domain)
+        if args.redraw:
+            redraw(out, args.domain, args.grace_fraction)
+            sys.exit(0)
         if (args.resume or args.record_only) and not (experiment / "tuner.pkl").exists():
             raise InputError(f"{experiment}: no search to continue there (start one without --resume)")
         if not (args.resume or args.record_only) and experiment.exists():

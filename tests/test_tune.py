@@ -200,3 +200,35 @@ def test_asha_stops_a_continued_trial_against_the_earlier_trials_rung_scores():
     tune.prime_rungs(primed, [a_trial("a", "finished", reports=[(110, 0.9), (310, 1.0)]), a_trial("b", "stopped early")])
     assert primed._brackets[0].on_result(new, 120, 0.1) == TrialScheduler.STOP
     assert primed._brackets[0].on_result(SimpleNamespace(trial_id="good"), 120, 0.95) == TrialScheduler.CONTINUE
+
+
+def test_redraw_remakes_the_plots_and_importances_from_the_record_alone(tmp_path, monkeypatch):
+    """A record whose score follows the learning rate alone: the importances put it first, the same on a second
+    draw (a seeded forest), and --redraw refuses a folder without a record or a record of another domain."""
+    monkeypatch.setattr(tune, "IMPORTANCE_TREES", 64)  # the shipped records' 1024 take seconds each
+    configs = list(sampled_configs(n=10, seed=3))
+    trials = []
+    for i, config in enumerate(configs):
+        settings = {k: config[k] for k in tune.SPACE_KEYS}
+        score = 1.0 + 1000 * settings["learning_rate"]
+        trial = a_trial(f"t{i}", "finished" if i < 8 else "stopped early", score=score, reports=[(250, score)])
+        trials.append(trial | {"number": i + 1, "settings": settings})
+    out = tmp_path / "record"
+    out.mkdir()
+    (out / "trials.json").write_text(json.dumps(record_of(*trials)))
+    (out / "best.json").write_text(json.dumps({"best": trials[0]}))
+    tune.redraw(out, "lander", grace_fraction=0.25)
+    drawn = json.loads((out / "best.json").read_text())["importances"]
+    assert drawn["evaluator"] == "fANOVA, 64 trees, seed 0" and json.loads((out / "best.json").read_text())["best"]
+    for rows in ("finished", "first_rung"):
+        assert set(drawn[rows]) == set(tune.SPACE_KEYS) and sum(drawn[rows].values()) == pytest.approx(1.0, abs=0.01)
+        assert next(iter(drawn[rows])) == "learning_rate" and drawn[rows]["learning_rate"] > 0.3, drawn[rows]
+    for plot in ("history", "importances", "importances_first_rung"):
+        assert (out / f"{plot}.png").stat().st_size > 10_000, plot
+    tune.redraw(out, "lander", grace_fraction=0.25)
+    assert json.loads((out / "best.json").read_text())["importances"] == drawn
+
+    refused = run_script("tune.py", "--domain", "merge", "--redraw", "--out-dir", out, check=False)
+    assert refused.returncode == 2 and "is the record of a lander search, not --domain merge" in refused.stderr
+    refused = run_script("tune.py", "--domain", "lander", "--redraw", "--out-dir", tmp_path, check=False)
+    assert refused.returncode == 2 and "holds no search record" in refused.stderr
