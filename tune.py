@@ -51,7 +51,8 @@ from envs.files import git_commit, write_json_atomic
 from envs.references import scripted_references
 
 REPO = Path(__file__).resolve().parent
-# the settings each search starts from (its first trial): the preset of today's headline block per domain
+# the settings each search starts from (its first trial): the preset of the headline block before the search;
+# a domain not named here (your own) starts from the paper preset, its script's defaults
 BASELINE_PRESET = {"lander": "rlzoo", "merge": "paper", "overcooked": "paper"}
 LANDER_DESIGN = {(100.0, True)}  # the lander agents' design (zone penalty 100, entering it ends the episode)
 IMPORTANCE_TREES = 1024  # fANOVA's forest in the record's importances (importance_evaluator)
@@ -64,8 +65,8 @@ class Args:
     num_samples: int = 32
     """trials in the search (a resumed search counts those it has)"""
     trial_budget: int = 0
-    """env steps each finished trial trains for; 0: the budget of the domain's BASELINE_PRESET (lander rlzoo 6M,
-    merge 200k, overcooked 3M)"""
+    """env steps each finished trial trains for; 0: the budget of the preset the domain's search starts from
+    (BASELINE_PRESET: lander rlzoo 6M, merge 200k, overcooked 3M; another domain its paper budget)"""
     grace_fraction: float = 0.25
     """ASHA's first rung, as a share of --trial-budget: no trial is stopped before it"""
     reduction_factor: int = 3
@@ -128,11 +129,16 @@ def search_space(trial) -> dict:
     return {"num_minibatches": max(1, num_envs * num_steps // minibatch_size)}
 
 
+def baseline_preset(domain: str) -> str:
+    """The preset a domain's search starts from (BASELINE_PRESET, else paper)."""
+    return BASELINE_PRESET.get(domain, "paper")
+
+
 def baseline_point(domain: str) -> dict:
     """Today's settings of the domain (BASELINE_PRESET over the script's defaults) in the space's terms: the
     search's first trial, so the record says what the search gained over them."""
     script = script_of(domain)
-    settings = {**vars(script.Args()), **hyperparameters(BASELINE_PRESET[domain], domain)}
+    settings = {**vars(script.Args()), **hyperparameters(baseline_preset(domain), domain)}
     point = {key: settings[key] for key in SPACE_KEYS if key != "minibatch_size"}
     point["minibatch_size"] = settings["num_envs"] * settings["num_steps"] // settings["num_minibatches"]
     return point
@@ -353,7 +359,7 @@ def record_meta(args, refs: dict[str, float], budget: int) -> dict:
         "eval": {"episodes": args.eval_episodes, "first_seed": args.eval_seed, "messages": "train"},
         "references": refs,
         "score": "mean over none and oracle of their evaluation return / the scripted reference (best blind, informed)",
-        "baseline_preset": BASELINE_PRESET[args.domain],
+        "baseline_preset": baseline_preset(args.domain),
     }
 
 
@@ -610,7 +616,7 @@ if __name__ == "__main__":
             raise InputError(f"--grace-fraction {args.grace_fraction}: a share of the budget, above 0 and at most 1")
         check_ray_address(args.ray_address)
         refs = references(args.domain)
-        budget = args.trial_budget or PRESETS[BASELINE_PRESET[args.domain]]["total_timesteps"][args.domain]
+        budget = args.trial_budget or PRESETS[baseline_preset(args.domain)]["total_timesteps"][args.domain]
         experiment = (REPO / args.storage / args.domain).resolve()
         out = Path(args.out_dir or REPO / "results" / "tune" / args.domain)
         if args.redraw:

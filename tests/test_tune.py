@@ -19,7 +19,7 @@ def sampled_configs(n=20, seed=0):
         yield {**trial.params, **follows}
 
 
-@pytest.mark.parametrize("domain", ["lander", "merge", "overcooked"])
+@pytest.mark.parametrize("domain", list(tune.DOMAINS))
 def test_sampled_settings_are_flags_the_script_takes(domain):
     script = __import__(tune.DOMAINS[domain].script.removesuffix(".py"))
     for config in sampled_configs():
@@ -31,12 +31,13 @@ def test_sampled_settings_are_flags_the_script_takes(domain):
         assert args.num_minibatches == max(1, batch // config["minibatch_size"])
 
 
-@pytest.mark.parametrize("domain", ["lander", "merge", "overcooked"])
+@pytest.mark.parametrize("domain", list(tune.DOMAINS))
 def test_the_first_trial_is_todays_preset(domain):
+    """Every registered domain, the tutorial's doors too (no BASELINE_PRESET: its paper preset, the defaults)."""
     script = __import__(tune.DOMAINS[domain].script.removesuffix(".py"))
     point = tune.baseline_point(domain)
     args = tyro.cli(script.Args, args=tune.script_flags(point))
-    preset = tune.hyperparameters(tune.BASELINE_PRESET[domain], domain)
+    preset = tune.hyperparameters(tune.baseline_preset(domain), domain)
     today = {**vars(script.Args()), **preset}
     for key in ("num_minibatches", *(k for k in tune.SPACE_KEYS if k != "minibatch_size")):
         assert getattr(args, key) == today[key], key
@@ -54,6 +55,7 @@ def test_score_is_the_mean_share_of_the_scripted_references():
         "oracle": merge["strategies"][merge["informed"]]["mean_return"],
     }
     assert tune.score({"none": refs["none"] / 2, "oracle": refs["oracle"]}, refs) == pytest.approx(0.75)
+    assert tune.references("doors")["oracle"] > tune.references("doors")["none"]  # a domain of your own has them too
     lander = tune.references("lander")
     assert lander["oracle"] - lander["none"] > 60  # the design Table 1's agents are in (penalty 100, ends episode)
 
