@@ -5,7 +5,7 @@
     python tune.py --domain merge --resume               # a killed search goes on where it stopped
     python tune.py --domain merge --ray-address auto     # trials spread over a running Ray cluster
     python tune.py --domain merge --record-only          # the record and plots of the search so far, no training
-    python tune.py --domain merge --redraw               # the record's plots again, from its trials.json alone
+    python tune.py --domain merge --redraw               # the record's plots again, from its trials.json
     python tune.py --domain lander --trial-budget 3000000 --num-samples 24 --continue-from results/tune/lander/trials.json
     python tune.py --domain overcooked --trial-budget 1500000 --seeds-per-trial 2   # score each setting on 2 seeds
 
@@ -98,8 +98,9 @@ class Args:
     record_only: bool = False
     """write the record and plots of the search in <storage>/<domain> as it stands, and exit"""
     redraw: bool = False
-    """redraw the plots and importances of the record in --out-dir from its trials.json, and exit (no experiment
-    needed: a record whose search ran elsewhere)"""
+    """redraw the plots and importances of the record in --out-dir from its trials.json (into its best.json), and
+    exit: no experiment needed, so a record whose search ran elsewhere; its first rung at the record's
+    grace_fraction (a record without one: --grace-fraction)"""
     out_dir: str = ""
     """where the record goes; default results/tune/<domain>"""
     report_every: float = 20.0
@@ -135,7 +136,7 @@ def baseline_preset(domain: str) -> str:
 
 
 def baseline_point(domain: str) -> dict:
-    """Today's settings of the domain (BASELINE_PRESET over the script's defaults) in the space's terms: the
+    """Today's settings of the domain (its baseline_preset over the script's defaults) in the space's terms: the
     search's first trial, so the record says what the search gained over them."""
     script = script_of(domain)
     settings = {**vars(script.Args()), **hyperparameters(baseline_preset(domain), domain)}
@@ -360,6 +361,7 @@ def record_meta(args, refs: dict[str, float], budget: int) -> dict:
         "references": refs,
         "score": "mean over none and oracle of their evaluation return / the scripted reference (best blind, informed)",
         "baseline_preset": baseline_preset(args.domain),
+        "grace_fraction": args.grace_fraction,
     }
 
 
@@ -483,6 +485,7 @@ def write_record(results, args, out: Path, refs: dict[str, float], budget: int, 
         "best": best,
         "best_flags": script_flags({**best["settings"], "num_minibatches": best["num_minibatches"]}) if best else None,
     }
+    write_json_atomic(out / "best.json", record)  # before the pictures: a drawing that fails leaves the record
     record["importances"] = draw_record(trials, args.domain, int(budget * args.grace_fraction), out)
     write_json_atomic(out / "best.json", record)
     return record
@@ -490,7 +493,8 @@ def write_record(results, args, out: Path, refs: dict[str, float], budget: int, 
 
 def draw_record(trials: list[dict], domain: str, grace: int, out: Path) -> dict:
     """history.png, importances.png and importances_first_rung.png of a record's ``trials`` in ``out``; returns
-    the two importances drawn (``finished``, ``first_rung``: {setting: share}, None with fewer than 2 trials)."""
+    the two importances drawn (``finished``, ``first_rung``: {setting: share}). Where fewer than two different
+    scores leave nothing to explain, that importance is None and its picture absent (an older one removed)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -502,42 +506,55 @@ def draw_record(trials: list[dict], domain: str, grace: int, out: Path) -> dict:
     finished = [(t["settings"], t["score"]) for t in trials if t["finished"]]
     # every trial reports at ASHA's first rung: importances over all of them there, not only the few that finished
     at_rung = [(t["settings"], v) for t in trials if (v := score_at(t["reports"], grace)) is not None]
+    for name in ("history", "importances", "importances_first_rung"):
+        (out / f"{name}.png").unlink(missing_ok=True)  # no picture of an earlier state beside this record
     drawn = {"evaluator": f"fANOVA, {IMPORTANCE_TREES} trees, seed 0", "finished": None, "first_rung": None}
     if len(finished) >= 2:
-        study = study_of(finished)
-        draw(plot_optimization_history, study, out / "history.png", f"{domain}: {{}} ({len(finished)} finished trials)")
+        title = f"{domain}: {{}} ({len(finished)} finished trials)"
+        draw(plot_optimization_history, study_of(finished), out / "history.png", title)
+    if len({score for _, score in finished}) >= 2:  # fANOVA refuses scores without variance
         title = f"{domain}: fANOVA importances\n({len(finished)} finished trials, scored on their evaluation)"
-        drawn["finished"] = draw_importances(study, out / "importances.png", title)
-    if len(at_rung) >= 2:
+        drawn["finished"] = draw_importances(study_of(finished), out / "importances.png", title)
+    if len({score for _, score in at_rung}) >= 2:
         title = f"{domain}: fANOVA importances at the first rung\n({len(at_rung)} trials, training score at {grace:,} steps)"
         drawn["first_rung"] = draw_importances(study_of(at_rung), out / "importances_first_rung.png", title)
     return drawn
 
 
 def redraw(out: Path, domain: str, grace_fraction: float) -> None:
-    """--redraw: the pictures and importances of the record in ``out`` from its trials.json, best.json updated."""
-    paths = out / "trials.json", out / "best.json"
-    try:
-        record, best = (json.loads(path.read_text()) for path in paths)
-    except (OSError, json.JSONDecodeError) as exc:
-        raise InputError(f"--redraw: {out} holds no search record ({exc}); give its folder with --out-dir") from None
-    if record.get("domain") != domain:
-        raise InputError(f"--redraw: {out} is the record of a {record.get('domain')} search, not --domain {domain}")
-    best["importances"] = draw_record(record["trials"], domain, int(record["trial_budget"] * grace_fraction), out)
-    write_json_atomic(paths[1], best)
+    """--redraw: the pictures and importances of the record in ``out`` (its trials.json), best.json updated; the
+    first rung at the record's own grace fraction (a record without one: ``grace_fraction``)."""
+    record = {}
+    for name, keys in (("trials", {"domain", "trial_budget", "trials"}), ("best", {"domain", "trial_budget"})):
+        path = out / f"{name}.json"
+        try:
+            record[name] = json.loads(path.read_text())
+        except OSError as exc:
+            raise InputError(f"--redraw: {path}: {exc.strerror}; give a search record's folder with --out-dir") from None
+        except json.JSONDecodeError as exc:
+            raise InputError(f"--redraw: {path}: not JSON ({exc})") from None
+        if not isinstance(record[name], dict) or not keys <= set(record[name]):
+            raise InputError(f"--redraw: {path}: not a tune.py record (it lacks {', '.join(sorted(keys))})")
+    trials, best = record["trials"], record["best"]
+    if trials["domain"] != domain:
+        raise InputError(f"--redraw: {out} is the record of a {trials['domain']} search, not --domain {domain}")
+    grace = int(trials["trial_budget"] * trials.get("grace_fraction", grace_fraction))
+    best["importances"] = draw_record(trials["trials"], domain, grace, out)
+    write_json_atomic(out / "best.json", best)
     tops = {
         k: ", ".join(f"{name} {share:.2f}" for name, share in list(v.items())[:3])
         for k, v in best["importances"].items()
         if isinstance(v, dict)
     }
-    print(f"redrew the plots of {len(record['trials'])} trials in {out}/; importances (top 3): {tops}", flush=True)
+    print(f"redrew the plots of {len(trials['trials'])} trials in {out}/; importances (top 3): {tops}", flush=True)
 
 
 def importance_evaluator():
-    """fANOVA (the share of the score's variance each setting explains), with a fixed seed and many trees. Not the
-    pinned Optuna's default, PED-ANOVA, which ranks what sets the best tenth of the trials apart: 1-5 trials in
-    these searches, under the 5 its docs ask for. With fANOVA's default 64 trees an importance moved by up to 0.21
-    between ten forest seeds on the shipped records (5-48 trials); with 1024 by up to 0.05."""
+    """fANOVA (each setting's single effect on the score's variance, as a share of all of them), with a fixed seed
+    and many trees. Not the pinned Optuna's default, PED-ANOVA, which ranks what sets the best tenth of the trials
+    apart: 1-3 trials in these searches (5 at the lander's first rung), where its docs ask for at least 5. With
+    fANOVA's default 64 trees an importance moved by up to 0.21 between ten forest seeds on the shipped records
+    (5-48 trials); with 1024 by up to 0.05."""
     from optuna.importance import FanovaImportanceEvaluator
 
     return FanovaImportanceEvaluator(n_trees=IMPORTANCE_TREES, seed=0)
@@ -615,13 +632,17 @@ if __name__ == "__main__":
         if not 0 < args.grace_fraction <= 1:
             raise InputError(f"--grace-fraction {args.grace_fraction}: a share of the budget, above 0 and at most 1")
         check_ray_address(args.ray_address)
+        out = Path(args.out_dir or REPO / "results" / "tune" / args.domain)
+        if args.redraw:
+            if args.resume or args.record_only or args.continue_from:
+                raise InputError(
+                    "--redraw redraws a record and trains nothing: not with --resume, --record-only or --continue-from"
+                )
+            redraw(out, args.domain, args.grace_fraction)
+            sys.exit(0)
         refs = references(args.domain)
         budget = args.trial_budget or PRESETS[baseline_preset(args.domain)]["total_timesteps"][args.domain]
         experiment = (REPO / args.storage / args.domain).resolve()
-        out = Path(args.out_dir or REPO / "results" / "tune" / args.domain)
-        if args.redraw:
-            redraw(out, args.domain, args.grace_fraction)
-            sys.exit(0)
         if (args.resume or args.record_only) and not (experiment / "tuner.pkl").exists():
             raise InputError(f"{experiment}: no search to continue there (start one without --resume)")
         if not (args.resume or args.record_only) and experiment.exists():

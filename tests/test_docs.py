@@ -7,6 +7,7 @@ from conftest import REPO
 
 LINK = re.compile(r"\]\(([^)\s]+)\)")
 HEADING = re.compile(r"^#+ (.*)$", re.MULTILINE)
+FENCE = re.compile(r"^```.*?^```", re.MULTILINE | re.DOTALL)  # a code block's "# comment" is not a heading
 
 
 def github_anchor(heading):
@@ -25,7 +26,7 @@ def dead_links(page):
         if not target.exists():
             dead.append(f"{page.name}: {link} (no such file)")
         elif fragment and target.suffix == ".md":
-            if fragment not in {github_anchor(h) for h in HEADING.findall(target.read_text())}:
+            if fragment not in {github_anchor(h) for h in HEADING.findall(FENCE.sub("", target.read_text()))}:
                 dead.append(f"{page.name}: {link} (no such section)")
     return dead
 
@@ -38,7 +39,7 @@ def test_the_front_door_and_the_docs_have_no_dead_links():
 
 
 def test_a_missing_file_or_section_is_a_dead_link(tmp_path: Path):
-    (tmp_path / "other.md").write_text("# The `tuned` block, again\n\ntext\n")
+    (tmp_path / "other.md").write_text("# The `tuned` block, again\n\n```bash\n# the tuned block\n```\n")
     page = tmp_path / "page.md"
     page.write_text(
         "[ok](other.md#the-tuned-block-again) [ok](#top) [web](https://example.org/x#y)\n"

@@ -206,11 +206,11 @@ def test_asha_stops_a_continued_trial_against_the_earlier_trials_rung_scores():
 
 def test_redraw_remakes_the_plots_and_importances_from_the_record_alone(tmp_path, monkeypatch):
     """A record whose score follows the learning rate alone: the importances put it first, the same on a second
-    draw (a seeded forest), and --redraw refuses a folder without a record or a record of another domain."""
+    draw (a seeded forest); scores without variance give no importances and no stale picture; bad calls are one
+    line each."""
     monkeypatch.setattr(tune, "IMPORTANCE_TREES", 64)  # the shipped records' 1024 take seconds each
-    configs = list(sampled_configs(n=10, seed=3))
     trials = []
-    for i, config in enumerate(configs):
+    for i, config in enumerate(sampled_configs(n=10, seed=3)):
         settings = {k: config[k] for k in tune.SPACE_KEYS}
         score = 1.0 + 1000 * settings["learning_rate"]
         trial = a_trial(f"t{i}", "finished" if i < 8 else "stopped early", score=score, reports=[(250, score)])
@@ -218,10 +218,11 @@ def test_redraw_remakes_the_plots_and_importances_from_the_record_alone(tmp_path
     out = tmp_path / "record"
     out.mkdir()
     (out / "trials.json").write_text(json.dumps(record_of(*trials)))
-    (out / "best.json").write_text(json.dumps({"best": trials[0]}))
+    (out / "best.json").write_text(json.dumps(record_of() | {"best": trials[0]}))
     tune.redraw(out, "lander", grace_fraction=0.25)
-    drawn = json.loads((out / "best.json").read_text())["importances"]
-    assert drawn["evaluator"] == "fANOVA, 64 trees, seed 0" and json.loads((out / "best.json").read_text())["best"]
+    best = json.loads((out / "best.json").read_text())
+    drawn = best["importances"]
+    assert drawn["evaluator"] == "fANOVA, 64 trees, seed 0" and best["best"] == trials[0]
     for rows in ("finished", "first_rung"):
         assert set(drawn[rows]) == set(tune.SPACE_KEYS) and sum(drawn[rows].values()) == pytest.approx(1.0, abs=0.01)
         assert next(iter(drawn[rows])) == "learning_rate" and drawn[rows]["learning_rate"] > 0.3, drawn[rows]
@@ -230,7 +231,19 @@ def test_redraw_remakes_the_plots_and_importances_from_the_record_alone(tmp_path
     tune.redraw(out, "lander", grace_fraction=0.25)
     assert json.loads((out / "best.json").read_text())["importances"] == drawn
 
-    refused = run_script("tune.py", "--domain", "merge", "--redraw", "--out-dir", out, check=False)
-    assert refused.returncode == 2 and "is the record of a lander search, not --domain merge" in refused.stderr
-    refused = run_script("tune.py", "--domain", "lander", "--redraw", "--out-dir", tmp_path, check=False)
-    assert refused.returncode == 2 and "holds no search record" in refused.stderr
+    # every finished trial scored alike (a task two settings both solve): fANOVA has nothing to explain
+    level = [t | {"score": 1.0} if t["finished"] else t for t in trials]
+    (out / "trials.json").write_text(json.dumps(record_of(*level)))
+    tune.redraw(out, "lander", grace_fraction=0.25)
+    drawn = json.loads((out / "best.json").read_text())["importances"]
+    assert drawn["finished"] is None and not (out / "importances.png").exists() and (out / "history.png").exists()
+    assert drawn["first_rung"] is not None  # the rung's training scores still differ
+
+    def refused(*argv, words):
+        proc = run_script("tune.py", "--redraw", *argv, check=False)
+        assert proc.returncode == 2 and words in proc.stderr, proc.stderr
+
+    refused("--domain", "merge", "--out-dir", out, words="is the record of a lander search, not --domain merge")
+    (out / "best.json").unlink()
+    refused("--domain", "lander", "--out-dir", out, words="best.json: No such file or directory; give a search record's")
+    refused("--domain", "lander", "--out-dir", out, "--resume", words="--redraw redraws a record and trains nothing")
