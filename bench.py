@@ -15,7 +15,8 @@ hyperparameters on the same wrapped env, also side by side; then one `comm` run 
 stepped in-process (sync) and in worker processes (async), and its share of the env's own steps/s (both on
 one core); and `none` with the update eager against compiled (`--compile-update`), side by side. Overcooked
 has no SB3 row (SB3 has no speaking head). `budget`: the training SPS of every condition of each domain's
-headline block of Table 1 (lander `rlzoo`, merge and overcooked `paper`, overcooked with `two_way`), two runs
+reproduction block (lander `rlzoo`, merge and overcooked `paper`, overcooked with `two_way`; not the `tuned`
+headline blocks, whose training wall times data/agents/README.md records), two runs
 side by side as a 2-CPU sweep runs them, each a whole run (start-up, training, the 100-episode evaluation), and
 from them the wall time of retraining every block (`--budget-seeds` seeds x its conditions at its budget,
 `--budget-cpus` runs at a time). `phases`: where one `comm` run's time goes (alone, in-process envs,
@@ -328,7 +329,7 @@ def bench_phases(args: Args) -> dict:
     return results
 
 
-# the headline block of each domain in Table 1: (preset, conditions)
+# the block of each domain whose retrain the budget section times: (preset, conditions)
 HEADLINE_BLOCKS = {
     "lander": ("rlzoo", ("none", "comm_plain", "comm", "oracle")),
     "merge": ("paper", ("none", "comm_plain", "comm", "oracle")),
@@ -337,7 +338,7 @@ HEADLINE_BLOCKS = {
 
 
 def bench_budget(args: Args) -> dict:
-    """Whole short runs of every condition of each headline block, two at a time as a 2-CPU sweep runs them;
+    """Whole short runs of every condition of each HEADLINE_BLOCKS block, two at a time as a 2-CPU sweep runs them;
     from their SPS and start-up + evaluation time, the wall time of the block's full retrain."""
     import tempfile
 
