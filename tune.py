@@ -102,7 +102,8 @@ class Args:
     exit: no experiment needed, so a record whose search ran elsewhere; its first rung at the record's
     grace_fraction (a record without one: --grace-fraction)"""
     out_dir: str = ""
-    """where the record goes; default results/tune/<domain>"""
+    """where the record goes; default results/tune/<domain>. Refused where another search's record is (the
+    shipped ones in results/tune/): a search writes over its own record only"""
     report_every: float = 20.0
     """seconds between a trial's reports of its runs' progress (and Ray's status lines)"""
     debug: bool = False
@@ -376,6 +377,23 @@ def check_same_search(earlier: dict, meta: dict, where: str, when: str) -> None:
                 f"{where}: a search with {key} {theirs!r}, not this one's {meta[key]!r}; give the same --domain, "
                 f"--trial-budget, --train-seed, --seeds-per-trial and --eval-* as {when}"
             )
+
+
+def check_record_is_this_searchs(out: Path, search: dict) -> None:
+    """Refuse, in one line, to write over another search's record in ``out``. A record there is this search's
+    when its parts (commit and command of each) begin this search's: the same search resumed or recorded again,
+    or the record a --continue-from goes on from."""
+    path = out / "trials.json"
+    if not path.exists():
+        return
+    try:
+        record = json.loads(path.read_text())
+        theirs = record.get("parts") or [{"commit": record["commit"], "command": record["command"]}]
+        theirs = [(p["commit"], p["command"]) for p in theirs]
+    except (OSError, json.JSONDecodeError, KeyError, TypeError, AttributeError):
+        raise InputError(f"{path} is not a tune.py record; give the search another --out-dir") from None
+    if theirs != [(p["commit"], p["command"]) for p in search["parts"]][: len(theirs)]:
+        raise InputError(f"{out} holds the record of another search ({theirs[-1][1]}); give this one another --out-dir")
 
 
 def ended_trials(record_path: Path, meta: dict) -> tuple[list[dict], list[dict]]:
@@ -666,6 +684,7 @@ if __name__ == "__main__":
             search = {"earlier": ended, "parts": [*parts, part], "meta": meta}
         else:
             search = {"earlier": [], "parts": [part], "meta": meta}
+        check_record_is_this_searchs(out, search)
 
     import ray
     from ray import tune

@@ -247,3 +247,31 @@ def test_redraw_remakes_the_plots_and_importances_from_the_record_alone(tmp_path
     (out / "best.json").unlink()
     refused("--domain", "lander", "--out-dir", out, words="best.json: No such file or directory; give a search record's")
     refused("--domain", "lander", "--out-dir", out, "--resume", words="--redraw redraws a record and trains nothing")
+
+
+def test_a_search_never_writes_over_another_searchs_record(tmp_path):
+    """The shipped records live where a new search of the domain would write by default: a search writes over its
+    own record only (resumed, recorded again, or the record it continues)."""
+    out = tmp_path / "record"
+    out.mkdir()
+    first, later = {"commit": "abc", "command": "python tune.py --domain lander"}, {"commit": "def", "command": "python x"}
+    (out / "trials.json").write_text(json.dumps(record_of(a_trial("a", "finished")) | {"parts": [first]}))
+    tune.check_record_is_this_searchs(out, {"parts": [first]})  # the same search, resumed
+    tune.check_record_is_this_searchs(out, {"parts": [first, later]})  # a --continue-from of this record
+    tune.check_record_is_this_searchs(tmp_path / "empty", {"parts": [later]})  # nothing there yet
+    with pytest.raises(tune.InputError, match=r"holds the record of another search \(python tune.py --domain lander\)"):
+        tune.check_record_is_this_searchs(out, {"parts": [later]})
+    (out / "trials.json").write_text(json.dumps(record_of(a_trial("a", "finished"))))  # an older record: no parts
+    tune.check_record_is_this_searchs(out, {"parts": [{"commit": "abc", "command": "python tune.py"}, later]})
+    with pytest.raises(tune.InputError, match="holds the record of another search"):
+        tune.check_record_is_this_searchs(out, {"parts": [later]})
+    (out / "trials.json").write_text("[1, 2]")
+    with pytest.raises(tune.InputError, match="is not a tune.py record; give the search another --out-dir"):
+        tune.check_record_is_this_searchs(out, {"parts": [later]})
+
+    shipped = REPO / "results" / "tune" / "merge"
+    before = {p.name: p.read_bytes() for p in shipped.iterdir()}
+    storage = tmp_path / "search"
+    refused = run_script("tune.py", "--domain", "merge", "--storage", storage, "--num-samples", "1", check=False)
+    assert refused.returncode == 2 and f"{shipped} holds the record of another search" in refused.stderr
+    assert {p.name: p.read_bytes() for p in shipped.iterdir()} == before and not storage.exists()
