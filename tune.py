@@ -23,7 +23,8 @@ from --eval-seed, the train split's phrasings; Table 1 evaluates seeds 100000 on
 
 The search lives in <storage>/<domain> (Ray Tune's experiment: --resume restores it, with the sampler's
 history; a trial cut off mid-run continues its PPO runs from their last checkpoint with the scripts' --resume).
-The record goes to <out_dir> (default results/tune/<domain>/): trials.json (every trial's settings, score, env
+The record goes to <out_dir> (default results/tune/<domain>/, or <storage>/<domain>_record/ beside the search
+where another search's record is there, as the shipped ones are): trials.json (every trial's settings, score, env
 steps, wall time, status), best.json (the best finished trial and its command line) and history.png /
 importances.png (Optuna's optimisation history and fANOVA parameter importances; --redraw remakes them from
 trials.json). When the experiment itself is
@@ -102,8 +103,9 @@ class Args:
     exit: no experiment needed, so a record whose search ran elsewhere; its first rung at the record's
     grace_fraction (a record without one: --grace-fraction)"""
     out_dir: str = ""
-    """where the record goes; default results/tune/<domain>. Refused where another search's record is (the
-    shipped ones in results/tune/): a search writes over its own record only"""
+    """where the record goes; default results/tune/<domain>, or <storage>/<domain>_record where another search's
+    record is there (the shipped one): a search writes over its own record only, and a given --out-dir holding
+    another's is refused"""
     report_every: float = 20.0
     """seconds between a trial's reports of its runs' progress (and Ray's status lines)"""
     debug: bool = False
@@ -379,21 +381,36 @@ def check_same_search(earlier: dict, meta: dict, where: str, when: str) -> None:
             )
 
 
-def check_record_is_this_searchs(out: Path, search: dict) -> None:
-    """Refuse, in one line, to write over another search's record in ``out``. A record there is this search's
-    when its parts (commit and command of each) begin this search's: the same search resumed or recorded again,
-    or the record a --continue-from goes on from."""
+def record_dir(args, experiment: Path, search: dict) -> Path:
+    """Where this search's record goes: --out-dir, or by default results/tune/<domain>, where the shipped record
+    is. A record there is this search's when its parts (commit and command of each) begin this search's: the same
+    search resumed or recorded again, or the record a --continue-from goes on from. Another search's record is
+    never written over: the default moves beside the search (<storage>/<domain>_record), a given --out-dir is
+    refused in one line."""
+    out = Path(args.out_dir or REPO / "results" / "tune" / args.domain)
+    if record_is_this_searchs(out, search):
+        return out
+    if args.out_dir:
+        raise InputError(f"--out-dir {out} holds the record of another search; give this one another --out-dir")
+    out = experiment.parent / f"{args.domain}_record"
+    if not record_is_this_searchs(out, search):
+        raise InputError(f"{out} holds the record of another search; give this one an --out-dir")
+    return out
+
+
+def record_is_this_searchs(out: Path, search: dict) -> bool:
+    """Whether ``out`` has no record yet or this search's (see ``record_dir``); a file there that is no record of
+    tune.py is refused in one line."""
     path = out / "trials.json"
     if not path.exists():
-        return
+        return True
     try:
         record = json.loads(path.read_text())
         theirs = record.get("parts") or [{"commit": record["commit"], "command": record["command"]}]
         theirs = [(p["commit"], p["command"]) for p in theirs]
     except (OSError, json.JSONDecodeError, KeyError, TypeError, AttributeError):
         raise InputError(f"{path} is not a tune.py record; give the search another --out-dir") from None
-    if theirs != [(p["commit"], p["command"]) for p in search["parts"]][: len(theirs)]:
-        raise InputError(f"{out} holds the record of another search ({theirs[-1][1]}); give this one another --out-dir")
+    return theirs == [(p["commit"], p["command"]) for p in search["parts"]][: len(theirs)]
 
 
 def ended_trials(record_path: Path, meta: dict) -> tuple[list[dict], list[dict]]:
@@ -684,7 +701,7 @@ if __name__ == "__main__":
             search = {"earlier": ended, "parts": [*parts, part], "meta": meta}
         else:
             search = {"earlier": [], "parts": [part], "meta": meta}
-        check_record_is_this_searchs(out, search)
+        out = record_dir(args, experiment, search)
 
     import ray
     from ray import tune
@@ -758,7 +775,8 @@ if __name__ == "__main__":
             + (f", {args.seeds_per_trial} seeds each" if args.seeds_per_trial > 1 else "")
             + f"), {args.jobs} at once"
             + (f" ({len(search['earlier'])} ended before: {args.continue_from})" if search["earlier"] else "")
-            + f"; references: best blind {refs['none']:.2f}, informed {refs['oracle']:.2f}; search in {experiment}",
+            + f"; references: best blind {refs['none']:.2f}, informed {refs['oracle']:.2f}; search in {experiment}"
+            + f", record in {out}",
             flush=True,
         )
     start = time.time()

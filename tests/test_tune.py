@@ -250,28 +250,31 @@ def test_redraw_remakes_the_plots_and_importances_from_the_record_alone(tmp_path
 
 
 def test_a_search_never_writes_over_another_searchs_record(tmp_path):
-    """The shipped records live where a new search of the domain would write by default: a search writes over its
-    own record only (resumed, recorded again, or the record it continues)."""
-    out = tmp_path / "record"
+    """The shipped records live where a search of the domain writes by default: a search writes over its own record
+    only (resumed, recorded again, or the record it continues); another's sends the default beside the search and
+    refuses a given --out-dir."""
+    out, storage = tmp_path / "record", tmp_path / "search"
     out.mkdir()
     first, later = {"commit": "abc", "command": "python tune.py --domain lander"}, {"commit": "def", "command": "python x"}
     (out / "trials.json").write_text(json.dumps(record_of(a_trial("a", "finished")) | {"parts": [first]}))
-    tune.check_record_is_this_searchs(out, {"parts": [first]})  # the same search, resumed
-    tune.check_record_is_this_searchs(out, {"parts": [first, later]})  # a --continue-from of this record
-    tune.check_record_is_this_searchs(tmp_path / "empty", {"parts": [later]})  # nothing there yet
-    with pytest.raises(tune.InputError, match=r"holds the record of another search \(python tune.py --domain lander\)"):
-        tune.check_record_is_this_searchs(out, {"parts": [later]})
+    given, default = tune.Args(domain="lander", out_dir=str(out)), tune.Args(domain="lander")
+    experiment = storage / "lander"
+    assert tune.record_dir(given, experiment, {"parts": [first]}) == out  # the same search, resumed
+    assert tune.record_dir(given, experiment, {"parts": [first, later]}) == out  # a --continue-from of this record
+    with pytest.raises(tune.InputError, match=f"--out-dir {out} holds the record of another search; give this one"):
+        tune.record_dir(given, experiment, {"parts": [later]})
     (out / "trials.json").write_text(json.dumps(record_of(a_trial("a", "finished"))))  # an older record: no parts
-    tune.check_record_is_this_searchs(out, {"parts": [{"commit": "abc", "command": "python tune.py"}, later]})
-    with pytest.raises(tune.InputError, match="holds the record of another search"):
-        tune.check_record_is_this_searchs(out, {"parts": [later]})
+    assert tune.record_dir(given, experiment, {"parts": [{"commit": "abc", "command": "python tune.py"}, later]}) == out
     (out / "trials.json").write_text("[1, 2]")
     with pytest.raises(tune.InputError, match="is not a tune.py record; give the search another --out-dir"):
-        tune.check_record_is_this_searchs(out, {"parts": [later]})
+        tune.record_dir(given, experiment, {"parts": [later]})
 
-    shipped = REPO / "results" / "tune" / "merge"
-    before = {p.name: p.read_bytes() for p in shipped.iterdir()}
-    storage = tmp_path / "search"
-    refused = run_script("tune.py", "--domain", "merge", "--storage", storage, "--num-samples", "1", check=False)
-    assert refused.returncode == 2 and f"{shipped} holds the record of another search" in refused.stderr
-    assert {p.name: p.read_bytes() for p in shipped.iterdir()} == before and not storage.exists()
+    # by default, results/tune/lander: the shipped record is another search's, so this one goes beside its search
+    assert tune.record_dir(default, experiment, {"parts": [later]}) == storage / "lander_record"
+    shipped = REPO / "results" / "tune" / "lander"
+    its_parts = json.loads((shipped / "trials.json").read_text())["parts"]
+    assert tune.record_dir(default, experiment, {"parts": its_parts}) == shipped  # the shipped search itself, resumed
+    (storage / "lander_record").mkdir(parents=True)
+    (storage / "lander_record" / "trials.json").write_text(json.dumps(record_of() | {"parts": [first]}))
+    with pytest.raises(tune.InputError, match="lander_record holds the record of another search; give this one an"):
+        tune.record_dir(default, experiment, {"parts": [later]})
