@@ -6,7 +6,7 @@
     python tune.py --domain merge --ray-address auto     # trials spread over a running Ray cluster
     python tune.py --domain merge --record-only          # the record and plots of the search so far, no training
     python tune.py --domain merge --redraw               # the record's plots again, from its trials.json
-    python tune.py --domain lander --trial-budget 3000000 --num-samples 24 --continue-from results/tune/lander/trials.json
+    python tune.py --domain lander --trial-budget 3000000 --num-samples 64 --continue-from results/tune/lander/trials.json
     python tune.py --domain overcooked --trial-budget 1500000 --seeds-per-trial 2   # score each setting on 2 seeds
 
 Modelled on CleanRL's ``cleanrl_utils/tuner.py``: each trial runs the domain's PPO script unchanged, with the
@@ -99,9 +99,9 @@ class Args:
     record_only: bool = False
     """write the record and plots of the search in <storage>/<domain> as it stands, and exit"""
     redraw: bool = False
-    """redraw the plots and importances of the record in --out-dir from its trials.json (into its best.json), and
-    exit: no experiment needed, so a record whose search ran elsewhere; its first rung at the record's
-    grace_fraction (a record without one: --grace-fraction)"""
+    """redraw the plots and importances of the record in --out-dir from its trials.json (into its best.json) and
+    exit; no experiment is needed, so it redraws a record whose search ran elsewhere (the first rung at the
+    record's grace_fraction; a record without one: --grace-fraction)"""
     out_dir: str = ""
     """where the record goes; default results/tune/<domain>, or <storage>/<domain>_record where another search's
     record is there (the shipped one): a search writes over its own record only, and a given --out-dir holding
