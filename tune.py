@@ -57,6 +57,7 @@ REPO = Path(__file__).resolve().parent
 BASELINE_PRESET = {"lander": "rlzoo", "merge": "paper", "overcooked": "paper"}
 LANDER_DESIGN = {(100.0, True)}  # the lander agents' design (zone penalty 100, entering it ends the episode)
 IMPORTANCE_TREES = 1024  # fANOVA's forest in the record's importances (importance_evaluator)
+IMPORTANCE_MIN_TRIALS = 5  # fewer points than this over 15 settings say nothing: no importances drawn
 
 
 @dataclass
@@ -528,8 +529,8 @@ def write_record(results, args, out: Path, refs: dict[str, float], budget: int, 
 
 def draw_record(trials: list[dict], domain: str, grace: int, out: Path) -> dict:
     """history.png, importances.png and importances_first_rung.png of a record's ``trials`` in ``out``; returns
-    the two importances drawn (``finished``, ``first_rung``: {setting: share}). Where fewer than two different
-    scores leave nothing to explain, that importance is None and its picture absent (an older one removed)."""
+    the two importances drawn (``finished``, ``first_rung``: {setting: share}). Where there is nothing to explain
+    (``explainable``), that importance is None and its picture absent (an older one removed)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -547,13 +548,19 @@ def draw_record(trials: list[dict], domain: str, grace: int, out: Path) -> dict:
     if len(finished) >= 2:
         title = f"{domain}: {{}} ({len(finished)} finished trials)"
         draw(plot_optimization_history, study_of(finished), out / "history.png", title)
-    if len({score for _, score in finished}) >= 2:  # fANOVA refuses scores without variance
+    if explainable(finished):
         title = f"{domain}: fANOVA importances\n({len(finished)} finished trials, scored on their evaluation)"
         drawn["finished"] = draw_importances(study_of(finished), out / "importances.png", title)
-    if len({score for _, score in at_rung}) >= 2:
+    if explainable(at_rung):
         title = f"{domain}: fANOVA importances at the first rung\n({len(at_rung)} trials, training score at {grace:,} steps)"
         drawn["first_rung"] = draw_importances(study_of(at_rung), out / "importances_first_rung.png", title)
     return drawn
+
+
+def explainable(points: list[tuple[dict, float]]) -> bool:
+    """Whether importances of these (settings, score) points say anything: IMPORTANCE_MIN_TRIALS of them, and
+    scores that differ (fANOVA refuses scores without variance)."""
+    return len(points) >= IMPORTANCE_MIN_TRIALS and len({score for _, score in points}) >= 2
 
 
 def redraw(out: Path, domain: str, grace_fraction: float) -> None:

@@ -125,8 +125,9 @@ def test_a_tiny_search_records_its_trials_and_resumes(tmp_path):
         assert {e["episodes"][0]["seed"] for e in evals} == {500_000}
     best = json.loads((out / "best.json").read_text())
     assert best["best"]["score"] == max(t["score"] for t in record["trials"])
-    for plot in ("history", "importances", "importances_first_rung"):
-        assert (out / f"{plot}.png").stat().st_size > 10_000, plot
+    assert (out / "history.png").stat().st_size > 10_000
+    # two trials over 15 settings say nothing of what matters (test_redraw_... draws importances)
+    assert best["importances"]["finished"] is None and not (out / "importances.png").exists()
 
     again = run_script("tune.py", *common, "--resume", subprocess_=True, timeout=400)
     assert "2 trials (2 finished" in again.stdout
