@@ -330,7 +330,7 @@ def bench_phases(args: Args) -> dict:
 
 
 # the block of each domain whose retrain the budget section times: (preset, conditions)
-HEADLINE_BLOCKS = {
+REPRODUCTION_BLOCKS = {
     "lander": ("rlzoo", ("none", "comm_plain", "comm", "oracle")),
     "merge": ("paper", ("none", "comm_plain", "comm", "oracle")),
     "overcooked": ("paper", ("none", "comm_plain", "comm", "oracle", "two_way")),
@@ -338,13 +338,13 @@ HEADLINE_BLOCKS = {
 
 
 def bench_budget(args: Args) -> dict:
-    """Whole short runs of every condition of each HEADLINE_BLOCKS block, two at a time as a 2-CPU sweep runs them;
+    """Whole short runs of every condition of each REPRODUCTION_BLOCKS block, two at a time as a 2-CPU sweep runs them;
     from their SPS and start-up + evaluation time, the wall time of the block's full retrain."""
     import tempfile
 
     here = os.path.dirname(os.path.abspath(__file__))
     results, full_retrain_s = {}, 0.0
-    for (domain, (preset, conditions)), steps in zip(HEADLINE_BLOCKS.items(), args.budget_steps):
+    for (domain, (preset, conditions)), steps in zip(REPRODUCTION_BLOCKS.items(), args.budget_steps):
         budget = PRESETS[preset]["total_timesteps"][domain]
         script = os.path.join(here, DOMAINS[domain].script)
         rows, block_s = {}, 0.0
@@ -385,7 +385,7 @@ def bench_budget(args: Args) -> dict:
         full_retrain_s += block_s
     results["full_retrain"] = {
         "seeds": args.budget_seeds,
-        "blocks": {d: f"{p}: {', '.join(c)}" for d, (p, c) in HEADLINE_BLOCKS.items()},
+        "blocks": {d: f"{p}: {', '.join(c)}" for d, (p, c) in REPRODUCTION_BLOCKS.items()},
         "cpus": args.budget_cpus,
         "wall_h": round(full_retrain_s / 3600, 2),
     }

@@ -26,10 +26,11 @@ history; a trial cut off mid-run continues its PPO runs from their last checkpoi
 The record goes to <out_dir> (default results/tune/<domain>/, or <storage>/<domain>_record/ beside the search
 where another search's record is there, as the shipped ones are): trials.json (every trial's settings, score, env
 steps, wall time, status), best.json (the best finished trial and its command line) and history.png /
-importances.png (Optuna's optimisation history and fANOVA parameter importances; --redraw remakes them from
-trials.json). When the experiment itself is
-lost (it lives in ignored runs/, so a new machine has none), --continue-from goes on from the record: its ended
-trials are told to the sampler and to ASHA's rungs as they ended, and only the trials cut off run again.
+importances.png / importances_first_rung.png (Optuna's optimisation history, and fANOVA parameter importances
+over the finished trials and at ASHA's first rung, each from 5 trials on; --redraw remakes them from the record).
+When the experiment itself is lost (it lives in ignored runs/, so a new machine has none), --continue-from goes
+on from the record: its ended trials are told to the sampler and to ASHA's rungs as they ended, and only the
+trials cut off run again.
 """
 
 import json
@@ -471,6 +472,11 @@ def write_record(results, args, out: Path, refs: dict[str, float], budget: int, 
     returns best.json."""
     from ray.tune import ExperimentAnalysis
 
+    if not record_is_this_searchs(out, search):  # another search wrote there while this one ran: its record stays
+        raise InputError(
+            f"{out} got another search's record while this one ran; this one's is in its experiment: write it with "
+            f"--record-only --out-dir <another folder>"
+        )
     running = {t.trial_id for t in ExperimentAnalysis(results.experiment_path).trials if t.status in UNENDED}
     trials, earlier = [], search["earlier"]
     first = 1 + max((t["number"] for t in earlier), default=0)
@@ -583,12 +589,14 @@ def redraw(out: Path, domain: str, grace_fraction: float) -> None:
     grace = int(trials["trial_budget"] * trials.get("grace_fraction", grace_fraction))
     best["importances"] = draw_record(trials["trials"], domain, grace, out)
     write_json_atomic(out / "best.json", best)
-    tops = {
-        k: ", ".join(f"{name} {share:.2f}" for name, share in list(v.items())[:3])
-        for k, v in best["importances"].items()
-        if isinstance(v, dict)
-    }
-    print(f"redrew the plots of {len(trials['trials'])} trials in {out}/; importances (top 3): {tops}", flush=True)
+    tops = [
+        f"{rows} ({', '.join(f'{name} {share:.2f}' for name, share in list(shares.items())[:3])})"
+        if shares
+        else f"{rows}: none (under {IMPORTANCE_MIN_TRIALS} trials, or all one score)"
+        for rows, shares in best["importances"].items()
+        if rows != "evaluator"
+    ]
+    print(f"redrew the plots of {len(trials['trials'])} trials in {out}/; importances, top 3: {'; '.join(tops)}", flush=True)
 
 
 def importance_evaluator():
@@ -615,7 +623,7 @@ def draw_importances(study, path: Path, title: str) -> dict[str, float]:
             return shares
 
     draw(lambda s: plot_param_importances(s, evaluator=Computed()), study, path, title)
-    return {name: round(float(share), 3) for name, share in shares.items()}
+    return {name: round(float(share), 4) for name, share in shares.items()}
 
 
 def score_at(reports: list[list], step: int) -> float | None:
@@ -775,7 +783,7 @@ if __name__ == "__main__":
             ),
         )
     if args.record_only:
-        print(f"recording the search in {experiment} as it stands", flush=True)
+        print(f"recording the search in {experiment} as it stands into {out}", flush=True)
     else:
         print(
             f"tuning {args.domain}: {args.num_samples} trials of {budget:,} steps (none + oracle"

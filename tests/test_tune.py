@@ -247,7 +247,34 @@ def test_redraw_remakes_the_plots_and_importances_from_the_record_alone(tmp_path
     refused("--domain", "merge", "--out-dir", out, words="is the record of a lander search, not --domain merge")
     (out / "best.json").unlink()
     refused("--domain", "lander", "--out-dir", out, words="best.json: No such file or directory; give a search record's")
-    refused("--domain", "lander", "--out-dir", out, "--resume", words="--redraw redraws a record and trains nothing")
+    for training in (["--resume"], ["--record-only"], ["--continue-from", out / "trials.json"]):
+        refused("--domain", "lander", "--out-dir", out, *training, words="--redraw redraws a record and trains nothing")
+
+
+def test_redraw_judges_the_first_rung_where_the_search_did(tmp_path, monkeypatch):
+    """The first rung is the record's own grace_fraction (here 0.5 of 1000 steps), not --grace-fraction's: at 250
+    steps every trial reports the same score (nothing to explain), at 500 they differ. Five trials are the fewest
+    that get importances."""
+    monkeypatch.setattr(tune, "IMPORTANCE_TREES", 16)
+    trials = []
+    for i, config in enumerate(sampled_configs(n=5, seed=4)):
+        reports = [(250, 1.0), (500, 1.0 + i)]
+        settings = {k: config[k] for k in tune.SPACE_KEYS}
+        trials.append(a_trial(f"t{i}", "stopped early", reports=reports) | {"number": i + 1, "settings": settings})
+    out = tmp_path / "record"
+    out.mkdir()
+    (out / "best.json").write_text(json.dumps(record_of()))
+    (out / "trials.json").write_text(json.dumps(record_of(*trials)))  # no grace_fraction: --grace-fraction's
+    tune.redraw(out, "lander", grace_fraction=0.25)
+    assert json.loads((out / "best.json").read_text())["importances"]["first_rung"] is None
+    (out / "trials.json").write_text(json.dumps(record_of(*trials, grace_fraction=0.5)))
+    tune.redraw(out, "lander", grace_fraction=0.25)
+    rung = json.loads((out / "best.json").read_text())["importances"]["first_rung"]
+    assert set(rung) == set(tune.SPACE_KEYS) and (out / "importances_first_rung.png").exists()
+    (out / "trials.json").write_text(json.dumps(record_of(*trials[:4], grace_fraction=0.5)))
+    tune.redraw(out, "lander", grace_fraction=0.25)
+    assert json.loads((out / "best.json").read_text())["importances"]["first_rung"] is None  # 4 trials say nothing
+    assert not (out / "importances_first_rung.png").exists()
 
 
 def test_a_search_never_writes_over_another_searchs_record(tmp_path):
@@ -279,3 +306,9 @@ def test_a_search_never_writes_over_another_searchs_record(tmp_path):
     (storage / "lander_record" / "trials.json").write_text(json.dumps(record_of() | {"parts": [first]}))
     with pytest.raises(tune.InputError, match="lander_record holds the record of another search; give this one an"):
         tune.record_dir(default, experiment, {"parts": [later]})
+
+    # the script refuses before it makes anything: no experiment, no Ray
+    (out / "trials.json").write_text(json.dumps(record_of(a_trial("a", "finished")) | {"parts": [first]}))
+    refused = run_script("tune.py", "--domain", "lander", "--storage", storage / "new", "--out-dir", out, check=False)
+    assert refused.returncode == 2 and "holds the record of another search" in refused.stderr, refused.stderr
+    assert not (storage / "new").exists()
