@@ -796,8 +796,11 @@ if __name__ == "__main__":
         )
     start = time.time()
     results = tuner.get_results() if args.record_only else tuner.fit()
-    record = write_record(results, args, out, refs, budget, search)
-    ray.shutdown()
+    with bad_input_exits(args.debug):
+        try:
+            record = write_record(results, args, out, refs, budget, search)
+        finally:
+            ray.shutdown()
     best = record["best"]
     print(
         f"{record['trials']} trials ({record['finished']} finished, {record['stopped_early']} stopped early, "

@@ -307,8 +307,12 @@ def test_a_search_never_writes_over_another_searchs_record(tmp_path):
     with pytest.raises(tune.InputError, match="lander_record holds the record of another search; give this one an"):
         tune.record_dir(default, experiment, {"parts": [later]})
 
-    # the script refuses before it makes anything: no experiment, no Ray
+    # a search that wrote there while this one ran keeps its record: this one's stays in its experiment
     (out / "trials.json").write_text(json.dumps(record_of(a_trial("a", "finished")) | {"parts": [first]}))
+    with pytest.raises(tune.InputError, match="got another search's record while this one ran; .* --record-only"):
+        tune.write_record(None, given, out, {}, 1000, {"parts": [later], "earlier": []})
+
+    # the script refuses before it makes anything: no experiment, no Ray
     refused = run_script("tune.py", "--domain", "lander", "--storage", storage / "new", "--out-dir", out, check=False)
     assert refused.returncode == 2 and "holds the record of another search" in refused.stderr, refused.stderr
     assert not (storage / "new").exists()
