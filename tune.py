@@ -389,7 +389,7 @@ def record_dir(args, experiment: Path, search: dict) -> Path:
     search resumed or recorded again, or the record a --continue-from goes on from. Another search's record is
     never written over: the default moves beside the search (<storage>/<domain>_record), a given --out-dir is
     refused in one line."""
-    out = Path(args.out_dir or REPO / "results" / "tune" / args.domain)
+    out = given_record_dir(args)
     if record_is_this_searchs(out, search):
         return out
     if args.out_dir:
@@ -400,6 +400,16 @@ def record_dir(args, experiment: Path, search: dict) -> Path:
     return out
 
 
+def given_record_dir(args) -> Path:
+    """--out-dir, or results/tune/<domain> (where the shipped records are)."""
+    return Path(args.out_dir or REPO / "results" / "tune" / args.domain)
+
+
+def record_parts(record: dict) -> list[dict]:
+    """The parts (commit, command, ...) of a search's record; a record of an older tune.py has one, at its top."""
+    return record.get("parts") or [{"commit": record["commit"], "command": record["command"]}]
+
+
 def record_is_this_searchs(out: Path, search: dict) -> bool:
     """Whether ``out`` has no record yet or this search's (see ``record_dir``); a file there that is no record of
     tune.py is refused in one line."""
@@ -408,8 +418,7 @@ def record_is_this_searchs(out: Path, search: dict) -> bool:
         return True
     try:
         record = json.loads(path.read_text())
-        theirs = record.get("parts") or [{"commit": record["commit"], "command": record["command"]}]
-        theirs = [(p["commit"], p["command"]) for p in theirs]
+        theirs = [(p["commit"], p["command"]) for p in record_parts(record)]
     except (OSError, json.JSONDecodeError, KeyError, TypeError, AttributeError):
         raise InputError(f"{path} is not a tune.py record; give the search another --out-dir") from None
     return theirs == [(p["commit"], p["command"]) for p in search["parts"]][: len(theirs)]
@@ -429,8 +438,7 @@ def ended_trials(record_path: Path, meta: dict) -> tuple[list[dict], list[dict]]
     for t in record["trials"]:  # a record of an older tune.py has no status: it was written when its search ended
         t.setdefault("status", trial_status(t["finished"], t["error"]))
         t.setdefault("part", 0)
-    parts = record.get("parts") or [{"commit": record["commit"], "command": record["command"]}]
-    return [t for t in record["trials"] if t["status"] in ENDED], parts
+    return [t for t in record["trials"] if t["status"] in ENDED], record_parts(record)
 
 
 def sampler_study(domain: str, ended: list[dict]):
@@ -551,12 +559,13 @@ def draw_record(trials: list[dict], domain: str, grace: int, out: Path) -> dict:
     for name in ("history", "importances", "importances_first_rung"):
         (out / f"{name}.png").unlink(missing_ok=True)  # no picture of an earlier state beside this record
     drawn = {"evaluator": f"fANOVA, {IMPORTANCE_TREES} trees, seed 0", "finished": None, "first_rung": None}
+    study = study_of(finished)
     if len(finished) >= 2:
         title = f"{domain}: {{}} ({len(finished)} finished trials)"
-        draw(plot_optimization_history, study_of(finished), out / "history.png", title)
+        draw(plot_optimization_history, study, out / "history.png", title)
     if explainable(finished):
         title = f"{domain}: fANOVA importances\n({len(finished)} finished trials, scored on their evaluation)"
-        drawn["finished"] = draw_importances(study_of(finished), out / "importances.png", title)
+        drawn["finished"] = draw_importances(study, out / "importances.png", title)
     if explainable(at_rung):
         title = f"{domain}: fANOVA importances at the first rung\n({len(at_rung)} trials, training score at {grace:,} steps)"
         drawn["first_rung"] = draw_importances(study_of(at_rung), out / "importances_first_rung.png", title)
@@ -682,7 +691,7 @@ if __name__ == "__main__":
         if not 0 < args.grace_fraction <= 1:
             raise InputError(f"--grace-fraction {args.grace_fraction}: a share of the budget, above 0 and at most 1")
         check_ray_address(args.ray_address)
-        out = Path(args.out_dir or REPO / "results" / "tune" / args.domain)
+        out = given_record_dir(args)
         if args.redraw:
             if args.resume or args.record_only or args.continue_from:
                 raise InputError(
