@@ -244,6 +244,14 @@ def mean(values) -> float:
     return sum(values) / len(values)
 
 
+def failed_run(procs: dict, logs: dict) -> None:
+    """Raise, naming the run and the end of its log, if one of a trial's runs has exited with an error."""
+    for run, proc in procs.items():
+        if proc.poll() not in (None, 0):
+            tail = "\n".join(logs[run].read_text().splitlines()[-5:])
+            raise RuntimeError(f"{run[0]} run (seed {run[1]}) exited {proc.returncode}; {logs[run]} ends:\n{tail}")
+
+
 def trial(config: dict, domain: str, run_args: dict, refs: dict[str, float]):
     """One trial, in a Ray worker: its runs (each condition with each training seed) in subprocesses, progress
     reported every report_every seconds, the final score from their eval.json. A trial restarted after a kill
@@ -269,16 +277,14 @@ def trial(config: dict, domain: str, run_args: dict, refs: dict[str, float]):
                 )
         while any(proc.poll() is None for proc in procs.values()):
             time.sleep(run_args["report_every"])
+            failed_run(procs, logs)  # one run failing fails the trial now, not after the others' whole budget
             seen = {run: progress(logs[run]) for run in runs}
+            steps = min(step for step, _ in seen.values())
             # a report at the full budget would end the trial (ASHA's max_t) before its evaluation: the final one does
-            if all(ret is not None for _, ret in seen.values()) and max(step for step, _ in seen.values()) < budget:
+            if all(ret is not None for _, ret in seen.values()) and steps < budget:
                 returns = {c: mean(seen[c, seed][1] for seed in seeds) for c in refs}
-                steps = min(step for step, _ in seen.values())
                 tune.report({"score": score(returns, refs), "env_steps": steps, "final": False})
-        for run, proc in procs.items():
-            if proc.returncode != 0:
-                tail = "\n".join(logs[run].read_text().splitlines()[-5:])
-                raise RuntimeError(f"{run[0]} run (seed {run[1]}) exited {proc.returncode}; {logs[run]} ends:\n{tail}")
+        failed_run(procs, logs)
         by_seed = {
             c: [
                 json.loads(sorted(runs_dir.glob(f"*__{c}__{seed}__*/eval.json"))[-1].read_text())["summary"]["mean_return"]
@@ -474,6 +480,73 @@ def prime_rungs(scheduler, ended: list[dict]) -> None:
             bracket.on_result(earlier, steps, scheduler._metric_op * score)
 
 
+def trial_reports(trial_dir: Path) -> list[tuple[float, int, float]]:
+    """(time, env steps, score) of every report a trial made, in order. Ray Tune starts a restored trial's
+    result.json anew, so it holds only the reports since the last --resume; each start of the trial leaves its
+    own TensorBoard event file (Ray's default logger), and together they hold them all."""
+    from tensorboard.backend.event_processing.event_file_loader import EventFileLoader
+    from tensorboard.util import tensor_util
+
+    def number(value) -> float:
+        if value.WhichOneof("value") == "simple_value":
+            return value.simple_value
+        return float(tensor_util.make_ndarray(value.tensor))
+
+    rows = []
+    for events in sorted(trial_dir.glob("events.out.tfevents.*")):
+        by_report = {}
+        for event in EventFileLoader(str(events)).Load():
+            for value in event.summary.value:
+                if value.tag in ("ray/tune/env_steps", "ray/tune/score"):
+                    by_report.setdefault(event.step, {"time": event.wall_time})[value.tag] = number(value)
+        rows += [(r["time"], int(r["ray/tune/env_steps"]), r["ray/tune/score"]) for r in by_report.values() if len(r) == 3]
+    rows.sort()
+    # a restored trial's first report repeats its last one (its runs' logs end where they were cut off)
+    return [row for k, row in enumerate(rows) if k == 0 or row[1:] != rows[k - 1][1:]]
+
+
+def replay_rungs(scheduler, reports: dict[str, list], unended: set[str]) -> set[str]:
+    """Give a restored search's ASHA the rung scores it had before the kill. Ray Tune does not keep the
+    scheduler with the experiment: a restored one has empty rungs (or those ``prime_rungs`` gave it), so the
+    first trial at each rung would go on whatever its score. ``reports`` (trial id -> ``trial_reports``) are
+    replayed in the order they were made, through ASHA's own bookkeeping. A trial still under way that the
+    replay finds ASHA would have stopped is left off the rung where it would have stopped, so that its next
+    report is judged there against the whole rung; those trials' ids are returned."""
+    from types import SimpleNamespace
+
+    from ray.tune.schedulers import TrialScheduler
+
+    (bracket,) = scheduler._brackets
+    rungs = dict(bracket._rungs)  # milestone -> {trial id: score}
+    overdue = {}
+    for _, trial_id, steps, value in sorted((r[0], t, *r[1:]) for t, rows in reports.items() for r in rows):
+        if trial_id in overdue:  # past the report it would have been stopped at
+            continue
+        before = {m for m, recorded in rungs.items() if trial_id in recorded}
+        action = bracket.on_result(SimpleNamespace(trial_id=trial_id), steps, scheduler._metric_op * value)
+        if action == TrialScheduler.STOP and trial_id in unended:
+            overdue[trial_id] = next(m for m, recorded in rungs.items() if trial_id in recorded and m not in before)
+    for trial_id, milestone in overdue.items():
+        del rungs[milestone][trial_id]
+    return set(overdue)
+
+
+def restore_rungs(tuner, experiment: Path) -> str:
+    """``replay_rungs`` for a restored ``tuner`` from its experiment's trials; a line saying what it did."""
+    from ray.tune import ExperimentAnalysis
+
+    local = getattr(tuner, "_local_tuner", None)  # None through a ray:// client: no scheduler to reach
+    if local is None:
+        return "ASHA's rungs start empty (a Ray client's tuner keeps its scheduler remote)"
+    trials = ExperimentAnalysis(str(experiment)).trials
+    reports = {t.trial_id: trial_reports(Path(t.path)) for t in trials}
+    overdue = replay_rungs(local._tune_config.scheduler, reports, {t.trial_id for t in trials if t.status in UNENDED})
+    said = f"ASHA's rungs: {sum(map(len, reports.values()))} reports of {len(trials)} trials replayed"
+    return said + (
+        f"; ASHA would have stopped {', '.join(sorted(overdue))} meanwhile: judged at the next report" if overdue else ""
+    )
+
+
 def write_record(results, args, out: Path, refs: dict[str, float], budget: int, search: dict) -> dict:
     """trials.json, best.json, history.png, importances.png and importances_first_rung.png from Ray Tune's
     ``ResultGrid`` and ``search`` (the experiment's search.json: the parts it continues and their ended trials);
@@ -493,6 +566,9 @@ def write_record(results, args, out: Path, refs: dict[str, float], budget: int, 
             continue
         metrics = result.metrics or {}
         history = result.metrics_dataframe
+        reports = [[steps, round(value, 4)] for _, steps, value in trial_reports(Path(result.path))]
+        if not reports and history is not None and "score" in history:  # no event files: Ray's, since the last restore
+            reports = [[int(s), round(float(v), 4)] for s, v in zip(history["env_steps"], history["score"])]
         trial_id = metrics.get("trial_id") or Path(result.path).name.split("_")[1]
         finished = bool(metrics.get("final"))
         trials.append(
@@ -510,9 +586,7 @@ def write_record(results, args, out: Path, refs: dict[str, float], budget: int, 
                 "returns_by_seed": {c: metrics.get(f"{c}_returns_by_seed") for c in refs},
                 "env_steps": metrics.get("env_steps", 0),
                 "wall_s": round(metrics.get("time_total_s", 0.0), 1),
-                "reports": []
-                if history is None or "score" not in history
-                else [[int(s), round(float(v), 4)] for s, v in zip(history["env_steps"], history["score"])],
+                "reports": reports,
                 "error": str(result.error).splitlines()[0] if result.error else None,
             }
         )
@@ -752,6 +826,10 @@ if __name__ == "__main__":
     trainable = tune.with_resources(tune.with_parameters(trial, domain=args.domain, run_args=run_args, refs=refs), {"cpu": 1})
     if args.resume or args.record_only:
         tuner = tune.Tuner.restore(str(experiment), trainable, resume_unfinished=True, restart_errored=True)
+        if args.resume:
+            print(restore_rungs(tuner, experiment), flush=True)
+            search["parts"][-1].setdefault("resumed", []).append({**part, "at": time.strftime("%Y-%m-%d %H:%M:%S")})
+            write_json_atomic(experiment / "search.json", search)
     else:
         earlier = search["earlier"]
         baseline = baseline_point(args.domain)

@@ -114,6 +114,7 @@ def test_a_tiny_search_records_its_trials_and_resumes(tmp_path):
     refs = record["references"]
     for t in record["trials"]:
         assert t["finished"] and t["env_steps"] == 16384
+        assert t["reports"][-1] == [16384, round(t["score"], 4)]  # read back from Ray's TensorBoard files
         assert t["score"] == pytest.approx(tune.score(t["returns"], refs))
         runs = sorted((storage / "lander" / "trials" / t["trial_id"]).glob("*/eval.json"))
         assert len(runs) == 4
@@ -131,6 +132,10 @@ def test_a_tiny_search_records_its_trials_and_resumes(tmp_path):
 
     again = run_script("tune.py", *common, "--resume", subprocess_=True, timeout=400)
     assert "2 trials (2 finished" in again.stdout
+    reported = sum(len(t["reports"]) for t in record["trials"])
+    assert f"ASHA's rungs: {reported} reports of 2 trials replayed" in again.stdout
+    resumed = json.loads((storage / "lander" / "search.json").read_text())["parts"][0]["resumed"]
+    assert [r["command"].split()[-1] for r in resumed] == ["--resume"]
     assert {t["trial_id"] for t in json.loads((out / "trials.json").read_text())["trials"]} == {
         t["trial_id"] for t in record["trials"]
     }
@@ -203,6 +208,52 @@ def test_asha_stops_a_continued_trial_against_the_earlier_trials_rung_scores():
     tune.prime_rungs(primed, [a_trial("a", "finished", reports=[(110, 0.9), (310, 1.0)]), a_trial("b", "stopped early")])
     assert primed._brackets[0].on_result(new, 120, 0.1) == TrialScheduler.STOP
     assert primed._brackets[0].on_result(SimpleNamespace(trial_id="good"), 120, 0.95) == TrialScheduler.CONTINUE
+
+
+def test_a_restored_asha_gets_the_rung_scores_it_had_before_the_kill():
+    """Ray Tune restores a search with its scheduler as it was built (empty rungs): the replay of the trials'
+    reports, in the order they were made, fills the rungs, and a trial under way that ASHA would have stopped
+    meanwhile is judged again at its next report."""
+    from types import SimpleNamespace
+
+    from ray.tune.schedulers import ASHAScheduler, TrialScheduler
+
+    scheduler = ASHAScheduler(
+        time_attr="env_steps", metric="score", mode="max", max_t=900, grace_period=100, reduction_factor=3
+    )  # rungs at 100, 300, 900
+    reports = {
+        "a": [(1.0, 110, 0.9), (2.0, 310, 1.0), (5.0, 900, 1.1)],  # finished
+        "b": [(1.5, 105, 0.2)],  # stopped at the first rung
+        "c": [(3.0, 120, 0.3), (4.0, 140, 0.35)],  # under way: below the rung's cutoff when it got there
+        "d": [(3.5, 115, 0.95)],  # under way, above it
+    }
+    overdue = tune.replay_rungs(scheduler, reports, unended={"c", "d"})
+    assert overdue == {"c"}
+    rungs = dict(scheduler._brackets[0]._rungs)
+    assert rungs == {100: {"a": 0.9, "b": 0.2, "d": 0.95}, 300: {"a": 1.0}, 900: {"a": 1.1}}
+    bracket = scheduler._brackets[0]
+    assert bracket.on_result(SimpleNamespace(trial_id="c"), 160, 0.4) == TrialScheduler.STOP
+    assert bracket.on_result(SimpleNamespace(trial_id="d"), 130, 0.1) == TrialScheduler.CONTINUE  # it passed already
+    assert bracket.on_result(SimpleNamespace(trial_id="new"), 101, 0.5) == TrialScheduler.STOP  # the rung is not empty
+    assert tune.replay_rungs(ASHAScheduler(time_attr="env_steps", metric="score", mode="max", max_t=900), {}, set()) == set()
+
+
+def test_trial_reports_reads_every_start_of_a_trial(tmp_path):
+    """A restored trial's reports are in one TensorBoard file per start (Ray's logger: the result's numbers under
+    ray/tune/, by report number); read together, in time order, without the restart's repeat of the last one."""
+    from tensorboardX import SummaryWriter
+
+    for start, rows in enumerate([[(100, 0.1), (200, 0.2), (300, 0.25)], [(300, 0.25), (400, 0.4)]]):
+        writer = SummaryWriter(str(tmp_path), filename_suffix=f".start{start}")
+        for k, (steps, score) in enumerate(rows, start=1):
+            when = 1000.0 + 100 * start + k
+            writer.add_scalar("ray/tune/env_steps", steps, global_step=k, walltime=when)
+            writer.add_scalar("ray/tune/score", score, global_step=k, walltime=when)
+            writer.add_scalar("ray/tune/time_this_iter_s", 1.0, global_step=k, walltime=when)
+        writer.close()
+    reports = tune.trial_reports(tmp_path)
+    assert [(steps, pytest.approx(score)) for _, steps, score in reports] == [(100, 0.1), (200, 0.2), (300, 0.25), (400, 0.4)]
+    assert tune.trial_reports(tmp_path / "nothing") == []
 
 
 def test_redraw_remakes_the_plots_and_importances_from_the_record_alone(tmp_path, monkeypatch):
