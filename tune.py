@@ -509,42 +509,51 @@ def replay_rungs(scheduler, reports: dict[str, list], unended: set[str]) -> set[
     """Give a restored search's ASHA the rung scores it had before the kill. Ray Tune does not keep the
     scheduler with the experiment: a restored one has empty rungs (or those ``prime_rungs`` gave it), so the
     first trial at each rung would go on whatever its score. ``reports`` (trial id -> ``trial_reports``) are
-    replayed in the order they were made, through ASHA's own bookkeeping. A trial still under way that the
-    replay finds ASHA would have stopped is left off the rung where it would have stopped, so that its next
-    report is judged there against the whole rung; those trials' ids are returned."""
+    replayed in the order they were made, through ASHA's own bookkeeping; returned: the trials still under way
+    that ASHA stopped in the replay (``stop_at_next_report`` stops them)."""
     from types import SimpleNamespace
 
     from ray.tune.schedulers import TrialScheduler
 
     (bracket,) = scheduler._brackets
-    rungs = dict(bracket._rungs)  # milestone -> {trial id: score}
-    overdue = {}
+    stopped = set()
     for _, trial_id, steps, value in sorted((r[0], t, *r[1:]) for t, rows in reports.items() for r in rows):
-        if trial_id in overdue:  # past the report it would have been stopped at
+        if trial_id in stopped:  # past the report it was stopped at
             continue
-        before = {m for m, recorded in rungs.items() if trial_id in recorded}
         action = bracket.on_result(SimpleNamespace(trial_id=trial_id), steps, scheduler._metric_op * value)
         if action == TrialScheduler.STOP and trial_id in unended:
-            overdue[trial_id] = next(m for m, recorded in rungs.items() if trial_id in recorded and m not in before)
-    for trial_id, milestone in overdue.items():
-        del rungs[milestone][trial_id]
-    return set(overdue)
+            stopped.add(trial_id)
+    return stopped
+
+
+def stop_at_next_report(scheduler, trial_ids: set[str]) -> None:
+    """Have ``scheduler`` stop these trials at their next report (ASHA stopped them in ``replay_rungs``). The
+    wrapper is this instance's alone: Ray pickled the scheduler (tuner.pkl) before the restore handed it over."""
+    from ray.tune.schedulers import TrialScheduler
+
+    decide = scheduler.on_trial_result
+
+    def on_trial_result(controller, trial, result):
+        return TrialScheduler.STOP if trial.trial_id in trial_ids else decide(controller, trial, result)
+
+    scheduler.on_trial_result = on_trial_result
 
 
 def restore_rungs(tuner, experiment: Path) -> str:
-    """``replay_rungs`` for a restored ``tuner`` from its experiment's trials; a line saying what it did."""
+    """``replay_rungs`` and ``stop_at_next_report`` for a restored ``tuner`` from its experiment's trials; a line
+    saying what they did."""
     from ray.tune import ExperimentAnalysis
 
     local = getattr(tuner, "_local_tuner", None)  # None through a ray:// client: no scheduler to reach
     if local is None:
         return "ASHA's rungs start empty (a Ray client's tuner keeps its scheduler remote)"
+    scheduler = local._tune_config.scheduler
     trials = ExperimentAnalysis(str(experiment)).trials
     reports = {t.trial_id: trial_reports(Path(t.path)) for t in trials}
-    overdue = replay_rungs(local._tune_config.scheduler, reports, {t.trial_id for t in trials if t.status in UNENDED})
+    stopped = replay_rungs(scheduler, reports, {t.trial_id for t in trials if t.status in UNENDED})
+    stop_at_next_report(scheduler, stopped)
     said = f"ASHA's rungs: {sum(map(len, reports.values()))} reports of {len(trials)} trials replayed"
-    return said + (
-        f"; ASHA would have stopped {', '.join(sorted(overdue))} meanwhile: judged at the next report" if overdue else ""
-    )
+    return said + (f"; ASHA stopped {', '.join(sorted(stopped))} meanwhile: they stop at the next report" if stopped else "")
 
 
 def write_record(results, args, out: Path, refs: dict[str, float], budget: int, search: dict) -> dict:

@@ -212,8 +212,8 @@ def test_asha_stops_a_continued_trial_against_the_earlier_trials_rung_scores():
 
 def test_a_restored_asha_gets_the_rung_scores_it_had_before_the_kill():
     """Ray Tune restores a search with its scheduler as it was built (empty rungs): the replay of the trials'
-    reports, in the order they were made, fills the rungs, and a trial under way that ASHA would have stopped
-    meanwhile is judged again at its next report."""
+    reports, in the order they were made, fills the rungs, and a trial under way that ASHA stopped in the replay
+    stops at its next report, whatever its score by then."""
     from types import SimpleNamespace
 
     from ray.tune.schedulers import ASHAScheduler, TrialScheduler
@@ -227,14 +227,20 @@ def test_a_restored_asha_gets_the_rung_scores_it_had_before_the_kill():
         "c": [(3.0, 120, 0.3), (4.0, 140, 0.35)],  # under way: below the rung's cutoff when it got there
         "d": [(3.5, 115, 0.95)],  # under way, above it
     }
-    overdue = tune.replay_rungs(scheduler, reports, unended={"c", "d"})
-    assert overdue == {"c"}
-    rungs = dict(scheduler._brackets[0]._rungs)
-    assert rungs == {100: {"a": 0.9, "b": 0.2, "d": 0.95}, 300: {"a": 1.0}, 900: {"a": 1.1}}
-    bracket = scheduler._brackets[0]
-    assert bracket.on_result(SimpleNamespace(trial_id="c"), 160, 0.4) == TrialScheduler.STOP
-    assert bracket.on_result(SimpleNamespace(trial_id="d"), 130, 0.1) == TrialScheduler.CONTINUE  # it passed already
-    assert bracket.on_result(SimpleNamespace(trial_id="new"), 101, 0.5) == TrialScheduler.STOP  # the rung is not empty
+    stopped = tune.replay_rungs(scheduler, reports, unended={"c", "d"})
+    assert stopped == {"c"}
+    assert dict(scheduler._brackets[0]._rungs) == {
+        100: {"a": 0.9, "b": 0.2, "c": 0.3, "d": 0.95},
+        300: {"a": 1.0},
+        900: {"a": 1.1},
+    }
+    tune.stop_at_next_report(scheduler, stopped)
+    c, d, new = (SimpleNamespace(trial_id=t) for t in "cdn")
+    for t in (c, d, new):
+        scheduler.on_trial_add(None, t)
+    assert scheduler.on_trial_result(None, c, {"env_steps": 160, "score": 2.0}) == TrialScheduler.STOP
+    assert scheduler.on_trial_result(None, d, {"env_steps": 130, "score": 0.1}) == TrialScheduler.CONTINUE  # passed
+    assert scheduler.on_trial_result(None, new, {"env_steps": 101, "score": 0.5}) == TrialScheduler.STOP  # not empty
     assert tune.replay_rungs(ASHAScheduler(time_attr="env_steps", metric="score", mode="max", max_t=900), {}, set()) == set()
 
 
