@@ -17,7 +17,7 @@ torch thread each), and its score is the mean of their shares of the scripted re
 end of Table 1 is tuned at the other's expense. With --seeds-per-trial N (CleanRL's tuner's num_seeds) it trains
 both N times, seeds --train-seed on, and scores the mean over the seeds, so that a setting is not chosen for one
 lucky seed. While they train, the trial reports the same mean on the runs'
-recent training returns (their progress lines) and ASHA stops the trials below the rung's best; a trial that
+recent training returns (their progress lines) and ASHA stops the trials below the rung's top 1/3; a trial that
 finishes is scored on its runs' own greedy evaluation, on evaluation seeds and wording Table 1 never uses (seeds
 from --eval-seed, the train split's phrasings; Table 1 evaluates seeds 100000 on, on the test split).
 
@@ -29,8 +29,8 @@ steps, wall time, status), best.json (the best finished trial and its command li
 importances.png / importances_first_rung.png (Optuna's optimisation history, and fANOVA parameter importances
 over the finished trials and at ASHA's first rung, each from 5 trials on; --redraw remakes them from the record).
 When the experiment itself is lost (it lives in ignored runs/, so a new machine has none), --continue-from goes
-on from the record: its ended trials are told to the sampler and to ASHA's rungs as they ended, and only the
-trials cut off run again.
+on from the record: its ended trials are told to the sampler and to ASHA's rungs as they ended; the trials it
+cut off are left out, and the sampler proposes new ones in their place.
 """
 
 import json
@@ -66,7 +66,8 @@ class Args:
     domain: DomainName = "merge"
     """the domain whose PPO script is tuned"""
     num_samples: int = 32
-    """trials in the search (a resumed search counts those it has)"""
+    """trials in the search, those of the records it continues included (--resume and --record-only keep the
+    search's own, as they keep its --grace-fraction, --reduction-factor and --search-seed)"""
     trial_budget: int = 0
     """env steps each finished trial trains for; 0: the budget of the preset the domain's search starts from
     (BASELINE_PRESET: lander rlzoo 6M, merge 200k, overcooked 3M; another domain its paper budget)"""
@@ -84,20 +85,23 @@ class Args:
     eval_seed: int = 500_000
     """seed of the first evaluation episode (Table 1: 100000 on; the scripted references: 1000-1199)"""
     search_seed: int = 0
-    """seed of the TPE sampler"""
+    """seed of the TPE sampler (a --continue-from part draws with this + its part number, so that it does not
+    propose the earlier part's first random trials again)"""
     jobs: int = 2
     """trials at once (each one CPU) and the CPUs of the local Ray"""
     ray_address: str | None = None
     """run on a running Ray cluster (auto, or ray://host:port) instead of a local Ray; every node needs this
     repository at the same path, and --storage on a shared filesystem"""
     storage: str = "runs/tune"
-    """where the search (Ray Tune's experiment <storage>/<domain>) and its trials' PPO runs are kept"""
+    """where the search (Ray Tune's experiment <storage>/<domain>) and its trials' PPO runs are kept; relative to
+    the repository (--out-dir and --continue-from: to the working directory)"""
     resume: bool = False
-    """continue the search in <storage>/<domain> (after a kill): finished trials are kept, unfinished ones go on"""
+    """continue the search in <storage>/<domain> (after a kill): ended trials are kept, unfinished ones go on from
+    their runs' checkpoints, failed ones run again; ASHA's rungs are replayed from the trials' reports"""
     continue_from: str = ""
     """a search's record (its trials.json) to go on from when its experiment is gone: its ended trials are told to
-    the sampler and to ASHA's rungs as they ended, trials cut off mid-run start again, and the search runs to
-    --num-samples trials in all, in a new experiment at <storage>/<domain>"""
+    the sampler and to ASHA's rungs as they ended, trials it cut off mid-run are left out, and the search runs to
+    --num-samples trials in all, in a new experiment at <storage>/<domain>; relative to the working directory"""
     record_only: bool = False
     """write the record and plots of the search in <storage>/<domain> as it stands, and exit"""
     redraw: bool = False
@@ -105,9 +109,10 @@ class Args:
     exit; no experiment is needed, so it redraws a record whose search ran elsewhere (the first rung at the
     record's grace_fraction; a record without one: --grace-fraction)"""
     out_dir: str = ""
-    """where the record goes; default results/tune/<domain>, or <storage>/<domain>_record where another search's
-    record is there (the shipped one): a search writes over its own record only, and a given --out-dir holding
-    another's is refused"""
+    """where the record goes, relative to the working directory; default results/tune/<domain>, or
+    <storage>/<domain>_record where another search's record is there (the shipped one): a search writes over its
+    own record only, and a given --out-dir holding another's is refused. --resume and --record-only write where
+    the search's record went before"""
     report_every: float = 20.0
     """seconds between a trial's reports of its runs' progress (and Ray's status lines)"""
     debug: bool = False
@@ -191,7 +196,11 @@ def references(domain: str) -> dict[str, float]:
     refs = scripted_references(domain, DOMAINS[domain].scripted, LANDER_DESIGN)
     if refs is None:
         raise InputError(f"{DOMAINS[domain].scripted}: the scripted references are missing; the search scores by them")
-    return {"none": refs["best_blind"]["mean"], "oracle": refs["informed"]["mean"]}
+    refs = {"none": refs["best_blind"]["mean"], "oracle": refs["informed"]["mean"]}
+    for condition, ref in refs.items():  # a share of a non-positive reference would reward a lower return
+        if not ref > 0:
+            raise InputError(f"{DOMAINS[domain].scripted}: the {condition} reference is {ref}; the score needs it above 0")
+    return refs
 
 
 def score(returns: dict[str, float], refs: dict[str, float]) -> float:
@@ -352,6 +361,8 @@ def progress_printer(budget: int, num_samples: int, earlier: int = 0):
 
 RECORD_MUST_MATCH = ("domain", "trial_budget", "references", "train_seed", "seeds_per_trial", "eval")
 RECORD_DEFAULTS = {"seeds_per_trial": 1}  # what a record of an older tune.py, without the key, did
+# how a search runs, kept from its start: Ray restores the sampler and ASHA as they were built, whatever is given
+SEARCH_OWN = ("num_samples", "grace_fraction", "reduction_factor", "search_seed")
 ENDED = ("finished", "stopped early", "failed")  # a record's statuses of the trials a continued search keeps
 UNENDED = ("RUNNING", "PENDING", "PAUSED")  # Ray Tune's statuses of a trial that has not ended
 
@@ -372,8 +383,19 @@ def record_meta(args, refs: dict[str, float], budget: int) -> dict:
         "references": refs,
         "score": "mean over none and oracle of their evaluation return / the scripted reference (best blind, informed)",
         "baseline_preset": baseline_preset(args.domain),
-        "grace_fraction": args.grace_fraction,
+        **{key: getattr(args, key) for key in SEARCH_OWN},
     }
+
+
+def keep_search_settings(args, stored: dict) -> str:
+    """Set ``args``' SEARCH_OWN settings to those of the search being resumed or recorded (``stored``: its
+    search.json meta; an experiment of an older tune.py kept only grace_fraction); what changed, as flags."""
+    kept = []
+    for key in SEARCH_OWN:
+        if key in stored and getattr(args, key) != stored[key]:
+            setattr(args, key, stored[key])
+            kept.append(f"--{key.replace('_', '-')} {stored[key]}")
+    return ", ".join(kept)
 
 
 def check_same_search(earlier: dict, meta: dict, where: str, when: str) -> None:
@@ -441,10 +463,35 @@ def ended_trials(record_path: Path, meta: dict) -> tuple[list[dict], list[dict]]
     if not isinstance(record, dict) or "trials" not in record:
         raise InputError(f"--continue-from {record_path}: not a search record (no trials); give its trials.json")
     check_same_search(record, meta, f"--continue-from {record_path}", "that search")
-    for t in record["trials"]:  # a record of an older tune.py has no status: it was written when its search ended
-        t.setdefault("status", trial_status(t["finished"], t["error"]))
+    grace = int(record["trial_budget"] * record.get("grace_fraction", meta["grace_fraction"]))
+    milestones = asha_milestones(grace, record.get("reduction_factor", meta["reduction_factor"]), record["trial_budget"])
+    for t in record["trials"]:  # a record of an older tune.py has no status: read it off the reports
+        if "status" not in t:
+            stopped = stopped_at_a_rung(t["reports"], milestones)
+            t["status"] = trial_status(t["finished"], t["error"]) if t["finished"] or t["error"] or stopped else "running"
         t.setdefault("part", 0)
-    return [t for t in record["trials"] if t["status"] in ENDED], record_parts(record)
+    parts = record_parts(record)
+    best = record_path.parent / "best.json"
+    if len(parts) == 1 and "search_wall_s" not in parts[0] and best.exists():  # an older record kept it there only
+        parts[0]["search_wall_s"] = json.loads(best.read_text()).get("search_wall_s")
+    return [t for t in record["trials"] if t["status"] in ENDED], parts
+
+
+def asha_milestones(grace: int, reduction_factor: int, budget: int) -> list[int]:
+    """ASHA's rungs (one bracket): grace x reduction_factor^k below the budget."""
+    milestones = [grace]
+    while milestones[-1] * reduction_factor < budget:
+        milestones.append(milestones[-1] * reduction_factor)
+    return milestones
+
+
+def stopped_at_a_rung(reports: list, milestones: list[int]) -> bool:
+    """Whether a trial's last report is its first at or past a rung, where ASHA stops trials (a trial cut off by
+    a kill stops anywhere)."""
+    if not reports:
+        return False
+    last, before = reports[-1][0], reports[-2][0] if len(reports) > 1 else -1
+    return any(before < milestone <= last for milestone in milestones)
 
 
 def sampler_study(domain: str, ended: list[dict]):
@@ -480,10 +527,19 @@ def prime_rungs(scheduler, ended: list[dict]) -> None:
             bracket.on_result(earlier, steps, scheduler._metric_op * score)
 
 
+def failure(error) -> str | None:
+    """The first line of what failed a trial (Ray wraps it in a RayTaskError whose first line names Ray's task)."""
+    if not error:
+        return None
+    cause = getattr(error, "cause", None) or error
+    return next((line for line in str(cause).splitlines() if line.strip()), type(cause).__name__)
+
+
 def trial_reports(trial_dir: Path) -> list[tuple[float, int, float]]:
     """(time, env steps, score) of every report a trial made, in order. Ray Tune starts a restored trial's
     result.json anew, so it holds only the reports since the last --resume; each start of the trial leaves its
-    own TensorBoard event file (Ray's default logger), and together they hold them all."""
+    own TensorBoard event file (Ray's default logger), and together they hold them all (a restored trial's first
+    report repeats its last one: its runs' logs end where they were cut off)."""
     from tensorboard.backend.event_processing.event_file_loader import EventFileLoader
     from tensorboard.util import tensor_util
 
@@ -500,9 +556,7 @@ def trial_reports(trial_dir: Path) -> list[tuple[float, int, float]]:
                 if value.tag in ("ray/tune/env_steps", "ray/tune/score"):
                     by_report.setdefault(event.step, {"time": event.wall_time})[value.tag] = number(value)
         rows += [(r["time"], int(r["ray/tune/env_steps"]), r["ray/tune/score"]) for r in by_report.values() if len(r) == 3]
-    rows.sort()
-    # a restored trial's first report repeats its last one (its runs' logs end where they were cut off)
-    return [row for k, row in enumerate(rows) if k == 0 or row[1:] != rows[k - 1][1:]]
+    return sorted(rows)
 
 
 def replay_rungs(scheduler, reports: dict[str, list], unended: set[str]) -> set[str]:
@@ -596,7 +650,7 @@ def write_record(results, args, out: Path, refs: dict[str, float], budget: int, 
                 "env_steps": metrics.get("env_steps", 0),
                 "wall_s": round(metrics.get("time_total_s", 0.0), 1),
                 "reports": reports,
-                "error": str(result.error).splitlines()[0] if result.error else None,
+                "error": failure(result.error),
             }
         )
     trials = earlier + sorted(trials, key=lambda t: t["number"])  # the order the sampler proposed them in
@@ -614,17 +668,17 @@ def write_record(results, args, out: Path, refs: dict[str, float], budget: int, 
         "stopped_early": sum(1 for t in trials if t["status"] == "stopped early"),
         "running": sum(1 for t in trials if t["status"] == "running"),
         "failed": sum(1 for t in trials if t["status"] == "failed"),
-        "search_wall_s": round(sum(p["search_wall_s"] for p in parts), 1),
+        "search_wall_s": round(sum(p.get("search_wall_s") or 0.0 for p in parts), 1),
         "best": best,
         "best_flags": script_flags({**best["settings"], "num_minibatches": best["num_minibatches"]}) if best else None,
     }
     write_json_atomic(out / "best.json", record)  # before the pictures: a drawing that fails leaves the record
-    record["importances"] = draw_record(trials, args.domain, int(budget * args.grace_fraction), out)
+    record["importances"] = draw_record(trials, args.domain, int(budget * args.grace_fraction), budget, out)
     write_json_atomic(out / "best.json", record)
     return record
 
 
-def draw_record(trials: list[dict], domain: str, grace: int, out: Path) -> dict:
+def draw_record(trials: list[dict], domain: str, grace: int, budget: int, out: Path) -> dict:
     """history.png, importances.png and importances_first_rung.png of a record's ``trials`` in ``out``; returns
     the two importances drawn (``finished``, ``first_rung``: {setting: share}). Where there is nothing to explain
     (``explainable``), that importance is None and its picture absent (an older one removed)."""
@@ -638,7 +692,7 @@ def draw_record(trials: list[dict], domain: str, grace: int, out: Path) -> dict:
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)  # the matplotlib plots
     finished = [(t["settings"], t["score"]) for t in trials if t["finished"]]
     # every trial reports at ASHA's first rung: importances over all of them there, not only the few that finished
-    at_rung = [(t["settings"], v) for t in trials if (v := score_at(t["reports"], grace)) is not None]
+    at_rung = [(t["settings"], v) for t in trials if (v := score_at(t["reports"], grace, budget)) is not None]
     for name in ("history", "importances", "importances_first_rung"):
         (out / f"{name}.png").unlink(missing_ok=True)  # no picture of an earlier state beside this record
     drawn = {"evaluator": f"fANOVA, {IMPORTANCE_TREES} trees, seed 0", "finished": None, "first_rung": None}
@@ -679,7 +733,7 @@ def redraw(out: Path, domain: str, grace_fraction: float) -> None:
     if trials["domain"] != domain:
         raise InputError(f"--redraw: {out} is the record of a {trials['domain']} search, not --domain {domain}")
     grace = int(trials["trial_budget"] * trials.get("grace_fraction", grace_fraction))
-    best["importances"] = draw_record(trials["trials"], domain, grace, out)
+    best["importances"] = draw_record(trials["trials"], domain, grace, trials["trial_budget"], out)
     write_json_atomic(out / "best.json", best)
     tops = [
         f"{rows} ({', '.join(f'{name} {share:.2f}' for name, share in list(shares.items())[:3])})"
@@ -718,9 +772,10 @@ def draw_importances(study, path: Path, title: str) -> dict[str, float]:
     return {name: round(float(share), 4) for name, share in shares.items()}
 
 
-def score_at(reports: list[list], step: int) -> float | None:
-    """The score of the first report at or after ``step`` (ASHA judges a trial there), None if it never got there."""
-    return next((score for at, score in reports if at >= step), None)
+def score_at(reports: list[list], step: int, budget: int) -> float | None:
+    """The training score of the first report at or after ``step`` (ASHA judges a trial there), None if it never
+    got there; a finished trial's report at the budget is its evaluation score, not a training one."""
+    return next((score for at, score in reports if step <= at < budget), None)
 
 
 def study_of(points: list[tuple[dict, float]]):
@@ -785,19 +840,25 @@ if __name__ == "__main__":
         refs = references(args.domain)
         budget = args.trial_budget or PRESETS[baseline_preset(args.domain)]["total_timesteps"][args.domain]
         experiment = (REPO / args.storage / args.domain).resolve()
-        if (args.resume or args.record_only) and not (experiment / "tuner.pkl").exists():
-            raise InputError(f"{experiment}: no search to continue there (start one without --resume)")
-        if not (args.resume or args.record_only) and experiment.exists():
-            raise InputError(f"{experiment} holds a search already: --resume continues it, another --storage starts anew")
         if args.continue_from and (args.resume or args.record_only):
             raise InputError("--continue-from starts a new experiment from a record: not with --resume or --record-only")
+        if (args.resume or args.record_only) and not (experiment / "tuner.pkl").exists():
+            flag = "--resume" if args.resume else "--record-only"
+            raise InputError(f"{experiment}: no search there to go on with (start one without {flag})")
+        if not (args.resume or args.record_only) and (experiment / "tuner.pkl").exists():
+            raise InputError(f"{experiment} holds a search already: --resume continues it, another --storage starts anew")
         part = {"commit": git_commit(), "command": "python " + " ".join(sys.argv)}
         meta = record_meta(args, refs, budget)
         if args.resume or args.record_only:  # the experiment's own account of what it is (none before search.json)
             search = json.loads((experiment / "search.json").read_text()) if (experiment / "search.json").exists() else {}
+            if kept := keep_search_settings(args, search.get("meta", {})):
+                print(f"the search's own settings, kept: {kept}", flush=True)
+            if search.get("out_dir") and not args.out_dir:
+                args.out_dir = search["out_dir"]
+            meta = record_meta(args, refs, budget)
             if "meta" in search:  # an experiment of an older tune.py did not keep it
                 check_same_search(search["meta"], meta, str(experiment), "when it started")
-            search = {"earlier": search.get("earlier", []), "parts": search.get("parts", [part]), "meta": meta}
+            search = {**search, "earlier": search.get("earlier", []), "parts": search.get("parts", [part]), "meta": meta}
         elif args.continue_from:
             ended, parts = ended_trials(Path(args.continue_from), meta)
             if len(ended) >= args.num_samples:
@@ -809,6 +870,7 @@ if __name__ == "__main__":
         else:
             search = {"earlier": [], "parts": [part], "meta": meta}
         out = record_dir(args, experiment, search)
+        search["out_dir"] = str(out.resolve())
 
     import ray
     from ray import tune
@@ -848,7 +910,7 @@ if __name__ == "__main__":
             metric="score",
             mode="max",
             points_to_evaluate=[] if any(t["settings"] == baseline for t in earlier) else [baseline],
-            seed=args.search_seed,
+            seed=args.search_seed + len(search["parts"]) - 1,  # a continuation draws anew
             storage=storage,
             study_name=study_name,
         )
@@ -861,8 +923,6 @@ if __name__ == "__main__":
             reduction_factor=args.reduction_factor,
         )
         prime_rungs(scheduler, earlier)
-        experiment.mkdir(parents=True)
-        write_json_atomic(experiment / "search.json", search)
         tuner = tune.Tuner(
             trainable,
             tune_config=tune.TuneConfig(
@@ -878,6 +938,7 @@ if __name__ == "__main__":
                 callbacks=[progress_printer(budget, args.num_samples, len(search["earlier"]))],
             ),
         )
+        write_json_atomic(experiment / "search.json", search)  # after the Tuner's tuner.pkl: --resume needs both
     if args.record_only:
         print(f"recording the search in {experiment} as it stands into {out}", flush=True)
     else:

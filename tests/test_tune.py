@@ -60,6 +60,14 @@ def test_score_is_the_mean_share_of_the_scripted_references():
     assert lander["oracle"] - lander["none"] > 60  # the design Table 1's agents are in (penalty 100, ends episode)
 
 
+def test_a_reference_at_or_below_zero_is_refused(monkeypatch):
+    """return / reference would reward a worse return (a domain whose returns are costs): one line, not a search."""
+    costs = {"best_blind": {"mean": -3.0}, "informed": {"mean": 2.0}}
+    monkeypatch.setattr(tune, "scripted_references", lambda *a: costs)
+    with pytest.raises(tune.InputError, match="the none reference is -3.0; the score needs it above 0"):
+        tune.references("merge")
+
+
 def test_trials_never_evaluate_on_table1s_episodes():
     args = tune.Args()
     first, last = args.eval_seed, args.eval_seed + args.eval_episodes
@@ -69,6 +77,68 @@ def test_trials_never_evaluate_on_table1s_episodes():
     }, seed=args.train_seed)  # fmt: skip
     assert command[command.index("--eval-messages") + 1] == "train"  # never the test split
     assert command[command.index("--seed") + 1] not in {str(s) for s in range(1, 11)}  # nor Table 1's seeds
+
+
+def test_a_failed_run_fails_its_trial_at_once(tmp_path):
+    """The trial's other runs are not left to train their whole budget: the first run to exit with an error
+    raises, naming the run and the end of its log."""
+    import subprocess
+    import sys
+
+    logs = {("oracle", 1000): tmp_path / "oracle.log", ("none", 1000): tmp_path / "none.log"}
+    logs["oracle", 1000].write_text("iteration 1\nValueError: Categorical(logits) has invalid values\n")
+    failing = subprocess.Popen([sys.executable, "-c", "import sys; sys.exit(3)"])
+    running = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    try:
+        failing.wait()
+        with pytest.raises(RuntimeError, match=r"(?s)oracle run \(seed 1000\) exited 3; .*invalid values"):
+            tune.failed_run({("oracle", 1000): failing, ("none", 1000): running}, logs)
+        tune.failed_run({("none", 1000): running}, logs)  # still running: nothing to say
+    finally:
+        running.kill()
+
+
+def test_a_failed_trials_record_names_the_cause_not_rays_task():
+    from types import SimpleNamespace
+
+    wrapped = SimpleNamespace(cause=RuntimeError("oracle run (seed 1000) exited 1; log ends:\nboom"))
+    assert tune.failure(wrapped) == "oracle run (seed 1000) exited 1; log ends:"
+    assert tune.failure(ValueError("\nbad value")) == "bad value"
+    assert tune.failure(None) is None
+
+
+def test_the_first_rung_is_judged_on_training_reports():
+    """ASHA's rungs (grace x factor^k below the budget), and a trial's score there: its first training report at
+    or past the rung, never its evaluation at the budget."""
+    assert tune.asha_milestones(750_000, 3, 3_000_000) == [750_000, 2_250_000]
+    assert tune.asha_milestones(50_000, 3, 200_000) == [50_000, 150_000]
+    assert tune.score_at([[100, 0.1], [300, 0.2], [900, 0.9]], 300, 900) == 0.2
+    assert tune.score_at([[100, 0.1], [900, 0.9]], 300, 900) is None
+
+
+def test_an_older_record_tells_a_cut_off_trial_from_a_stopped_one():
+    """The merge record was written by a tune.py that kept no status, while its search ran: a trial whose last
+    report is its first past a rung was stopped by ASHA; one cut off between rungs (trial 8, at 179,200) is left
+    out of a continuation, not told to the sampler as ended; the part's wall time comes from its best.json."""
+    path = REPO / "results" / "tune" / "merge" / "trials.json"
+    record = json.loads(path.read_text())
+    args = tune.Args(domain="merge", eval_episodes=record["eval"]["episodes"], eval_seed=record["eval"]["first_seed"])
+    meta = tune.record_meta(args, record["references"], record["trial_budget"])
+    ended, parts = tune.ended_trials(path, meta)
+    status = {t["trial_id"]: t["status"] for t in ended}
+    assert "33b8a599" not in status and len(ended) == len(record["trials"]) - 1
+    assert status["d6e27b62"] == status["a5e8d8b1"] == "stopped early"
+    assert sum(s == "finished" for s in status.values()) == 5
+    best = json.loads((path.parent / "best.json").read_text())
+    assert parts[0]["search_wall_s"] == best["search_wall_s"]
+
+
+def test_resume_and_record_only_keep_the_searchs_own_settings():
+    args = tune.Args(domain="lander", num_samples=32, grace_fraction=0.5)
+    kept = tune.keep_search_settings(args, {"num_samples": 48, "grace_fraction": 0.25, "search_seed": 0})
+    assert kept == "--num-samples 48, --grace-fraction 0.25"
+    assert (args.num_samples, args.grace_fraction, args.reduction_factor) == (48, 0.25, 3)
+    assert tune.keep_search_settings(args, {"grace_fraction": 0.25}) == ""  # an older experiment kept only this
 
 
 def test_progress_reads_the_last_progress_line(tmp_path):
@@ -136,6 +206,11 @@ def test_a_tiny_search_records_its_trials_and_resumes(tmp_path):
     assert f"ASHA's rungs: {reported} reports of 2 trials replayed" in again.stdout
     resumed = json.loads((storage / "lander" / "search.json").read_text())["parts"][0]["resumed"]
     assert [r["command"].split()[-1] for r in resumed] == ["--resume"]
+    at = common.index("--out-dir")
+    no_out = common[:at] + common[at + 2 :]  # the record goes where the search's went before
+    recorded = run_script("tune.py", *no_out, "--record-only", "--num-samples", "5", subprocess_=True, timeout=400)
+    assert "the search's own settings, kept: --num-samples 2" in recorded.stdout
+    assert f"as it stands into {out}" in recorded.stdout, recorded.stdout[-2000:]
     assert {t["trial_id"] for t in json.loads((out / "trials.json").read_text())["trials"]} == {
         t["trial_id"] for t in record["trials"]
     }
@@ -155,6 +230,7 @@ def test_a_tiny_search_records_its_trials_and_resumes(tmp_path):
     assert continued["trials"][:2] == record["trials"]  # kept as they were, not trained again
     third = continued["trials"][2]
     assert third["number"] == 3 and third["part"] == 1 and third["settings"] != baseline  # the baseline ran already
+    assert third["settings"] != record["trials"][1]["settings"]  # a continuation's sampler draws anew
     assert len(list((tmp_path / "elsewhere" / "lander" / "trials").iterdir())) == 1
     assert [p["commit"] for p in continued["parts"]] == [record["parts"][0]["commit"]] * 2
     assert json.loads((out / "best.json").read_text())["finished"] == 3
@@ -246,7 +322,7 @@ def test_a_restored_asha_gets_the_rung_scores_it_had_before_the_kill():
 
 def test_trial_reports_reads_every_start_of_a_trial(tmp_path):
     """A restored trial's reports are in one TensorBoard file per start (Ray's logger: the result's numbers under
-    ray/tune/, by report number); read together, in time order, without the restart's repeat of the last one."""
+    ray/tune/, by report number); read together, in time order."""
     from tensorboardX import SummaryWriter
 
     for start, rows in enumerate([[(100, 0.1), (200, 0.2), (300, 0.25)], [(300, 0.25), (400, 0.4)]]):
@@ -258,7 +334,13 @@ def test_trial_reports_reads_every_start_of_a_trial(tmp_path):
             writer.add_scalar("ray/tune/time_this_iter_s", 1.0, global_step=k, walltime=when)
         writer.close()
     reports = tune.trial_reports(tmp_path)
-    assert [(steps, pytest.approx(score)) for _, steps, score in reports] == [(100, 0.1), (200, 0.2), (300, 0.25), (400, 0.4)]
+    assert [(steps, pytest.approx(score)) for _, steps, score in reports] == [
+        (100, 0.1),
+        (200, 0.2),
+        (300, 0.25),
+        (300, 0.25),
+        (400, 0.4),
+    ]
     assert tune.trial_reports(tmp_path / "nothing") == []
 
 
