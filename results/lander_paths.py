@@ -154,15 +154,18 @@ def main(args):
         f"`python {' '.join(sys.argv)}` at commit {git_commit()[:12]}; agents in `{folder}`; {args.episodes} "
         "greedy episodes per agent and setting on unseen wording (Table 1's). Per true zone: the share of "
         f"episodes that enter it, and the mean x while at the zones' altitudes ({ZONE_ALTITUDES[0]} <= y <= "
-        f"{ZONE_ALTITUDES[1]}; the pad is at x = 0). The paths: [{out.with_suffix('.png').name}]"
+        f"{ZONE_ALTITUDES[1]}; the pad is at x = 0), with its spread over the episodes (sd; all agents pooled): "
+        "a lander that holds a side has a small one. The paths: "
+        f"[{out.with_suffix('.png').name}]"
         f"({out.with_suffix('.png').name}).",
         "",
-        "| setting | agents | " + " | ".join(f"{z}: entered, mean x" for z in zones) + " |",
+        "| setting | agents | " + " | ".join(f"{z}: entered, mean x (sd)" for z in zones) + " |",
         "|---|---|" + "---|" * len(zones),
     ]
     for name, n, entered, mean_x in rows:
         cells = [
-            (f"{np.mean(entered[z]):.2f}, " if z in ZONES else "-, ") + (f"{np.mean(mean_x[z]):+.2f}" if mean_x[z] else "-")
+            (f"{np.mean(entered[z]):.2f}, " if z in ZONES else "-, ")
+            + (f"{np.mean(mean_x[z]):+.2f} ({np.std(mean_x[z]):.2f})" if mean_x[z] else "-")
             for z in zones
         ]
         lines.append(f"| {name} | {n} | " + " | ".join(cells) + " |")

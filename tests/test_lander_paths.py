@@ -35,5 +35,10 @@ def test_flight_paths_are_table1s_episodes(tmp_path):
     assert out.with_suffix(".png").stat().st_size > 10_000
     none = experiments.evaluate_agent("lander", folder / "none_seed1.pt", "test", 8, tmp_path / "n.json")["episodes"]
     left = np.mean([e["entered_zone"] for e in none if e["intent"] == "left"])
-    assert f"| w/o comm (`none`) | 1 | {left:.2f}, " in text
+    band_x = [
+        xy[(xy[:, 1] >= 0.3) & (xy[:, 1] <= 1.0), 0].mean()
+        for zone, xy, _ in paths.flights(folder / "none_seed1.pt", 8, wrong=False)
+        if zone == "left" and ((xy[:, 1] >= 0.3) & (xy[:, 1] <= 1.0)).any()
+    ]
+    assert f"| w/o comm (`none`) | 1 | {left:.2f}, {np.mean(band_x):+.2f} ({np.std(band_x):.2f}) |" in text
     assert "| oracle" not in text  # no oracle agents: its row is left out, not made up
