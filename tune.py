@@ -535,11 +535,14 @@ def failure(error) -> str | None:
     return next((line for line in str(cause).splitlines() if line.strip()), type(cause).__name__)
 
 
-def trial_reports(trial_dir: Path) -> list[tuple[float, int, float]]:
-    """(time, env steps, score) of every report a trial made, in order. Ray Tune starts a restored trial's
-    result.json anew, so it holds only the reports since the last --resume; each start of the trial leaves its
-    own TensorBoard event file (Ray's default logger), and together they hold them all (a restored trial's first
-    report repeats its last one: its runs' logs end where they were cut off)."""
+REPORT_TAGS = {"ray/tune/env_steps": "env_steps", "ray/tune/score": "score", "ray/tune/time_since_restore": "since_start"}
+
+
+def trial_starts(trial_dir: Path) -> list[list[dict]]:
+    """Each start of a trial, in order: its reports ({time, env_steps, score, since_start}). Ray Tune starts a
+    restored trial's result.json anew, so it holds only the reports since the last --resume (and its time_total_s
+    only the time since); each start leaves its own TensorBoard event file (Ray's default logger), and together
+    they hold them all."""
     from tensorboard.backend.event_processing.event_file_loader import EventFileLoader
     from tensorboard.util import tensor_util
 
@@ -548,15 +551,27 @@ def trial_reports(trial_dir: Path) -> list[tuple[float, int, float]]:
             return value.simple_value
         return float(tensor_util.make_ndarray(value.tensor))
 
-    rows = []
+    starts = []
     for events in sorted(trial_dir.glob("events.out.tfevents.*")):
         by_report = {}
         for event in EventFileLoader(str(events)).Load():
             for value in event.summary.value:
-                if value.tag in ("ray/tune/env_steps", "ray/tune/score"):
-                    by_report.setdefault(event.step, {"time": event.wall_time})[value.tag] = number(value)
-        rows += [(r["time"], int(r["ray/tune/env_steps"]), r["ray/tune/score"]) for r in by_report.values() if len(r) == 3]
-    return sorted(rows)
+                if value.tag in REPORT_TAGS:
+                    by_report.setdefault(event.step, {"time": event.wall_time})[REPORT_TAGS[value.tag]] = number(value)
+        starts.append(sorted((r for r in by_report.values() if "env_steps" in r and "score" in r), key=lambda r: r["time"]))
+    return sorted((s for s in starts if s), key=lambda s: s[0]["time"])
+
+
+def trial_reports(trial_dir: Path) -> list[tuple[float, int, float]]:
+    """(time, env steps, score) of every report a trial made, in order, across its starts (a restored trial's
+    first report repeats its last one: its runs' logs end where they were cut off)."""
+    return [(r["time"], int(r["env_steps"]), r["score"]) for start in trial_starts(trial_dir) for r in start]
+
+
+def trial_wall_s(trial_dir: Path) -> float | None:
+    """Seconds a trial ran, over all its starts (None without event files)."""
+    starts = trial_starts(trial_dir)
+    return sum(max(r.get("since_start", 0.0) for r in start) for start in starts) if starts else None
 
 
 def replay_rungs(scheduler, reports: dict[str, list], unended: set[str]) -> set[str]:
@@ -648,7 +663,7 @@ def write_record(results, args, out: Path, refs: dict[str, float], budget: int, 
                 "returns": {c: metrics.get(f"{c}_return") for c in refs},
                 "returns_by_seed": {c: metrics.get(f"{c}_returns_by_seed") for c in refs},
                 "env_steps": metrics.get("env_steps", 0),
-                "wall_s": round(metrics.get("time_total_s", 0.0), 1),
+                "wall_s": round(trial_wall_s(Path(result.path)) or metrics.get("time_total_s", 0.0), 1),
                 "reports": reports,
                 "error": failure(result.error),
             }

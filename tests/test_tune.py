@@ -322,7 +322,7 @@ def test_a_restored_asha_gets_the_rung_scores_it_had_before_the_kill():
 
 def test_trial_reports_reads_every_start_of_a_trial(tmp_path):
     """A restored trial's reports are in one TensorBoard file per start (Ray's logger: the result's numbers under
-    ray/tune/, by report number); read together, in time order."""
+    ray/tune/, by report number); read together, in time order, and its wall time is the starts' together."""
     from tensorboardX import SummaryWriter
 
     for start, rows in enumerate([[(100, 0.1), (200, 0.2), (300, 0.25)], [(300, 0.25), (400, 0.4)]]):
@@ -331,7 +331,7 @@ def test_trial_reports_reads_every_start_of_a_trial(tmp_path):
             when = 1000.0 + 100 * start + k
             writer.add_scalar("ray/tune/env_steps", steps, global_step=k, walltime=when)
             writer.add_scalar("ray/tune/score", score, global_step=k, walltime=when)
-            writer.add_scalar("ray/tune/time_this_iter_s", 1.0, global_step=k, walltime=when)
+            writer.add_scalar("ray/tune/time_since_restore", 10.0 * k, global_step=k, walltime=when)
         writer.close()
     reports = tune.trial_reports(tmp_path)
     assert [(steps, pytest.approx(score)) for _, steps, score in reports] == [
@@ -341,7 +341,8 @@ def test_trial_reports_reads_every_start_of_a_trial(tmp_path):
         (300, 0.25),
         (400, 0.4),
     ]
-    assert tune.trial_reports(tmp_path / "nothing") == []
+    assert tune.trial_wall_s(tmp_path) == 30.0 + 20.0  # each start's time since it started, summed
+    assert tune.trial_reports(tmp_path / "nothing") == [] and tune.trial_wall_s(tmp_path / "nothing") is None
 
 
 def test_redraw_remakes_the_plots_and_importances_from_the_record_alone(tmp_path, monkeypatch):
