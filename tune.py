@@ -818,9 +818,12 @@ def draw(plot, study, path: Path, title: str) -> None:
 
 
 def search_wall_s(results) -> float:
-    """Seconds from the first trial's start to the last trial's last report (a resumed search: the pause too)."""
-    ended = [m for m in (r.metrics or {} for r in results) if "timestamp" in m]
-    spans = [(m["timestamp"] - m.get("time_total_s", 0.0), m["timestamp"]) for m in ended]
+    """Seconds from the first trial's start to the last trial's last report (a resumed search: the pauses too)."""
+    starts = [start for r in results if r.path for start in trial_starts(Path(r.path))]
+    spans = [(start[0]["time"] - start[0].get("since_start", 0.0), start[-1]["time"]) for start in starts]
+    if not spans:  # no event files: Ray's own account, which starts a restored trial at its restore
+        ended = [m for m in (r.metrics or {} for r in results) if "timestamp" in m]
+        spans = [(m["timestamp"] - m.get("time_total_s", 0.0), m["timestamp"]) for m in ended]
     return round(max(e for _, e in spans) - min(s for s, _ in spans), 1) if spans else 0.0
 
 
