@@ -97,7 +97,8 @@ class Args:
     the repository (--out-dir and --continue-from: to the working directory)"""
     resume: bool = False
     """continue the search in <storage>/<domain> (after a kill): ended trials are kept, unfinished ones go on from
-    their runs' checkpoints, failed ones run again; ASHA's rungs are replayed from the trials' reports"""
+    their runs' checkpoints, failed ones run again (the sampler keeps them as failed; the record has how they
+    ended); ASHA's rungs are replayed from the trials' reports"""
     continue_from: str = ""
     """a search's record (its trials.json) to go on from when its experiment is gone: its ended trials are told to
     the sampler and to ASHA's rungs as they ended, trials it cut off mid-run are left out, and the search runs to
