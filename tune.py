@@ -620,7 +620,8 @@ def restore_rungs(tuner, experiment: Path) -> str:
     scheduler = local._tune_config.scheduler
     trials = ExperimentAnalysis(str(experiment)).trials
     reports = {t.trial_id: trial_reports(Path(t.path)) for t in trials}
-    stopped = replay_rungs(scheduler, reports, {t.trial_id for t in trials if t.status in UNENDED})
+    going_on = {t.trial_id for t in trials if t.status in (*UNENDED, "ERROR")}  # a failed trial runs again
+    stopped = replay_rungs(scheduler, reports, going_on)
     stop_at_next_report(scheduler, stopped)
     said = f"ASHA's rungs: {sum(map(len, reports.values()))} reports of {len(trials)} trials replayed"
     return said + (f"; ASHA stopped {', '.join(sorted(stopped))} meanwhile: they stop at the next report" if stopped else "")
