@@ -108,24 +108,42 @@ def interrupted_runs(args, domain, condition, preset, steps):
     return runs
 
 
+def trained_for(path: Path, domain: str) -> int | None:
+    """The budget (total_timesteps) an agent was trained for: a run's eval.json, or a shipped checkpoint's Args;
+    None, with a warning, for a damaged checkpoint (its seed is trained again)."""
+    if path.suffix == ".json":
+        return json.loads(path.read_text())["args"]["total_timesteps"]
+    try:
+        return read_agent(path, domain)["args"]["total_timesteps"]
+    except (InputError, OSError) as error:
+        print(f"warning: {path}: {error}; its seed is trained again", file=sys.stderr)
+        return None
+
+
 def training_commands(args):
     """(section name, domain, condition, seed, total steps, argv) of every run that is not finished yet (in
     --runs-dir, or shipped in --agents-dir unless --no-skip-shipped), seed by seed: a sweep cut short leaves
-    whole seeds."""
+    whole seeds. A run or agent counts as finished at the block's budget only: a run that finished a smaller one
+    (the preset's budget raised) trains on from its checkpoint; a shipped agent of another budget is trained
+    anew (it keeps no optimizer state)."""
     todo = []
     for name, domain, preset in sections(args):
         steps = args.total_timesteps or PRESETS[preset]["total_timesteps"][domain]
-        done, specs, cut_short = {}, {}, {}
+        done, specs, cut_short, shorter, budgets_of = {}, {}, {}, {}, {}
         for condition in block_conditions(args, domain, preset):
             specs[condition] = condition_spec(condition, domain)
             if specs[condition] is None and condition.startswith("comm_plain_z"):
                 print(
                     f"{domain}: {condition} is comm_plain ({DOMAINS[domain].latent_dim}-d), not trained twice", file=sys.stderr
                 )
-            done[condition] = set(finished_runs(args, domain, condition, preset))
+            finished = finished_runs(args, domain, condition, preset)
+            budgets = budgets_of[condition] = {seed: trained_for(run / "eval.json", domain) for seed, run in finished.items()}
+            done[condition] = {seed for seed, budget in budgets.items() if budget == steps}
+            shorter[condition] = {seed: finished[seed] / "agent.pt" for seed, budget in budgets.items() if budget < steps}
             cut_short[condition] = interrupted_runs(args, domain, condition, preset, steps)
             if args.skip_shipped:
-                shipped = {seed_of(path) for path in shipped_files(args, domain, preset, condition)}
+                shipped = {seed_of(path) for path in shipped_files(args, domain, preset, condition)
+                           if trained_for(path, domain) == steps}  # fmt: skip
                 done[condition] |= shipped - {None}
         prefix = args.exp_prefix[0] if preset == "paper" else f"{args.exp_prefix[0]}-{preset}"
         for seed in range(1, args.seeds + 1):
@@ -135,6 +153,15 @@ def training_commands(args):
                 if seed in cut_short[condition]:  # goes on from its last checkpoint, with its own options
                     argv = [sys.executable, DOMAINS[domain].script, "--resume", str(cut_short[condition][seed])]
                     todo.append((name, domain, condition, seed, steps, argv))
+                    continue
+                if seed in shorter[condition]:  # finished a smaller budget: trains on to this one, in its directory
+                    run = shorter[condition][seed]
+                    print(
+                        f"{run.parent}: finished {budgets_of[condition][seed]:,} steps, trains on to {steps:,}",
+                        file=sys.stderr,
+                    )
+                    argv = [sys.executable, DOMAINS[domain].script, "--resume", str(run)]
+                    todo.append((name, domain, condition, seed, steps, [*argv, "--total-timesteps", str(steps)]))
                     continue
                 argv = [
                     sys.executable,

@@ -89,6 +89,34 @@ def test_table1_train_resumes_a_run_that_was_cut_short(tmp_path):
     assert 1 not in {seed for _, _, _, seed, _, _ in training.training_commands(args)}
 
 
+def test_table1_train_trains_on_a_run_that_finished_a_smaller_budget(tmp_path, capsys):
+    """The preset's budget raised (a tuned preset's curve still rising): a run that finished the old one is not
+    the block's; it trains on from its checkpoint to the new budget, and a shipped agent of the old budget
+    (no optimizer state) does not count as the block's either."""
+    from conftest import make_agent
+
+    import table1
+    from envs.checkpoint import read_agent
+
+    runs, agents = tmp_path / "runs", tmp_path / "agents"
+    steps = experiments.PRESETS["paper"]["total_timesteps"]["merge"]
+    path = runs / "SideMerge-v0__table1_none__none__1__100" / "agent.pt"
+    path.parent.mkdir(parents=True)
+    make_agent("merge", "none", 1, path, exp_name="table1_none", total_timesteps=steps // 2)
+    (path.parent / "eval.json").write_text(json.dumps({"args": read_agent(path, "merge")["args"]}))
+    (agents / "merge").mkdir(parents=True)
+    make_agent("merge", "none", 2, agents / "merge" / "none_seed2.pt", total_timesteps=steps // 2)
+    make_agent("merge", "none", 3, agents / "merge" / "none_seed3.pt", total_timesteps=steps)
+    args = table1.Args(
+        domains=("merge",), presets=("paper",), conditions=("none",), seeds=3, runs_dir=str(runs), agents_dir=str(agents)
+    )
+    argv = {seed: argv for _, _, _, seed, _, argv in training.training_commands(args)}
+    assert argv[1][1:] == ["ppo_comm_merge.py", "--resume", str(path), "--total-timesteps", str(steps)]
+    assert f"finished {steps // 2:,} steps, trains on to {steps:,}" in capsys.readouterr().err
+    assert "--resume" not in argv[2] and argv[2][argv[2].index("--total-timesteps") + 1] == str(steps)  # anew
+    assert 3 not in argv  # shipped at the block's budget
+
+
 def test_a_sweep_has_table1s_defaults():
     # robustness.py --train describes its runs as a Sweep, table1.py --train by its Args: the same runs either way
     import dataclasses

@@ -262,7 +262,11 @@ def test_print_commands_skips_finished_runs(tmp_path):
     run.mkdir(parents=True)
     (run / "eval.json").write_text(
         json.dumps(
-            {"args": {"exp_name": "table1_none", "comm_mode": "none", "seed": 1, "vae_checkpoint": "merge"}, "episodes": []}
+            {
+                "args": {"exp_name": "table1_none", "comm_mode": "none", "seed": 1, "vae_checkpoint": "merge"}
+                | {"total_timesteps": 200_000},
+                "episodes": [],
+            }
         )
     )
     (run / "agent.pt").write_bytes(b"")  # a finished run has its checkpoint (table1.finished_runs)
@@ -288,8 +292,9 @@ def test_print_commands_skips_finished_runs(tmp_path):
     # seeds with a shipped agent are finished too
     agents = tmp_path / "agents" / "merge"
     agents.mkdir(parents=True)
-    for name in ("none_seed2", "comm_seed1", "comm_plain_z8_seed2"):  # the last is another condition's
-        (agents / f"{name}.pt").write_bytes(b"")
+    for condition, seed in (("none", 2), ("comm", 1)):  # trained for the block's budget, the script's default
+        make_agent("merge", condition, seed, agents / f"{condition}_seed{seed}.pt")
+    (agents / "comm_plain_z8_seed2.pt").write_bytes(b"")  # another condition's: not read
     proc = run_script(
         REPO / "table1.py",
         "--print-commands",
