@@ -260,11 +260,18 @@ def read_curve(run: Path):
 def ship(args):
     """Finished runs of seeds 1 to ``args.seeds`` -> <agents_dir>/<domain>[/<preset>]/<condition>_seed<k>.pt (no
     optimizer) + _curve.json + _eval.json. A seed ships once every condition of its block (those that exist in
-    the domain) has finished it, so a block ships whole seeds while its sweep goes on."""
+    the domain) has finished it, so a block ships whole seeds while its sweep goes on; a run finished for
+    another budget than the block's is not its (``training_commands`` trains it on)."""
     shipped = 0
     for _, domain, preset in sections(args):
+        steps = args.total_timesteps or PRESETS[preset]["total_timesteps"][domain]
         conditions = [c for c in block_conditions(args, domain, preset) if condition_spec(c, domain) is not None]
         finished = {c: finished_runs(args, domain, c, preset) for c in conditions}
+        for condition, runs in finished.items():
+            for seed, run in list(runs.items()):
+                if (budget := trained_for(run / "eval.json", domain)) != steps:
+                    print(f"not shipping {run.name}: it finished {budget:,} steps, the block's budget is {steps:,}")
+                    del runs[seed]
         whole = set.intersection(*(set(runs) for runs in finished.values())) if finished else set()
         for condition in conditions:
             for seed, run in finished[condition].items():

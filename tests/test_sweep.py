@@ -115,6 +115,11 @@ def test_table1_train_trains_on_a_run_that_finished_a_smaller_budget(tmp_path, c
     assert f"finished {steps // 2:,} steps, trains on to {steps:,}" in capsys.readouterr().err
     assert "--resume" not in argv[2] and argv[2][argv[2].index("--total-timesteps") + 1] == str(steps)  # anew
     assert 3 not in argv  # shipped at the block's budget
+    training.ship(args)  # nor is the run of the smaller budget shipped as the block's
+    assert f"not shipping {path.parent.name}: it finished {steps // 2:,} steps, the block's budget is {steps:,}" in (
+        capsys.readouterr().out
+    )
+    assert sorted(p.name for p in (agents / "merge").iterdir()) == ["none_seed2.pt", "none_seed3.pt"]
 
 
 def test_a_sweep_has_table1s_defaults():
