@@ -22,7 +22,8 @@ finishes is scored on its runs' own greedy evaluation, on evaluation seeds and w
 from --eval-seed, the train split's phrasings; Table 1 evaluates seeds 100000 on, on the test split).
 
 The search lives in <storage>/<domain> (Ray Tune's experiment: --resume restores it, with the sampler's
-history; a trial cut off mid-run continues its PPO runs from their last checkpoint with the scripts' --resume).
+history and ASHA's rungs replayed from the trials' reports; a trial cut off mid-run continues its PPO runs from
+their last checkpoint with the scripts' --resume).
 The record goes to <out_dir> (default results/tune/<domain>/, or <storage>/<domain>_record/ beside the search
 where another search's record is there, as the shipped ones are): trials.json (every trial's settings, score, env
 steps, wall time, status), best.json (the best finished trial and its command line) and history.png /
