@@ -480,11 +480,11 @@ def ended_trials(record_path: Path, meta: dict) -> tuple[list[dict], list[dict]]
 
 
 def asha_milestones(grace: int, reduction_factor: int, budget: int) -> list[int]:
-    """ASHA's rungs (one bracket): grace x reduction_factor^k below the budget."""
-    milestones = [grace]
-    while milestones[-1] * reduction_factor < budget:
-        milestones.append(milestones[-1] * reduction_factor)
-    return milestones
+    """ASHA's rungs, as Ray's own ASHA (one bracket) lays them out: grace x reduction_factor^k."""
+    from ray.tune.schedulers import ASHAScheduler
+
+    asha = ASHAScheduler(max_t=budget, grace_period=grace, reduction_factor=reduction_factor)
+    return sorted(int(milestone) for milestone, _ in asha._brackets[0]._rungs)
 
 
 def stopped_at_a_rung(reports: list, milestones: list[int]) -> bool:
@@ -564,15 +564,14 @@ def trial_starts(trial_dir: Path) -> list[list[dict]]:
     return sorted((s for s in starts if s), key=lambda s: s[0]["time"])
 
 
-def trial_reports(trial_dir: Path) -> list[tuple[float, int, float]]:
-    """(time, env steps, score) of every report a trial made, in order, across its starts (a restored trial's
-    first report repeats its last one: its runs' logs end where they were cut off)."""
-    return [(r["time"], int(r["env_steps"]), r["score"]) for start in trial_starts(trial_dir) for r in start]
+def trial_reports(starts: list[list[dict]]) -> list[tuple[float, int, float]]:
+    """(time, env steps, score) of every report in a trial's ``trial_starts``, in order (a restored trial's first
+    report repeats its last one: its runs' logs end where they were cut off)."""
+    return [(r["time"], int(r["env_steps"]), r["score"]) for start in starts for r in start]
 
 
-def trial_wall_s(trial_dir: Path) -> float | None:
-    """Seconds a trial ran, over all its starts (None without event files)."""
-    starts = trial_starts(trial_dir)
+def trial_wall_s(starts: list[list[dict]]) -> float | None:
+    """Seconds a trial ran, over all its ``trial_starts`` (None without event files)."""
     return sum(max(r.get("since_start", 0.0) for r in start) for start in starts) if starts else None
 
 
@@ -620,7 +619,7 @@ def restore_rungs(tuner, experiment: Path) -> str:
         return "ASHA's rungs start empty (a Ray client's tuner keeps its scheduler remote)"
     scheduler = local._tune_config.scheduler
     trials = ExperimentAnalysis(str(experiment)).trials
-    reports = {t.trial_id: trial_reports(Path(t.path)) for t in trials}
+    reports = {t.trial_id: trial_reports(trial_starts(Path(t.path))) for t in trials}
     going_on = {t.trial_id for t in trials if t.status in (*UNENDED, "ERROR")}  # a failed trial runs again
     stopped = replay_rungs(scheduler, reports, going_on)
     stop_at_next_report(scheduler, stopped)
@@ -642,12 +641,14 @@ def write_record(results, args, out: Path, refs: dict[str, float], budget: int, 
     running = {t.trial_id for t in ExperimentAnalysis(results.experiment_path).trials if t.status in UNENDED}
     trials, earlier = [], search["earlier"]
     first = 1 + max((t["number"] for t in earlier), default=0)
+    starts_of = {result.path: trial_starts(Path(result.path)) for result in results if result.path}  # read once
     for result in results:
         if result.config is None:  # a trial the sampler had not proposed yet when the search stopped
             continue
         metrics = result.metrics or {}
         history = result.metrics_dataframe
-        reports = [[steps, round(value, 4)] for _, steps, value in trial_reports(Path(result.path))]
+        starts = starts_of.get(result.path, [])
+        reports = [[steps, round(value, 4)] for _, steps, value in trial_reports(starts)]
         if not reports and history is not None and "score" in history:  # no event files: Ray's, since the last restore
             reports = [[int(s), round(float(v), 4)] for s, v in zip(history["env_steps"], history["score"])]
         trial_id = metrics.get("trial_id") or Path(result.path).name.split("_")[1]
@@ -666,7 +667,7 @@ def write_record(results, args, out: Path, refs: dict[str, float], budget: int, 
                 "returns": {c: metrics.get(f"{c}_return") for c in refs},
                 "returns_by_seed": {c: metrics.get(f"{c}_returns_by_seed") for c in refs},
                 "env_steps": metrics.get("env_steps", 0),
-                "wall_s": round(trial_wall_s(Path(result.path)) or metrics.get("time_total_s", 0.0), 1),
+                "wall_s": round(trial_wall_s(starts) or metrics.get("time_total_s", 0.0), 1),
                 "reports": reports,
                 "error": failure(result.error),
             }
@@ -674,7 +675,7 @@ def write_record(results, args, out: Path, refs: dict[str, float], budget: int, 
     trials = earlier + sorted(trials, key=lambda t: t["number"])  # the order the sampler proposed them in
     finished = [t for t in trials if t["finished"]]
     best = max(finished, key=lambda t: t["score"], default=None)
-    parts = [*search["parts"][:-1], {**search["parts"][-1], "search_wall_s": search_wall_s(results)}]
+    parts = [*search["parts"][:-1], {**search["parts"][-1], "search_wall_s": search_wall_s(results, starts_of)}]
     # commit and command: the search's own (search.json), not those of a --record-only call
     meta = {**record_meta(args, refs, budget), "commit": parts[-1]["commit"], "command": parts[-1]["command"]}
     write_json_atomic(out / "trials.json", {**meta, "parts": parts, "trials": trials})
@@ -820,9 +821,10 @@ def draw(plot, study, path: Path, title: str) -> None:
     plt.close(ax.figure)
 
 
-def search_wall_s(results) -> float:
-    """Seconds from the first trial's start to the last trial's last report (a resumed search: the pauses too)."""
-    starts = [start for r in results if r.path for start in trial_starts(Path(r.path))]
+def search_wall_s(results, starts_of: dict) -> float:
+    """Seconds from the first trial's start to the last trial's last report (a resumed search: the pauses too),
+    from each trial's ``trial_starts`` (``starts_of``: trial path -> them)."""
+    starts = [start for trial in starts_of.values() for start in trial]
     spans = [(start[0]["time"] - start[0].get("since_start", 0.0), start[-1]["time"]) for start in starts]
     if not spans:  # no event files: Ray's own account, which starts a restored trial at its restore
         ended = [m for m in (r.metrics or {} for r in results) if "timestamp" in m]
@@ -869,14 +871,15 @@ if __name__ == "__main__":
         if not (args.resume or args.record_only) and (experiment / "tuner.pkl").exists():
             raise InputError(f"{experiment} holds a search already: --resume continues it, another --storage starts anew")
         part = {"commit": git_commit(), "command": "python " + " ".join(sys.argv)}
-        meta = record_meta(args, refs, budget)
-        if args.resume or args.record_only:  # the experiment's own account of what it is (none before search.json)
-            search = json.loads((experiment / "search.json").read_text()) if (experiment / "search.json").exists() else {}
+        search = {}  # the experiment's own account of what it is (none before search.json)
+        if (args.resume or args.record_only) and (experiment / "search.json").exists():
+            search = json.loads((experiment / "search.json").read_text())
             if kept := keep_search_settings(args, search.get("meta", {})):
                 print(f"the search's own settings, kept: {kept}", flush=True)
             if search.get("out_dir") and not args.out_dir:
                 args.out_dir = search["out_dir"]
-            meta = record_meta(args, refs, budget)
+        meta = record_meta(args, refs, budget)
+        if args.resume or args.record_only:
             if "meta" in search:  # an experiment of an older tune.py did not keep it
                 check_same_search(search["meta"], meta, str(experiment), "when it started")
             search = {**search, "earlier": search.get("earlier", []), "parts": search.get("parts", [part]), "meta": meta}

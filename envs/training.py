@@ -129,7 +129,7 @@ def training_commands(args):
     todo = []
     for name, domain, preset in sections(args):
         steps = args.total_timesteps or PRESETS[preset]["total_timesteps"][domain]
-        done, specs, cut_short, shorter, budgets_of = {}, {}, {}, {}, {}
+        done, specs, cut_short, shorter = {}, {}, {}, {}
         for condition in block_conditions(args, domain, preset):
             specs[condition] = condition_spec(condition, domain)
             if specs[condition] is None and condition.startswith("comm_plain_z"):
@@ -137,9 +137,9 @@ def training_commands(args):
                     f"{domain}: {condition} is comm_plain ({DOMAINS[domain].latent_dim}-d), not trained twice", file=sys.stderr
                 )
             finished = finished_runs(args, domain, condition, preset)
-            budgets = budgets_of[condition] = {seed: trained_for(run / "eval.json", domain) for seed, run in finished.items()}
+            budgets = {seed: trained_for(run / "eval.json", domain) for seed, run in finished.items()}
             done[condition] = {seed for seed, budget in budgets.items() if budget == steps}
-            shorter[condition] = {seed: finished[seed] / "agent.pt" for seed, budget in budgets.items() if budget < steps}
+            shorter[condition] = {seed: (finished[seed] / "agent.pt", b) for seed, b in budgets.items() if b < steps}
             cut_short[condition] = interrupted_runs(args, domain, condition, preset, steps)
             if args.skip_shipped:
                 shipped = {seed_of(path) for path in shipped_files(args, domain, preset, condition)
@@ -155,11 +155,8 @@ def training_commands(args):
                     todo.append((name, domain, condition, seed, steps, argv))
                     continue
                 if seed in shorter[condition]:  # finished a smaller budget: trains on to this one, in its directory
-                    run = shorter[condition][seed]
-                    print(
-                        f"{run.parent}: finished {budgets_of[condition][seed]:,} steps, trains on to {steps:,}",
-                        file=sys.stderr,
-                    )
+                    run, budget = shorter[condition][seed]
+                    print(f"{run.parent}: finished {budget:,} steps, trains on to {steps:,}", file=sys.stderr)
                     argv = [sys.executable, DOMAINS[domain].script, "--resume", str(run)]
                     todo.append((name, domain, condition, seed, steps, [*argv, "--total-timesteps", str(steps)]))
                     continue

@@ -333,7 +333,8 @@ def test_trial_reports_reads_every_start_of_a_trial(tmp_path):
             writer.add_scalar("ray/tune/score", score, global_step=k, walltime=when)
             writer.add_scalar("ray/tune/time_since_restore", 10.0 * k, global_step=k, walltime=when)
         writer.close()
-    reports = tune.trial_reports(tmp_path)
+    starts = tune.trial_starts(tmp_path)
+    reports = tune.trial_reports(starts)
     assert [(steps, pytest.approx(score)) for _, steps, score in reports] == [
         (100, 0.1),
         (200, 0.2),
@@ -341,8 +342,9 @@ def test_trial_reports_reads_every_start_of_a_trial(tmp_path):
         (300, 0.25),
         (400, 0.4),
     ]
-    assert tune.trial_wall_s(tmp_path) == 30.0 + 20.0  # each start's time since it started, summed
-    assert tune.trial_reports(tmp_path / "nothing") == [] and tune.trial_wall_s(tmp_path / "nothing") is None
+    assert tune.trial_wall_s(starts) == 30.0 + 20.0  # each start's time since it started, summed
+    nothing = tune.trial_starts(tmp_path / "nothing")
+    assert tune.trial_reports(nothing) == [] and tune.trial_wall_s(nothing) is None
 
 
 def test_redraw_remakes_the_plots_and_importances_from_the_record_alone(tmp_path, monkeypatch):
