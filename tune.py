@@ -116,7 +116,7 @@ class Args:
     own record only, and a given --out-dir holding another's is refused. --resume and --record-only write where
     the search's record went before"""
     report_every: float = 20.0
-    """seconds between a trial's reports of its runs' progress (and Ray's status lines)"""
+    """seconds between a trial's looks at its runs' progress (it reports where a run moved on) and Ray's status lines"""
     debug: bool = False
     """on bad input show the traceback too (or SEEDS_DEBUG=1)"""
 
@@ -227,6 +227,19 @@ def progress(log: Path) -> tuple[int, float | None]:
     return 0, None
 
 
+def training_report(logs: dict, refs: dict[str, float], budget: int, before: dict | None):
+    """(report or None, progress seen) of a trial's runs from the last progress line of each run's log
+    (``logs``: {(condition, seed): path}): the mean training return per condition over the seeds, scored, at the
+    slowest run's step. None before every run has a return, at the full budget (a report there would end the trial,
+    ASHA's max_t, before its evaluation: the final report does), and where no log moved on since ``before``."""
+    seen = {run: progress(log) for run, log in logs.items()}
+    steps = min(step for step, _ in seen.values())
+    if any(ret is None for _, ret in seen.values()) or steps >= budget or seen == before:
+        return None, seen
+    returns = {c: mean(ret for (condition, _), (_, ret) in seen.items() if condition == c) for c in refs}
+    return {"score": score(returns, refs), "env_steps": steps, "final": False}, seen
+
+
 def train_seeds(run_args: dict) -> list[int]:
     """The training seeds of each trial's runs."""
     return [run_args["train_seed"] + k for k in range(run_args["seeds_per_trial"])]
@@ -265,8 +278,8 @@ def failed_run(procs: dict, logs: dict) -> None:
 
 def trial(config: dict, domain: str, run_args: dict, refs: dict[str, float]):
     """One trial, in a Ray worker: its runs (each condition with each training seed) in subprocesses, progress
-    reported every report_every seconds, the final score from their eval.json. A trial restarted after a kill
-    resumes its runs' checkpoints."""
+    polled every report_every seconds and reported where it moved on, the final score from their eval.json. A
+    trial restarted after a kill resumes its runs' checkpoints."""
     from ray import tune
 
     runs_dir, budget = Path(run_args["runs_dir"]) / tune.get_context().get_trial_id(), run_args["budget"]
@@ -286,15 +299,13 @@ def trial(config: dict, domain: str, run_args: dict, refs: dict[str, float]):
                 procs[condition, seed] = subprocess.Popen(
                     argv, cwd=REPO, stdout=log, stderr=subprocess.STDOUT, env=env, preexec_fn=_die_with_parent
                 )
+        seen = None
         while any(proc.poll() is None for proc in procs.values()):
             time.sleep(run_args["report_every"])
             failed_run(procs, logs)  # one run failing fails the trial now, not after the others' whole budget
-            seen = {run: progress(logs[run]) for run in runs}
-            steps = min(step for step, _ in seen.values())
-            # a report at the full budget would end the trial (ASHA's max_t) before its evaluation: the final one does
-            if all(ret is not None for _, ret in seen.values()) and steps < budget:
-                returns = {c: mean(seen[c, seed][1] for seed in seeds) for c in refs}
-                tune.report({"score": score(returns, refs), "env_steps": steps, "final": False})
+            report, seen = training_report(logs, refs, budget, seen)
+            if report is not None:
+                tune.report(report)
         failed_run(procs, logs)
         by_seed = {
             c: [

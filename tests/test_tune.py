@@ -116,6 +116,33 @@ def test_the_first_rung_is_judged_on_training_reports():
     assert tune.score_at([[100, 0.1], [900, 0.9]], 300, 900) is None
 
 
+def test_a_trial_reports_once_per_new_progress_line(tmp_path):
+    """A trial polls its runs' logs; it reports the mean training return per condition over the seeds at the
+    slowest run's step, once per new progress line: a poll that finds the logs as they were reports nothing."""
+    refs = {"none": 100.0, "oracle": 200.0}
+    logs = {(c, seed): tmp_path / f"{c}_seed{seed}.log" for c in refs for seed in (1000, 1001)}
+
+    def write(run, step, ret):
+        with open(logs[run], "a") as log:
+            log.write(f"iteration 1/9  step {step}  SPS 100  return {ret} (last 100 episodes)  ETA 1.0 min\n")
+
+    write(("none", 1000), 200, 50.0)
+    report, seen = tune.training_report(logs, refs, 900, None)
+    assert report is None  # three runs have no return yet
+    for run, ret in [(("none", 1001), 30.0), (("oracle", 1000), 100.0), (("oracle", 1001), 140.0)]:
+        write(run, 100, ret)
+    report, seen = tune.training_report(logs, refs, 900, seen)
+    assert report == {"score": pytest.approx(tune.score({"none": 40.0, "oracle": 120.0}, refs)), "env_steps": 100,
+                      "final": False}  # fmt: skip
+    assert tune.training_report(logs, refs, 900, seen)[0] is None  # nothing new
+    write(("oracle", 1001), 300, 180.0)
+    report, seen = tune.training_report(logs, refs, 900, seen)
+    assert report["env_steps"] == 100 and report["score"] == pytest.approx(tune.score({"none": 40.0, "oracle": 140.0}, refs))
+    for run in logs:
+        write(run, 900, 10.0)
+    assert tune.training_report(logs, refs, 900, seen)[0] is None  # the budget: the evaluation reports
+
+
 def test_an_older_record_tells_a_cut_off_trial_from_a_stopped_one():
     """The merge record was written by a tune.py that kept no status, while its search ran: a trial whose last
     report is its first past a rung was stopped by ASHA; one cut off between rungs (trial 8, at 179,200) is left
