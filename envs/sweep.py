@@ -28,10 +28,12 @@ from pathlib import Path
 @dataclass
 class Run:
     name: str  # shown in the progress output, e.g. "merge/comm/seed3"
-    steps: int  # env steps the run trains for (for progress and ETA)
+    steps: int  # env steps the run trains to (for progress and ETA)
     argv: list[str]  # the command; argv[0] (the Python interpreter) is replaced by the worker's own
     log: Path  # stdout and stderr of the run
     lacks: Callable[[], str | None] | None = None  # what a run that exited 0 failed to write (None: nothing)
+    # a resumed run's step at its checkpoint: steps trained before this sweep count neither in its progress nor its ETA
+    resumed_at: int = 0
 
 
 def problem_of(run: Run, code: int) -> str | None:
@@ -86,10 +88,11 @@ def run_sweep(runs: list[Run], *, ray_address: str | None = None, num_cpus: int 
             )  # tasks return an exit code: the store holds nothing
     cpus = int(ray.cluster_resources().get("CPU", num_cpus))
     where = f"the Ray cluster at {ray_address}" if ray_address else "a local Ray"
-    total = sum(run.steps for run in runs)
+    total = sum(run.steps - run.resumed_at for run in runs)
+    resumed = sum(run.resumed_at > 0 for run in runs)
     print(
-        f"{len(runs)} runs to train ({total:,} steps) on {where} with {cpus} CPUs, one run per CPU; "
-        f"logs in {Path(runs[0].log).parent}/",
+        f"{len(runs)} runs to train ({total:,} steps{f', {resumed} of them resumed from a checkpoint' if resumed else ''}) "
+        f"on {where} with {cpus} CPUs, one run per CPU; logs in {Path(runs[0].log).parent}/",
         flush=True,
     )
     task = ray.remote(num_cpus=1, max_retries=0)(_train)
@@ -101,7 +104,7 @@ def run_sweep(runs: list[Run], *, ray_address: str | None = None, num_cpus: int 
             ready, _ = ray.wait(list(pending), num_returns=len(pending), timeout=report_every)
             for ref in ready:
                 run = pending.pop(ref)
-                finished_steps += run.steps
+                finished_steps += run.steps - run.resumed_at
                 try:
                     problem = problem_of(run, ray.get(ref))
                 except ray.exceptions.RayError as error:  # the worker or its node died
@@ -114,7 +117,7 @@ def run_sweep(runs: list[Run], *, ray_address: str | None = None, num_cpus: int 
                     print(f"finished {run.name}", flush=True)
             # a run has started once its log is (re)written during this sweep
             running = [run for run in pending.values() if _written_since(run.log, start)]
-            done = finished_steps + sum(last_step(run.log) for run in running)
+            done = finished_steps + sum(max(last_step(run.log) - run.resumed_at, 0) for run in running)
             elapsed = time.time() - start
             eta = (total - done) / (done / elapsed) if done else float("nan")
             print(

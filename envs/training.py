@@ -187,6 +187,13 @@ def training_commands(args):
     return todo
 
 
+def resumed_at(argv: list[str], domain: str) -> int:
+    """The env step a training command's ``--resume`` checkpoint was saved at (0 for a new run)."""
+    if "--resume" not in argv:
+        return 0
+    return read_agent(argv[argv.index("--resume") + 1], domain, for_resume=True)["global_step"]
+
+
 def check_budget(args) -> None:
     """An InputError if --total-timesteps is below one batch (num_envs x num_steps) of a run to train: the
     script would refuse every run of the sweep."""
@@ -221,6 +228,7 @@ def train(args, *more, report_every: float = 30.0):
             Path(sweep.runs_dir) / "logs" / f"{sweep.exp_prefix[0]}_{name}_{condition}_{seed}.log",
             # finished only with its agent.pt and eval.json, as aggregation reads them
             partial(lacks, sweep, domain, condition, presets[id(sweep), name], seed),
+            resumed_at(argv, domain),
         )
         for sweep, (name, domain, condition, seed, steps, argv) in todo
     ]

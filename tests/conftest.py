@@ -364,9 +364,9 @@ def observation_size(script, mode, source):
     return int(np.prod(env.observation_space.shape))
 
 
-def make_agent(domain, comm_mode, seed, path, **overrides):
+def make_agent(domain, comm_mode, seed, path, global_step=0, **overrides):
     """A checkpoint exactly as a training run writes it, with untrained weights (the shipped plain VAE unless
-    ``overrides`` say otherwise)."""
+    ``overrides`` say otherwise), saved as at ``global_step``."""
     import torch
 
     from envs.comm import MessageSource
@@ -387,4 +387,4 @@ def make_agent(domain, comm_mode, seed, path, **overrides):
     optimizer = torch.optim.Adam(agent.parameters())
     plain = str(REPO / "data" / "vae" / f"{domain}_plain.pt")
     args = script.Args(comm_mode=comm_mode, seed=seed, **{"vae_checkpoint": plain, **overrides})
-    script.SCRIPT.save_agent(path, agent, optimizer, args, 1, 0, obs_dim, n_actions)
+    script.SCRIPT.save_agent(path, agent, optimizer, args, 1, global_step, obs_dim, n_actions)

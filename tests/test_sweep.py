@@ -34,7 +34,17 @@ def test_sweep_runs_every_task_and_reports_the_failed_one(tmp_path, capsys, ray_
         Run("ok/1", 512, [sys.executable, "-c", FAKE_RUN, str(tmp_path / "one.done")], logs / "one.log"),
         Run("broken", 512, [sys.executable, "-c", "import sys; print('boom'); sys.exit(3)"], logs / "broken.log"),
         Run("ok/2", 512, [sys.executable, "-c", FAKE_RUN, str(tmp_path / "two.done")], logs / "two.log"),
+        # resumed from a checkpoint at step 256: its log (appended to: "--resume") goes on from the earlier run's
+        Run(
+            "resumed",
+            512,
+            [sys.executable, "-c", FAKE_RUN, str(tmp_path / "three.done"), "--resume"],
+            logs / "three.log",
+            resumed_at=256,
+        ),
     ]
+    logs.mkdir()  # the earlier run's last line
+    (logs / "three.log").write_text("iteration 1/2  step 256  SPS 1000  ETA 0.0 min\n")
     failed = run_sweep(runs, num_cpus=2, report_every=0.5)
     out = capsys.readouterr().out
 
@@ -43,8 +53,11 @@ def test_sweep_runs_every_task_and_reports_the_failed_one(tmp_path, capsys, ray_
     assert f"FAILED broken (exit 3); see {logs / 'broken.log'}" in out
     assert "boom" in (logs / "broken.log").read_text()
     assert "threads 1" in (logs / "one.log").read_text(), "one torch thread per run"
-    assert "on a local Ray with 2 CPUs" in out
-    assert "progress 1,536/1,536 steps (100.0%): 2 finished, 1 failed, 0 running, 0 queued" in out
+    assert "4 runs to train (1,792 steps, 1 of them resumed from a checkpoint) on a local Ray with 2 CPUs" in out
+    # the resumed run's 256 steps before the sweep count neither in the progress nor in the rate of its ETA
+    assert "progress 1,792/1,792 steps (100.0%): 3 finished, 1 failed, 0 running, 0 queued" in out
+    assert all(int(line.split()[1].split("/")[0].replace(",", "")) <= 1792 for line in out.splitlines()
+               if line.startswith("progress "))  # fmt: skip
     assert last_step(logs / "two.log") == 512
     import ray
 
@@ -74,7 +87,7 @@ def test_table1_train_resumes_a_run_that_was_cut_short(tmp_path):
         make_agent("merge", "none", seed, path, **{"exp_name": "table1_none", "total_timesteps": steps, **overrides})
         return path
 
-    cut_short = checkpoint(1, 100)
+    cut_short = checkpoint(1, 100, global_step=4096)
     checkpoint(2, 101, total_timesteps=steps // 2)  # another sweep's run: not this one's to resume
     damaged = checkpoint(3, 102)
     damaged.write_bytes(damaged.read_bytes()[:500])
@@ -84,6 +97,9 @@ def test_table1_train_resumes_a_run_that_was_cut_short(tmp_path):
     argv = {seed: argv for _, _, _, seed, _, argv in training.training_commands(args)}
     assert argv[1][1:] == ["ppo_comm_merge.py", "--resume", str(cut_short)]
     assert "--resume" not in argv[2] and "--resume" not in argv[3]  # trained from the start
+    # the sweep's progress counts the resumed run from its checkpoint's step on
+    assert training.resumed_at(argv[1], "merge") == 4096
+    assert training.resumed_at(argv[2], "merge") == 0
     finished = {"args": read_agent(cut_short, "merge", for_resume=True)["args"]}
     (cut_short.parent / "eval.json").write_text(json.dumps(finished))  # it finished after all: nothing to do
     assert 1 not in {seed for _, _, _, seed, _, _ in training.training_commands(args)}
