@@ -53,6 +53,11 @@ class Sweep:
     ship_commit: str = ""  # the commit the runs were trained at, if their checkpoints do not record it
 
 
+def block_budget(args, domain, preset) -> int:
+    """The env steps a block's runs train for: --total-timesteps, else the preset's budget in ``domain``."""
+    return args.total_timesteps or PRESETS[preset]["total_timesteps"][domain]
+
+
 def run_files(args, domain, name):
     """``<runs_dir>/<env_id>__*/<name>`` of the domain's runs, oldest run first (by the time in its name)."""
     paths = glob.glob(str(Path(args.runs_dir) / f"{DOMAINS[domain].env_id}__*" / name))
@@ -128,7 +133,7 @@ def training_commands(args):
     anew (it keeps no optimizer state)."""
     todo = []
     for name, domain, preset in sections(args):
-        steps = args.total_timesteps or PRESETS[preset]["total_timesteps"][domain]
+        steps = block_budget(args, domain, preset)
         done, specs, cut_short, shorter = {}, {}, {}, {}
         for condition in block_conditions(args, domain, preset):
             specs[condition] = condition_spec(condition, domain)
@@ -269,7 +274,7 @@ def ship(args):
     another budget than the block's is not its (``training_commands`` trains it on)."""
     shipped = 0
     for _, domain, preset in sections(args):
-        steps = args.total_timesteps or PRESETS[preset]["total_timesteps"][domain]
+        steps = block_budget(args, domain, preset)
         conditions = [c for c in block_conditions(args, domain, preset) if condition_spec(c, domain) is not None]
         finished = {c: finished_runs(args, domain, c, preset) for c in conditions}
         for condition, runs in finished.items():
