@@ -65,7 +65,8 @@ PRESETS = {
         "hyperparameters": {
             # trial 6738e8c4 (45 of 48), its values to 3 significant digits: mean ceiling ratio 0.696 against the
             # rlzoo preset's 0.426 (at the same 3M). Its training score was still rising at the trial's 3M (0.30 at
-            # 2M, 0.58 at 3M): trained for 2x that, the rlzoo preset's 6M
+            # 2M, 0.58 at 3M): trained for 2x that, the rlzoo preset's 6M. Training on to 12M was begun and lost
+            # before it could decide (docs/tune.md, "The lander tuned block at 12M steps")
             "lander": {
                 "learning_rate": 2.72e-4,
                 "num_envs": 16,
